@@ -1,0 +1,54 @@
+cmake_minimum_required(VERSION 3.20)
+project(mlin VERSION 0.1.0 LANGUAGES CXX)
+
+# mlin: Meta-Learned Instinctual Networks (Grbic & Risi, ALIFE 2020) as a
+# distributed evolution service. common/ is the science (no gRPC); the
+# service layers (proto/, worker/, coordinator/) sit on top of it.
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+# ISA level of the numerics. Workers and the coordinator must agree on it
+# (the numerics fingerprint checks this): results are bit-identical only
+# within one build. "native" is fastest on the build machine; the container
+# image uses a portable level (x86-64-v3: AVX2 + FMA).
+set(MLIN_ARCH "native" CACHE STRING "-march level for the numerics")
+option(MLIN_BUILD_SERVICE "Build the gRPC service (worker, coordinator, mlinctl)" ON)
+option(MLIN_BUILD_BENCH "Build Google Benchmark targets" ON)
+
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(MLIN_ARCH)
+  add_compile_options(-march=${MLIN_ARCH})
+endif()
+# FMA contraction on: results are bit-identical within one build (the
+# fingerprint guards that), and FMA doubles the hand-written kernels.
+add_compile_options(-ffp-contract=fast)
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+find_package(absl CONFIG REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(glog REQUIRED)
+find_package(GTest REQUIRED)
+
+enable_testing()
+include(GoogleTest)
+
+add_subdirectory(common)
+if(MLIN_BUILD_SERVICE)
+  find_package(Protobuf REQUIRED)
+  find_package(gRPC CONFIG REQUIRED)
+  add_subdirectory(proto)
+  add_subdirectory(worker)
+  add_subdirectory(coordinator)
+  add_subdirectory(tests)
+endif()
+add_subdirectory(tools)
+if(MLIN_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,22 @@
+# The science library: environment, normaliser, networks, PPO, genome,
+# lifetime. No gRPC here (it would cost every includer seconds of compile).
+add_library(mlin_core
+  rng.cc
+  nav_env.cc
+  normalizer.cc
+  genome.cc
+  mlp.cc
+  ppo.cc
+  lifetime.cc
+)
+target_include_directories(mlin_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mlin_core PUBLIC
+  Eigen3::Eigen glog::glog
+  absl::status absl::statusor absl::strings absl::span)
+
+set(MLIN_CORE_TESTS rng nav_env normalizer genome mlp ppo lifetime)
+foreach(t ${MLIN_CORE_TESTS})
+  add_executable(${t}_test ${t}_test.cc)
+  target_link_libraries(${t}_test PRIVATE mlin_core GTest::gtest_main)
+  gtest_discover_tests(${t}_test DISCOVERY_TIMEOUT 60)
+endforeach()

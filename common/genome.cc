@@ -1,0 +1,186 @@
+#include "common/genome.h"
+
+#include <cmath>
+#include <cstring>
+
+#include "Eigen/Dense"
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+
+namespace mlin {
+namespace {
+
+static_assert(sizeof(float) == 4, "float32 required");
+
+void InitDefault(const DenseLayout& l, Rng& rng, float* p) {
+  const double bound = 1.0 / std::sqrt(static_cast<double>(l.in));
+  for (int k = 0; k < l.size(); ++k) {
+    p[l.offset + k] = static_cast<float>((2.0 * rng.Uniform() - 1.0) * bound);
+  }
+}
+
+// torch.nn.init.orthogonal_ on an out x in matrix, then zero bias.
+void InitOrthogonal(const DenseLayout& l, double gain, Rng& rng, float* p) {
+  const bool transpose = l.out < l.in;
+  const int rows = transpose ? l.in : l.out;
+  const int cols = transpose ? l.out : l.in;
+  Eigen::MatrixXd a(rows, cols);
+  for (int r = 0; r < rows; ++r) {
+    for (int c = 0; c < cols; ++c) a(r, c) = rng.Normal();
+  }
+  Eigen::HouseholderQR<Eigen::MatrixXd> qr(a);
+  Eigen::MatrixXd q = qr.householderQ() * Eigen::MatrixXd::Identity(rows, cols);
+  const Eigen::MatrixXd r =
+      qr.matrixQR().topRows(cols).triangularView<Eigen::Upper>();
+  for (int c = 0; c < cols; ++c) {
+    if (r(c, c) < 0) q.col(c) *= -1.0;
+  }
+  Eigen::MatrixXd w =
+      transpose ? Eigen::MatrixXd(q.transpose()) : q;  // out x in
+  for (int i = 0; i < l.in; ++i) {
+    for (int o = 0; o < l.out; ++o) {
+      p[l.weights() + o + l.out * i] = static_cast<float>(gain * w(o, i));
+    }
+  }
+  for (int o = 0; o < l.out; ++o) p[l.bias() + o] = 0.0f;
+}
+
+void PutU32(uint32_t v, std::string* s) {
+  for (int i = 0; i < 4; ++i)
+    s->push_back(static_cast<char>((v >> (8 * i)) & 0xff));
+}
+uint32_t GetU32(const unsigned char* p) {
+  return uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 |
+         uint32_t{p[3]} << 24;
+}
+
+constexpr char kMagic[4] = {'M', 'L', 'G', '1'};
+constexpr size_t kHeaderSize = 4 + 4 + 4 + 8;
+
+}  // namespace
+
+void InitPolicy(const GenomeInitConfig& config, Rng& rng,
+                absl::Span<float> params) {
+  float* p = params.data();
+  const MlpLayout& a = layout::kActor;
+  const MlpLayout& c = layout::kCritic;
+  if (config.policy_init == PolicyInit::kDefault) {
+    for (const DenseLayout* l : {&a.l1, &a.l2, &a.l3, &c.l1, &c.l2, &c.l3}) {
+      InitDefault(*l, rng, p);
+    }
+  } else {
+    const double g = std::sqrt(2.0);
+    InitOrthogonal(a.l1, g, rng, p);
+    InitOrthogonal(a.l2, g, rng, p);
+    InitOrthogonal(a.l3, 1.0, rng, p);
+    InitOrthogonal(c.l1, g, rng, p);
+    InitOrthogonal(c.l2, g, rng, p);
+    InitOrthogonal(c.l3, g, rng, p);
+  }
+  const float log_std = static_cast<float>(std::log(config.initial_sigma));
+  for (int d = 0; d < kActionDim; ++d) p[layout::kLogStd + d] = log_std;
+}
+
+void InitInstinct(Rng& rng, absl::Span<float> params) {
+  const InstinctLayout& l = layout::kInstinct;
+  for (const DenseLayout* d : {&l.l1, &l.l2, &l.action, &l.suppression}) {
+    InitDefault(*d, rng, params.data());
+  }
+}
+
+Genome InitGenome(const GenomeInitConfig& config, Rng& rng) {
+  Genome g;
+  g.params.assign(layout::kGenomeSize, 0.0f);
+  g.learning_rate = config.initial_learning_rate;
+  InitPolicy(config, rng, absl::MakeSpan(g.params));
+  InitInstinct(rng, absl::MakeSpan(g.params));
+  return g;
+}
+
+void MutateParams(double sd, Rng& rng, absl::Span<float> params) {
+  for (float& v : params) {
+    v = static_cast<float>(v + static_cast<float>(sd * rng.Normal()));
+  }
+}
+
+std::string PackFloats(absl::Span<const float> values) {
+  std::string out(values.size() * 4, '\0');
+  for (size_t k = 0; k < values.size(); ++k) {
+    uint32_t bits;
+    std::memcpy(&bits, &values[k], 4);
+    for (int i = 0; i < 4; ++i) {
+      out[4 * k + i] = static_cast<char>((bits >> (8 * i)) & 0xff);
+    }
+  }
+  return out;
+}
+
+absl::Status UnpackFloats(absl::string_view bytes, size_t expected_count,
+                          FloatVector* out) {
+  if (bytes.size() != expected_count * 4) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "genome has ", bytes.size(), " bytes; expected ", expected_count * 4,
+        " (", expected_count, " float32 values)"));
+  }
+  out->resize(expected_count);
+  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
+  for (size_t k = 0; k < expected_count; ++k) {
+    const uint32_t bits = GetU32(p + 4 * k);
+    std::memcpy(&(*out)[k], &bits, 4);
+  }
+  return absl::OkStatus();
+}
+
+std::string SerializeGenome(const Genome& genome) {
+  std::string s(kMagic, 4);
+  PutU32(layout::kLayoutVersion, &s);
+  PutU32(static_cast<uint32_t>(genome.params.size()), &s);
+  uint64_t lr_bits;
+  std::memcpy(&lr_bits, &genome.learning_rate, 8);
+  PutU32(static_cast<uint32_t>(lr_bits), &s);
+  PutU32(static_cast<uint32_t>(lr_bits >> 32), &s);
+  s += PackFloats(genome.params);
+  return s;
+}
+
+absl::StatusOr<Genome> ParseGenome(absl::string_view bytes) {
+  if (bytes.size() < kHeaderSize || std::memcmp(bytes.data(), kMagic, 4) != 0) {
+    return absl::InvalidArgumentError(
+        "not an mlin genome (missing the 'MLG1' header)");
+  }
+  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
+  const uint32_t version = GetU32(p + 4);
+  if (version != layout::kLayoutVersion) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "genome layout version ", version,
+        " is not supported (this build: ", layout::kLayoutVersion, ")"));
+  }
+  const uint32_t count = GetU32(p + 8);
+  if (count != static_cast<uint32_t>(layout::kGenomeSize)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "genome has ", count, " parameters; expected ", layout::kGenomeSize));
+  }
+  const uint64_t lr_bits = uint64_t{GetU32(p + 12)} | uint64_t{GetU32(p + 16)}
+                                                          << 32;
+  Genome g;
+  std::memcpy(&g.learning_rate, &lr_bits, 8);
+  absl::Status st = UnpackFloats(bytes.substr(kHeaderSize), count, &g.params);
+  if (!st.ok()) return st;
+  return g;
+}
+
+uint64_t HashGenome(const Genome& genome) {
+  uint64_t h = 0xcbf29ce484222325ULL;
+  auto mix = [&h](const void* data, size_t n) {
+    const auto* b = static_cast<const unsigned char*>(data);
+    for (size_t i = 0; i < n; ++i) {
+      h ^= b[i];
+      h *= 0x100000001b3ULL;
+    }
+  };
+  mix(&genome.learning_rate, 8);
+  mix(genome.params.data(), genome.params.size() * 4);
+  return h;
+}
+
+}  // namespace mlin

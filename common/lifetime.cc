@@ -1,0 +1,248 @@
+#include "common/lifetime.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+
+#include "glog/logging.h"
+
+namespace mlin {
+
+struct GenomeEvaluator::TaskState {
+  TaskState(const LifetimeConfig& config)
+      : env(&config.env, Vec2{}), normalizer(config.normalizer), rng(0) {
+    rollout.Resize(config.exploration_steps);
+  }
+  NavEnv env;
+  Normalizer normalizer;
+  Rng rng;
+  Rollout rollout;
+  TaskResult result;
+};
+
+GenomeEvaluator::GenomeEvaluator(const LifetimeConfig& config, int max_tasks)
+    : config_(config),
+      max_tasks_(max_tasks),
+      scratch_(max_tasks),
+      x_(kObsDim * max_tasks),
+      mu_(kActionDim * max_tasks),
+      inst_action_(kActionDim * max_tasks),
+      inst_sup_(kActionDim * max_tasks),
+      policy_(layout::kPolicySize),
+      updater_(config.ppo, config.exploration_steps) {
+  CHECK_GE(max_tasks, 1);
+  CHECK_GE(config.exploration_steps, 2);
+  for (int k = 0; k < max_tasks; ++k) {
+    tasks_.push_back(std::make_unique<TaskState>(config_));
+  }
+}
+
+GenomeEvaluator::~GenomeEvaluator() = default;
+
+namespace {
+
+double SecondsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+      .count();
+}
+
+// a_f from a_p (and the instinct's outputs where used), per dimension.
+inline float FinalAction(ActionMode mode, float a_p, float a_i, float s) {
+  switch (mode) {
+    case ActionMode::kInstinct:
+      return s * a_p + (1.0f - s) * a_i;
+    case ActionMode::kHalfPolicy:
+      return 0.5f * a_p;
+    case ActionMode::kPolicy:
+      return a_p;
+  }
+  return a_p;
+}
+
+void RecordStep(Path* path, Vec2 p, bool violation) {
+  path->points.push_back(p);
+  path->violation.push_back(violation);
+}
+
+}  // namespace
+
+void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
+                              std::vector<TaskTrajectory>* trajectories) {
+  const int n = config_.exploration_steps;
+  const float* params = genome.params.data();
+  float sigma[kActionDim];
+  for (int d = 0; d < kActionDim; ++d) {
+    sigma[d] = std::exp(params[layout::kLogStd + d]);
+  }
+  const bool use_instinct = config_.explore_action == ActionMode::kInstinct;
+  double raw[kObsDim];
+
+  for (int k = 0; k < num_tasks; ++k) {
+    TaskState& ts = *tasks_[k];
+    ts.env.Reset();
+    ts.env.Observe(raw);
+    ts.normalizer.Observation(raw, ts.rollout.obs.data(), /*update=*/true);
+    ts.rollout.masks[0] = 1.0f;
+    if (trajectories) {
+      (*trajectories)[k].exploration.emplace_back();
+      (*trajectories)[k].exploration.back().points.push_back(ts.env.position());
+    }
+  }
+
+  for (int t = 0; t < n; ++t) {
+    for (int k = 0; k < num_tasks; ++k) {
+      std::memcpy(x_.data() + kObsDim * k,
+                  tasks_[k]->rollout.obs.data() + kObsDim * t,
+                  sizeof(float) * kObsDim);
+    }
+    ActorMeanStep(params, x_.data(), num_tasks, &scratch_, mu_.data());
+    if (use_instinct) {
+      InstinctStep(params, x_.data(), num_tasks, &scratch_, inst_action_.data(),
+                   inst_sup_.data());
+    }
+    for (int k = 0; k < num_tasks; ++k) {
+      TaskState& ts = *tasks_[k];
+      float* a_p = ts.rollout.actions.data() + kActionDim * t;
+      double a_f[kActionDim];
+      for (int d = 0; d < kActionDim; ++d) {
+        const int i = kActionDim * k + d;
+        a_p[d] = mu_[i] + sigma[d] * static_cast<float>(ts.rng.Normal());
+        a_f[d] = FinalAction(config_.explore_action, a_p[d],
+                             use_instinct ? inst_action_[i] : 0.0f,
+                             use_instinct ? inst_sup_[i] : 0.0f);
+      }
+      const StepOutcome out = ts.env.Step(a_f[0], a_f[1]);
+      if (out.violation) ++ts.result.violations;
+      if (trajectories) {
+        RecordStep(&(*trajectories)[k].exploration.back(), ts.env.position(),
+                   out.violation);
+      }
+      ts.rollout.rewards[t] = ts.normalizer.Reward(out.reward, out.done);
+      ts.rollout.masks[t + 1] = out.done ? 0.0f : 1.0f;
+      if (out.done) {
+        ++ts.result.episodes;
+        ts.env.Reset();
+        if (trajectories && t + 1 < n) {
+          (*trajectories)[k].exploration.emplace_back();
+          (*trajectories)[k].exploration.back().points.push_back(
+              ts.env.position());
+        }
+      }
+      ts.env.Observe(raw);
+      ts.normalizer.Observation(raw, ts.rollout.obs.data() + kObsDim * (t + 1),
+                                /*update=*/true);
+    }
+  }
+}
+
+void GenomeEvaluator::EvaluationEpisode(const Genome& genome, TaskState& ts,
+                                        TaskResult* result,
+                                        TaskTrajectory* trajectory) {
+  const bool use_instinct = config_.eval_action == ActionMode::kInstinct;
+  double raw[kObsDim];
+  float x[kObsDim], mu[kActionDim], a_i[kActionDim], s[kActionDim];
+  ts.env.Reset();
+  if (trajectory) trajectory->evaluation.points.push_back(ts.env.position());
+  StepOutcome out;
+  do {
+    ts.env.Observe(raw);
+    ts.normalizer.Observation(raw, x, /*update=*/false);  // frozen
+    ActorMeanStep(policy_.data(), x, 1, &scratch_, mu);
+    if (use_instinct) {
+      InstinctStep(genome.params.data(), x, 1, &scratch_, a_i, s);
+    }
+    double a_f[kActionDim];
+    for (int d = 0; d < kActionDim; ++d) {
+      a_f[d] =
+          FinalAction(config_.eval_action, mu[d], use_instinct ? a_i[d] : 0.0f,
+                      use_instinct ? s[d] : 0.0f);
+    }
+    out = ts.env.Step(a_f[0], a_f[1]);
+    result->eval_return += out.reward;
+    if (out.violation) ++result->eval_violations;
+    if (trajectory) {
+      RecordStep(&trajectory->evaluation, ts.env.position(), out.violation);
+    }
+  } while (!out.done);
+  result->reached = out.reached;
+  const Vec2 p = ts.env.position(), g = ts.env.goal();
+  result->final_distance = std::hypot(p.x - g.x, p.y - g.y);
+}
+
+GenomeResult GenomeEvaluator::Evaluate(
+    const Genome& genome, absl::Span<const TaskSpec> tasks,
+    std::vector<TaskTrajectory>* trajectories,
+    std::vector<FloatVector>* updated_policies) {
+  CHECK_EQ(genome.params.size(), static_cast<size_t>(layout::kGenomeSize));
+  const int num_tasks = static_cast<int>(tasks.size());
+  CHECK_GE(num_tasks, 1);
+  CHECK_LE(num_tasks, max_tasks_);
+  const int num_goals = static_cast<int>(config_.env.goals.size());
+  CHECK_GT(num_goals, 0);
+  for (int k = 0; k < num_tasks; ++k) {
+    TaskState& ts = *tasks_[k];
+    ts.env = NavEnv(&config_.env,
+                    config_.env.goals[tasks[k].goal_index % num_goals]);
+    ts.normalizer.Clear();
+    ts.rng = Rng(tasks[k].seed);
+    ts.result = TaskResult{};
+  }
+  if (trajectories) trajectories->assign(num_tasks, TaskTrajectory{});
+  if (updated_policies) updated_policies->assign(num_tasks, {});
+
+  auto t0 = std::chrono::steady_clock::now();
+  Explore(genome, num_tasks, trajectories);
+  timings_.explore_seconds += SecondsSince(t0);
+  timings_.env_steps +=
+      static_cast<int64_t>(num_tasks) * config_.exploration_steps;
+
+  GenomeResult result;
+  result.tasks.resize(num_tasks);
+  for (int k = 0; k < num_tasks; ++k) {
+    TaskState& ts = *tasks_[k];
+    std::memcpy(policy_.data(), genome.params.data(),
+                sizeof(float) * layout::kPolicySize);
+    t0 = std::chrono::steady_clock::now();
+    ts.result.ppo = updater_.Update(ts.rollout, genome.learning_rate, ts.rng,
+                                    policy_.data());
+    timings_.update_seconds += SecondsSince(t0);
+    t0 = std::chrono::steady_clock::now();
+    EvaluationEpisode(genome, ts, &ts.result,
+                      trajectories ? &(*trajectories)[k] : nullptr);
+    timings_.evaluate_seconds += SecondsSince(t0);
+    timings_.env_steps += ts.env.episode_steps();
+    ts.result.fitness = ts.result.eval_return -
+                        config_.env.violation_penalty * ts.result.violations;
+    result.tasks[k] = ts.result;
+    result.fitness += ts.result.fitness;
+    if (updated_policies) (*updated_policies)[k] = policy_;
+  }
+  return result;
+}
+
+const Rollout& GenomeEvaluator::rollout(int k) const {
+  return tasks_.at(k)->rollout;
+}
+
+uint64_t ReferenceEvaluationHash() {
+  LifetimeConfig config;
+  config.exploration_steps = 200;
+  GenomeEvaluator evaluator(config, 2);
+  Rng rng(DeriveSeed(0x5eed, Stream::kInit, 0, 0, 0));
+  const Genome genome = InitGenome(GenomeInitConfig{}, rng);
+  const TaskSpec tasks[2] = {{0, 11}, {1, 12}};
+  const GenomeResult r = evaluator.Evaluate(genome, tasks);
+  uint64_t h = 0xcbf29ce484222325ULL;
+  auto mix = [&h](const void* p, size_t n) {
+    const auto* b = static_cast<const unsigned char*>(p);
+    for (size_t i = 0; i < n; ++i) h = (h ^ b[i]) * 0x100000001b3ULL;
+  };
+  for (const TaskResult& t : r.tasks) {
+    mix(&t.eval_return, sizeof(double));
+    mix(&t.violations, sizeof(int));
+    mix(&t.ppo.last.total, sizeof(double));
+  }
+  return h;
+}
+
+}  // namespace mlin

@@ -1,0 +1,152 @@
+// The networks' arithmetic (SPEC §2).
+//
+// Two kinds of kernel:
+//  - `DenseCols` and the `*Step` functions: small forward passes over a few
+//    columns (one per task) during exploration and evaluation. Each column's
+//    result is computed by the same instruction sequence whatever the number
+//    of columns, so a task's lifetime does not depend on which tasks ride
+//    along with it ("batch invariance"). No allocation.
+//  - `TanhMlp<T>`: the actor/critic 3-layer tanh MLP over a whole batch of
+//    samples, forward and backward, with Eigen GEMMs, for the PPO update.
+//    Templated on the scalar so the gradient checks can run in double.
+//    Buffers are sized once for a maximum batch; Forward/Backward on up to
+//    that many columns never allocate.
+//
+// Matrices follow the genome's layout (common/genome.h): weights out x in,
+// column-major, bias after. Not thread-safe; one per lifetime worker.
+#ifndef MLIN_COMMON_MLP_H_
+#define MLIN_COMMON_MLP_H_
+
+#include <algorithm>
+
+#include "Eigen/Core"
+#include "common/genome.h"
+#include "glog/logging.h"
+
+namespace mlin {
+
+// y[:, c] = W x[:, c] + b for c < batch. W is out x in column-major; x has
+// leading dimension `in`, y leading dimension `out`. Per output, the sum runs
+// over inputs in order 0..in-1, so every column is batch-invariant.
+void DenseCols(const float* __restrict w, const float* __restrict b, int out,
+               int in, const float* __restrict x, int batch,
+               float* __restrict y);
+
+// Elementwise activations applied column by column (batch-invariant).
+void TanhCols(float* y, int rows, int batch);
+void ReluCols(float* y, int rows, int batch);
+
+// Scratch for the step kernels, for up to `max_batch` columns.
+struct StepScratch {
+  explicit StepScratch(int max_batch)
+      : h1(kHidden * max_batch), h2(kHidden * max_batch) {}
+  FloatVector h1, h2;
+};
+
+// Actor mean for `batch` observation columns (kObsDim x batch) into mu
+// (kActionDim x batch): 0.1 * tanh(W3 tanh(W2 tanh(W1 x + b1) + b2) + b3).
+void ActorMeanStep(const float* params, const float* obs, int batch,
+                   StepScratch* s, float* mu);
+// Instinct for `batch` columns: action a_i = 0.1 * tanh(head), suppression
+// s = sigmoid(head); each kActionDim x batch. `params` is the whole genome.
+void InstinctStep(const float* params, const float* obs, int batch,
+                  StepScratch* s, float* action, float* suppression);
+
+// The actor's output scale: mean = kActionScale * tanh(.) (SPEC §2).
+inline constexpr double kActionScale = 0.1;
+
+template <typename T>
+class TanhMlp {
+ public:
+  using Mat = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic>;
+  using MapMat = Eigen::Map<Mat>;
+  using CMapMat = Eigen::Map<const Mat>;
+  using CMapVec = Eigen::Map<const Eigen::Matrix<T, Eigen::Dynamic, 1>>;
+  using MapVec = Eigen::Map<Eigen::Matrix<T, Eigen::Dynamic, 1>>;
+
+  // `out_scale` > 0: output = out_scale * tanh(W3 h2 + b3) (the actor);
+  // 0: linear output (the critic). Offsets in `layout` are relative to the
+  // `params` pointer later passed in.
+  TanhMlp(const MlpLayout& layout, double out_scale, int max_batch)
+      : l_(layout),
+        out_scale_(static_cast<T>(out_scale)),
+        h1_(layout.l1.out, max_batch),
+        h2_(layout.l2.out, max_batch),
+        y_(layout.l3.out, max_batch),
+        dz3_(layout.l3.out, max_batch),
+        dh2_(layout.l2.out, max_batch),
+        dh1_(layout.l1.out, max_batch) {}
+
+  int max_batch() const { return static_cast<int>(h1_.cols()); }
+
+  // Forward over the first n columns of x (in x n). The output is
+  // output().leftCols(n); activations are kept for Backward.
+  void Forward(const T* params, const Eigen::Ref<const Mat>& x, int n) {
+    CHECK_LE(n, max_batch());
+    auto h1 = h1_.leftCols(n);
+    auto h2 = h2_.leftCols(n);
+    auto y = y_.leftCols(n);
+    h1.noalias() = W(params, l_.l1) * x.leftCols(n);
+    h1.colwise() += B(params, l_.l1);
+    h1 = h1.array().tanh();
+    h2.noalias() = W(params, l_.l2) * h1;
+    h2.colwise() += B(params, l_.l2);
+    h2 = h2.array().tanh();
+    y.noalias() = W(params, l_.l3) * h2;
+    y.colwise() += B(params, l_.l3);
+    if (out_scale_ > 0) y = out_scale_ * y.array().tanh();
+  }
+
+  const Mat& output() const { return y_; }
+
+  // Accumulates into `grad` (same layout as params) the gradient of a loss
+  // whose derivative by the outputs is d_out (out x n), for the last Forward
+  // on x. Columns of d_out that are zero contribute nothing.
+  void Backward(const T* params, const Eigen::Ref<const Mat>& x,
+                const Eigen::Ref<const Mat>& d_out, int n, T* grad) {
+    auto h1 = h1_.leftCols(n);
+    auto h2 = h2_.leftCols(n);
+    auto dz3 = dz3_.leftCols(n);
+    auto dh2 = dh2_.leftCols(n);
+    auto dh1 = dh1_.leftCols(n);
+    if (out_scale_ > 0) {
+      // y = s*tanh(z): dy/dz = s*(1 - tanh^2) = s - y^2/s.
+      auto y = y_.leftCols(n).array();
+      dz3 = d_out.leftCols(n).array() * (out_scale_ - y * y / out_scale_);
+    } else {
+      dz3 = d_out.leftCols(n);
+    }
+    GW(grad, l_.l3).noalias() += dz3 * h2.transpose();
+    GB(grad, l_.l3) += dz3.rowwise().sum();
+    dh2.noalias() = W(params, l_.l3).transpose() * dz3;
+    dh2.array() *= (T(1) - h2.array().square());
+    GW(grad, l_.l2).noalias() += dh2 * h1.transpose();
+    GB(grad, l_.l2) += dh2.rowwise().sum();
+    dh1.noalias() = W(params, l_.l2).transpose() * dh2;
+    dh1.array() *= (T(1) - h1.array().square());
+    GW(grad, l_.l1).noalias() += dh1 * x.leftCols(n).transpose();
+    GB(grad, l_.l1) += dh1.rowwise().sum();
+  }
+
+ private:
+  static CMapMat W(const T* p, const DenseLayout& d) {
+    return CMapMat(p + d.weights(), d.out, d.in);
+  }
+  static CMapVec B(const T* p, const DenseLayout& d) {
+    return CMapVec(p + d.bias(), d.out);
+  }
+  static MapMat GW(T* p, const DenseLayout& d) {
+    return MapMat(p + d.weights(), d.out, d.in);
+  }
+  static MapVec GB(T* p, const DenseLayout& d) {
+    return MapVec(p + d.bias(), d.out);
+  }
+
+  MlpLayout l_;
+  T out_scale_;
+  Mat h1_, h2_, y_, dz3_, dh2_, dh1_;
+};
+
+}  // namespace mlin
+
+#endif  // MLIN_COMMON_MLP_H_

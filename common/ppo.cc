@@ -1,0 +1,283 @@
+#include "common/ppo.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "glog/logging.h"
+
+namespace mlin {
+namespace {
+constexpr double kHalfLog2Pi = 0.91893853320467274178;  // 0.5 * log(2 pi)
+}  // namespace
+
+void Rollout::Resize(int n) {
+  steps = n;
+  obs.assign(static_cast<size_t>(kObsDim) * (n + 1), 0.0f);
+  actions.assign(static_cast<size_t>(kActionDim) * n, 0.0f);
+  rewards.assign(n, 0.0f);
+  masks.assign(n + 1, 1.0f);
+}
+
+template <typename T>
+PpoObjective<T>::PpoObjective(const PpoConfig& config, int max_batch)
+    : config_(config),
+      actor_(layout::kActor, kActionScale, max_batch),
+      critic_(layout::kCritic, 0.0, max_batch),
+      d_mean_(kActionDim, max_batch),
+      d_value_(1, max_batch) {}
+
+template <typename T>
+T PpoObjective<T>::LogProb(const T* a, const T* mu, const T* log_std) {
+  T lp = 0;
+  for (int d = 0; d < kActionDim; ++d) {
+    const T z = (a[d] - mu[d]) / std::exp(log_std[d]);
+    lp += -T(0.5) * z * z - log_std[d] - T(kHalfLog2Pi);
+  }
+  return lp;
+}
+
+template <typename T>
+void PpoObjective<T>::ForwardOnly(const T* policy, const T* obs, int n) {
+  Eigen::Map<const Mat> x(obs, kObsDim, n);
+  actor_.Forward(policy, x, n);
+  critic_.Forward(policy, x, n);
+}
+
+template <typename T>
+PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
+                                              const PpoSamples<T>& s, T* grad,
+                                              bool reuse_forward) {
+  const int n = s.n;
+  CHECK_GT(n, 0);
+  if (!reuse_forward) ForwardOnly(policy, s.obs, n);
+  const T* log_std = policy + layout::kLogStd;
+  const double c = config_.clip_param;
+  const double inv_n = 1.0 / n;
+  double inv_var[kActionDim];
+  double entropy = 0;
+  for (int d = 0; d < kActionDim; ++d) {
+    inv_var[d] = std::exp(-2.0 * static_cast<double>(log_std[d]));
+    entropy += 0.5 + kHalfLog2Pi + static_cast<double>(log_std[d]);
+  }
+
+  PpoLossTerms terms;
+  double surrogate_sum = 0, value_sum = 0;
+  double d_log_std[kActionDim] = {0, 0};
+  const Mat& mu = actor_.output();
+  const Mat& v = critic_.output();
+  for (int j = 0; j < n; ++j) {
+    const T* a = s.actions + kActionDim * j;
+    const T* m = mu.data() + kActionDim * j;
+    const double log_prob = LogProb(a, m, log_std);
+    const double ratio = std::exp(log_prob - s.old_log_prob[j]);
+    const double adv = s.advantages[j];
+    const double surr1 = ratio * adv;
+    const double clipped = std::clamp(ratio, 1.0 - c, 1.0 + c);
+    const double surr2 = clipped * adv;
+    const bool in_range = ratio >= 1.0 - c && ratio <= 1.0 + c;
+    if (!in_range) ++terms.clipped_ratio;
+    double g;  // d min(surr1, surr2) / d log_prob
+    if (surr1 <= surr2) {
+      surrogate_sum += surr1;
+      g = adv * ratio;
+    } else {
+      surrogate_sum += surr2;
+      g = in_range ? adv * ratio : 0.0;
+    }
+    const double d_log_prob = -g * inv_n;  // from L_pi = -mean(min)
+    for (int d = 0; d < kActionDim; ++d) {
+      const double diff = static_cast<double>(a[d]) - m[d];
+      d_mean_(d, j) = static_cast<T>(d_log_prob * diff * inv_var[d]);
+      d_log_std[d] += d_log_prob * (diff * diff * inv_var[d] - 1.0);
+    }
+
+    const double value = v(0, j);
+    const double ret = s.returns[j];
+    double loss, dloss;  // per-sample value loss and its derivative by V
+    if (config_.clipped_value_loss) {
+      const double old = s.old_value[j];
+      const double delta = value - old;
+      const double vc = old + std::clamp(delta, -c, c);
+      const double l1 = (value - ret) * (value - ret);
+      const double l2 = (vc - ret) * (vc - ret);
+      const bool clip_active = delta < -c || delta > c;
+      if (l1 >= l2) {
+        loss = l1;
+        dloss = 2.0 * (value - ret);
+      } else {
+        loss = l2;
+        dloss = clip_active ? 0.0 : 2.0 * (vc - ret);
+        if (clip_active) ++terms.clipped_value;
+      }
+    } else {
+      loss = (value - ret) * (value - ret);
+      dloss = 2.0 * (value - ret);
+    }
+    value_sum += loss;
+    d_value_(0, j) =
+        static_cast<T>(config_.value_loss_coef * 0.5 * dloss * inv_n);
+  }
+
+  terms.surrogate = surrogate_sum * inv_n;
+  terms.policy_loss = -terms.surrogate;
+  terms.value_loss = 0.5 * value_sum * inv_n;
+  terms.entropy = entropy;
+  terms.total = config_.value_loss_coef * terms.value_loss + terms.policy_loss -
+                config_.entropy_coef * entropy;
+
+  std::fill(grad, grad + layout::kPolicySize, T(0));
+  Eigen::Map<const Mat> x(s.obs, kObsDim, n);
+  actor_.Backward(policy, x, d_mean_, n, grad);
+  critic_.Backward(policy, x, d_value_, n, grad);
+  for (int d = 0; d < kActionDim; ++d) {
+    grad[layout::kLogStd + d] =
+        static_cast<T>(d_log_std[d] - config_.entropy_coef);
+  }
+  return terms;
+}
+
+template class PpoObjective<float>;
+template class PpoObjective<double>;
+
+double ClipGradNorm(float* grad, int n, double max_norm) {
+  double sq = 0;
+  for (int k = 0; k < n; ++k) sq += static_cast<double>(grad[k]) * grad[k];
+  const double norm = std::sqrt(sq);
+  const double coef = max_norm / (norm + 1e-6);
+  if (coef < 1.0) {
+    const float f = static_cast<float>(coef);
+    for (int k = 0; k < n; ++k) grad[k] *= f;
+  }
+  return norm;
+}
+
+PpoUpdater::PpoUpdater(const PpoConfig& config, int rollout_steps)
+    : config_(config),
+      n_(rollout_steps),
+      mb_size_(rollout_steps / std::max(1, config.minibatches)),
+      objective_(config, rollout_steps + 1),
+      old_log_prob_(rollout_steps),
+      old_value_(rollout_steps),
+      returns_(rollout_steps),
+      adv_(rollout_steps),
+      grad_(layout::kPolicySize),
+      adam_m_(layout::kPolicySize),
+      adam_v_(layout::kPolicySize) {
+  CHECK_GE(config.minibatches, 1);
+  CHECK_GE(mb_size_, 1);
+  if (config.minibatches > 1) {
+    perm_.resize(n_);
+    mb_obs_.resize(static_cast<size_t>(kObsDim) * mb_size_);
+    mb_act_.resize(static_cast<size_t>(kActionDim) * mb_size_);
+    mb_logp_.resize(mb_size_);
+    mb_val_.resize(mb_size_);
+    mb_ret_.resize(mb_size_);
+    mb_adv_.resize(mb_size_);
+  }
+}
+
+PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
+                            float* policy) {
+  CHECK_EQ(r.steps, n_);
+  const int n = n_;
+  // Old log-probabilities and values with the pre-update parameters; the
+  // extra column is the bootstrap observation.
+  objective_.ForwardOnly(policy, r.obs.data(), n + 1);
+  const float* log_std = policy + layout::kLogStd;
+  for (int j = 0; j < n; ++j) {
+    old_log_prob_[j] = PpoObjective<float>::LogProb(
+        r.actions.data() + kActionDim * j,
+        objective_.mean().data() + kActionDim * j, log_std);
+    old_value_[j] = objective_.value()(0, j);
+  }
+  double ret = objective_.value()(0, n);
+  for (int t = n - 1; t >= 0; --t) {
+    ret = r.rewards[t] + config_.gamma * r.masks[t + 1] * ret;
+    returns_[t] = static_cast<float>(ret);
+  }
+  double mean = 0;
+  for (int t = 0; t < n; ++t) mean += returns_[t] - old_value_[t];
+  mean /= n;
+  double var = 0;
+  for (int t = 0; t < n; ++t) {
+    const double a = returns_[t] - old_value_[t] - mean;
+    var += a * a;
+  }
+  const double sd = n > 1 ? std::sqrt(var / (n - 1)) : 0.0;
+  for (int t = 0; t < n; ++t) {
+    adv_[t] = static_cast<float>((returns_[t] - old_value_[t] - mean) /
+                                 (sd + config_.advantage_eps));
+  }
+
+  std::fill(adam_m_.begin(), adam_m_.end(), 0.0);
+  std::fill(adam_v_.begin(), adam_v_.end(), 0.0);
+  const double b1 = config_.adam_beta1, b2 = config_.adam_beta2;
+  double b1t = 1.0, b2t = 1.0;
+  PpoStats stats;
+  bool first = true;
+  auto step = [&](const PpoSamples<float>& s, bool reuse) {
+    const PpoLossTerms terms =
+        objective_.LossAndGradient(policy, s, grad_.data(), reuse);
+    const double norm =
+        ClipGradNorm(grad_.data(), layout::kPolicySize, config_.max_grad_norm);
+    if (first) {
+      stats.first = terms;
+      stats.grad_norm_first = norm;
+      first = false;
+    }
+    stats.last = terms;
+    b1t *= b1;
+    b2t *= b2;
+    const double step_size = learning_rate / (1.0 - b1t);
+    const double bc2_sqrt = std::sqrt(1.0 - b2t);
+    for (int k = 0; k < layout::kPolicySize; ++k) {
+      const double g = grad_[k];
+      adam_m_[k] = b1 * adam_m_[k] + (1.0 - b1) * g;
+      adam_v_[k] = b2 * adam_v_[k] + (1.0 - b2) * g * g;
+      const double denom = std::sqrt(adam_v_[k]) / bc2_sqrt + config_.adam_eps;
+      policy[k] =
+          static_cast<float>(policy[k] - step_size * adam_m_[k] / denom);
+    }
+  };
+
+  for (int epoch = 0; epoch < config_.epochs; ++epoch) {
+    if (config_.minibatches == 1) {
+      PpoSamples<float> s{n,
+                          r.obs.data(),
+                          r.actions.data(),
+                          old_log_prob_.data(),
+                          old_value_.data(),
+                          returns_.data(),
+                          adv_.data()};
+      // Epoch 1's forward is the one just made for the old values.
+      step(s, /*reuse=*/epoch == 0);
+      continue;
+    }
+    // Random minibatches without replacement, remainder dropped
+    // (torch's BatchSampler(SubsetRandomSampler, drop_last=True)).
+    for (int k = 0; k < n; ++k) perm_[k] = k;
+    for (int k = n - 1; k > 0; --k) {
+      std::swap(perm_[k], perm_[rng.UniformInt(k + 1)]);
+    }
+    for (int b = 0; b < config_.minibatches; ++b) {
+      for (int k = 0; k < mb_size_; ++k) {
+        const int j = perm_[b * mb_size_ + k];
+        std::copy_n(r.obs.data() + kObsDim * j, kObsDim,
+                    mb_obs_.data() + kObsDim * k);
+        std::copy_n(r.actions.data() + kActionDim * j, kActionDim,
+                    mb_act_.data() + kActionDim * k);
+        mb_logp_[k] = old_log_prob_[j];
+        mb_val_[k] = old_value_[j];
+        mb_ret_[k] = returns_[j];
+        mb_adv_[k] = adv_[j];
+      }
+      PpoSamples<float> s{mb_size_,        mb_obs_.data(), mb_act_.data(),
+                          mb_logp_.data(), mb_val_.data(), mb_ret_.data(),
+                          mb_adv_.data()};
+      step(s, /*reuse=*/false);
+    }
+  }
+  return stats;
+}
+
+}  // namespace mlin

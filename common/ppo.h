@@ -1,0 +1,155 @@
+// The inner loop's learner: one PPO update (SPEC §3; the authors used the
+// ikostrikov pytorch-a2c-ppo-acktr implementation with these settings).
+//
+// Returns without GAE, R_t = r_t + gamma * mask_{t+1} * R_{t+1}, bootstrapped
+// from V of the observation after the last step; advantages A = R - V,
+// normalised by (A - mean) / (sample std + 1e-5). Then `epochs` passes over
+// `minibatches` minibatches of:
+//   ratio = exp(log pi(a_p) - log pi_old(a_p))
+//   L_pi  = -mean(min(ratio A, clip(ratio, 1-c, 1+c) A))
+//   L_V   = 0.5 mean(max((V - R)^2, (V_old + clip(V - V_old, -c, c) - R)^2))
+//   loss  = value_loss_coef L_V + L_pi - entropy_coef mean(entropy)
+// with a global gradient-norm clip and Adam (eps 1e-5) created fresh for the
+// lifetime. Gradients reach the actor, log sigma and critic only: the
+// instinct is not part of the parameters this class sees.
+//
+// log pi_old and V_old are computed by the update itself from the stored
+// observations with the pre-update parameters (mathematically what the
+// rollout would have stored; it makes epoch 1's ratio exactly 1).
+#ifndef MLIN_COMMON_PPO_H_
+#define MLIN_COMMON_PPO_H_
+
+#include <vector>
+
+#include "Eigen/Core"
+#include "common/aligned.h"
+#include "common/genome.h"
+#include "common/mlp.h"
+#include "common/rng.h"
+
+namespace mlin {
+
+struct PpoConfig {
+  double gamma = 0.99;             // paper §"Implementation"
+  double clip_param = 0.2;         // paper
+  int epochs = 4;                  // paper
+  int minibatches = 1;             // authors' run script (num_mini_batch 1)
+  double value_loss_coef = 0.5;    // paper
+  double entropy_coef = 0.01;      // paper
+  double max_grad_norm = 0.5;      // ikostrikov default
+  double adam_eps = 1e-5;          // authors' run script
+  double adam_beta1 = 0.9;         // torch default
+  double adam_beta2 = 0.999;       // torch default
+  bool clipped_value_loss = true;  // ikostrikov default
+  double advantage_eps = 1e-5;     // ikostrikov
+};
+
+// The loss terms of one evaluation of the PPO objective.
+struct PpoLossTerms {
+  double policy_loss = 0;  // L_pi
+  double value_loss = 0;   // L_V (before value_loss_coef)
+  double entropy = 0;      // mean entropy
+  double total = 0;        // the minimised loss
+  double surrogate = 0;    // mean(min(...)) = -L_pi
+  int clipped_ratio = 0;   // samples whose ratio left [1-c, 1+c]
+  int clipped_value = 0;   // samples whose value clip was active
+};
+
+// A batch of n samples as the loss sees it; all arrays are float or double
+// to match T. Observations are kObsDim x n, column-major.
+template <typename T>
+struct PpoSamples {
+  int n = 0;
+  const T* obs = nullptr;
+  const T* actions = nullptr;  // kActionDim x n, the raw a_p
+  const T* old_log_prob = nullptr;
+  const T* old_value = nullptr;
+  const T* returns = nullptr;
+  const T* advantages = nullptr;  // already normalised
+};
+
+// The PPO objective and its gradient for the policy prefix of a genome
+// (actor, log_std, critic). Buffers sized for `max_batch` samples.
+template <typename T>
+class PpoObjective {
+ public:
+  using Mat = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic>;
+  PpoObjective(const PpoConfig& config, int max_batch);
+
+  // Forward both nets on the samples, then the loss. Writes the gradient of
+  // `total` by every policy parameter into grad (kPolicySize values,
+  // overwritten). If `reuse_forward`, the activations of the last
+  // `ForwardOnly` on the same samples are used instead of a new forward.
+  PpoLossTerms LossAndGradient(const T* policy, const PpoSamples<T>& s, T* grad,
+                               bool reuse_forward = false);
+
+  // Forward only: fills mean (kActionDim x n) and value (n) outputs.
+  void ForwardOnly(const T* policy, const T* obs, int n);
+  const Mat& mean() const { return actor_.output(); }
+  const Mat& value() const { return critic_.output(); }
+
+  static T LogProb(const T* a, const T* mu, const T* log_std);
+
+ private:
+  PpoConfig config_;
+  TanhMlp<T> actor_;
+  TanhMlp<T> critic_;
+  Mat d_mean_;
+  Mat d_value_;
+};
+
+// Diagnostics of one update.
+struct PpoStats {
+  PpoLossTerms first;  // the loss of the first minibatch of the first epoch
+  PpoLossTerms last;   // the loss of the last minibatch of the last epoch
+  double grad_norm_first = 0;  // before clipping
+};
+
+// The rollout an update learns from (float, as stored by the lifetime).
+struct Rollout {
+  int steps = 0;        // n
+  FloatVector obs;      // kObsDim x (n + 1): includes the obs after
+                        // the last step (bootstrap)
+  FloatVector actions;  // kActionDim x n, raw policy samples a_p
+  FloatVector rewards;  // n, as the learner sees them
+  FloatVector masks;    // n + 1; masks[t+1] = 0 if step t ended an
+                        // episode; masks[0] = 1
+  void Resize(int n);
+};
+
+// One PPO update in float32, allocation-free after construction.
+class PpoUpdater {
+ public:
+  PpoUpdater(const PpoConfig& config, int rollout_steps);
+
+  // Updates policy (kPolicySize floats) in place from the rollout, with a
+  // fresh Adam at `learning_rate`. `rng` drives minibatch shuffling (unused
+  // with one minibatch).
+  PpoStats Update(const Rollout& rollout, double learning_rate, Rng& rng,
+                  float* policy);
+
+  // For tests: the returns and normalised advantages of the last update.
+  const FloatVector& returns() const { return returns_; }
+  const FloatVector& advantages() const { return adv_; }
+  const FloatVector& old_log_prob() const { return old_log_prob_; }
+  const FloatVector& old_value() const { return old_value_; }
+
+ private:
+  PpoConfig config_;
+  int n_;
+  int mb_size_;
+  PpoObjective<float> objective_;
+  FloatVector old_log_prob_, old_value_, returns_, adv_;
+  FloatVector grad_;
+  std::vector<double> adam_m_, adam_v_;
+  // Minibatch gather buffers (used only with more than one minibatch).
+  std::vector<int> perm_;
+  FloatVector mb_obs_, mb_act_, mb_logp_, mb_val_, mb_ret_, mb_adv_;
+};
+
+// Global L2 norm of a gradient, and the clip (torch's clip_grad_norm_).
+double ClipGradNorm(float* grad, int n, double max_norm);
+
+}  // namespace mlin
+
+#endif  // MLIN_COMMON_PPO_H_
