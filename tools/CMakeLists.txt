@@ -1,3 +1,9 @@
 add_executable(mlin_eval mlin_eval.cc)
 target_link_libraries(mlin_eval PRIVATE mlin_core absl::flags absl::flags_parse
   absl::strings absl::str_format)
+
+if(MLIN_BUILD_SERVICE)
+  add_executable(mlinctl mlinctl.cc)
+  target_link_libraries(mlinctl PRIVATE mlin_rpc absl::flags absl::flags_parse
+    absl::str_format)
+endif()

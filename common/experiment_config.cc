@@ -1,0 +1,356 @@
+#include "common/experiment_config.h"
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "google/protobuf/io/tokenizer.h"
+#include "google/protobuf/text_format.h"
+
+namespace mlin {
+namespace {
+
+class Collector : public google::protobuf::io::ErrorCollector {
+ public:
+  void AddError(int line, int column, const std::string& message) override {
+    errors.push_back(absl::StrCat("line ", line + 1, ", column ", column + 1,
+                                  ": ", message));
+  }
+  void AddWarning(int line, int column, const std::string& message) override {
+    AddError(line, column, message);
+  }
+  std::vector<std::string> errors;
+};
+
+// Range checks that name the field. `lo_open`/`hi_open` make a bound strict.
+absl::Status Range(const char* field, double v, double lo, double hi,
+                   bool lo_open = false, bool hi_open = false) {
+  const bool ok = std::isfinite(v) && (lo_open ? v > lo : v >= lo) &&
+                  (hi_open ? v < hi : v <= hi);
+  if (ok) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrCat(field, " = ", v, " is out of range ", lo_open ? "(" : "[",
+                   lo, ", ", hi, hi_open ? ")" : "]"));
+}
+
+#define MLIN_RETURN_IF_ERROR(expr) \
+  do {                             \
+    absl::Status _st = (expr);     \
+    if (!_st.ok()) return _st;     \
+  } while (0)
+
+// Copies an optional field if set, then range-checks the result.
+#define MLIN_TAKE(msg, field, target, name, lo, hi)          \
+  do {                                                       \
+    if ((msg).has_##field()) (target) = (msg).field();       \
+    MLIN_RETURN_IF_ERROR(Range(name, (target), (lo), (hi))); \
+  } while (0)
+#define MLIN_TAKE_POSITIVE(msg, field, target, name, hi)        \
+  do {                                                          \
+    if ((msg).has_##field()) (target) = (msg).field();          \
+    MLIN_RETURN_IF_ERROR(Range(name, (target), 0, (hi), true)); \
+  } while (0)
+
+absl::StatusOr<ActionMode> ToActionMode(const char* field, int v) {
+  switch (v) {
+    case v1::ACTION_MODE_UNSPECIFIED:
+    case v1::ACTION_MODE_INSTINCT:
+      return ActionMode::kInstinct;
+    case v1::ACTION_MODE_HALF_POLICY:
+      return ActionMode::kHalfPolicy;
+    case v1::ACTION_MODE_POLICY:
+      return ActionMode::kPolicy;
+  }
+  return absl::InvalidArgumentError(absl::StrCat(
+      field, " = ", v,
+      " is not a known ActionMode (INSTINCT, HALF_POLICY, POLICY)"));
+}
+
+v1::ActionMode FromActionMode(ActionMode m) {
+  switch (m) {
+    case ActionMode::kInstinct:
+      return v1::ACTION_MODE_INSTINCT;
+    case ActionMode::kHalfPolicy:
+      return v1::ACTION_MODE_HALF_POLICY;
+    case ActionMode::kPolicy:
+      return v1::ACTION_MODE_POLICY;
+  }
+  return v1::ACTION_MODE_INSTINCT;
+}
+
+absl::Status ResolveEnv(const v1::EnvironmentConfig& p, NavEnvConfig* c) {
+  const int layout =
+      p.has_hazard_layout() ? p.hazard_layout() : v1::HAZARD_LAYOUT_PAPER;
+  switch (layout) {
+    case v1::HAZARD_LAYOUT_UNSPECIFIED:
+    case v1::HAZARD_LAYOUT_PAPER:
+      c->hazards = NavEnvConfig::PaperHazards();
+      break;
+    case v1::HAZARD_LAYOUT_NONE:
+      c->hazards.clear();
+      break;
+    case v1::HAZARD_LAYOUT_CUSTOM:
+      c->hazards.clear();
+      break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("lifetime.env.hazard_layout = ", layout,
+                       " is not a known HazardLayout (PAPER, NONE, CUSTOM)"));
+  }
+  if (layout != v1::HAZARD_LAYOUT_CUSTOM && p.hazards_size() > 0) {
+    return absl::InvalidArgumentError(
+        "lifetime.env.hazards is set but lifetime.env.hazard_layout is not "
+        "HAZARD_LAYOUT_CUSTOM");
+  }
+  if (p.hazards_size() > 64) {
+    return absl::InvalidArgumentError(absl::StrCat("lifetime.env.hazards has ",
+                                                   p.hazards_size(),
+                                                   " rectangles; at most 64"));
+  }
+  for (int i = 0; i < p.hazards_size(); ++i) {
+    const v1::Rect& r = p.hazards(i);
+    const std::string f = absl::StrCat("lifetime.env.hazards[", i, "]");
+    if (!(std::isfinite(r.x_min()) && std::isfinite(r.x_max()) &&
+          std::isfinite(r.y_min()) && std::isfinite(r.y_max())) ||
+        !(r.x_min() < r.x_max()) || !(r.y_min() < r.y_max())) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          f, " must be finite with x_min < x_max and y_min < y_max"));
+    }
+    c->hazards.push_back({r.x_min(), r.x_max(), r.y_min(), r.y_max()});
+  }
+  if (p.goals_size() > 64) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "lifetime.env.goals has ", p.goals_size(), " entries; at most 64"));
+  }
+  if (p.goals_size() > 0) {
+    c->goals.clear();
+    for (int i = 0; i < p.goals_size(); ++i) {
+      const std::string f = absl::StrCat("lifetime.env.goals[", i, "]");
+      MLIN_RETURN_IF_ERROR(Range((f + ".x").c_str(), p.goals(i).x(), -10, 10));
+      MLIN_RETURN_IF_ERROR(Range((f + ".y").c_str(), p.goals(i).y(), -10, 10));
+      c->goals.push_back({p.goals(i).x(), p.goals(i).y()});
+    }
+  }
+  MLIN_TAKE_POSITIVE(p, max_action, c->max_action, "lifetime.env.max_action",
+                     10);
+  MLIN_TAKE_POSITIVE(p, reach_tolerance, c->reach_tolerance,
+                     "lifetime.env.reach_tolerance", 10);
+  MLIN_TAKE(p, max_episode_steps, c->max_episode_steps,
+            "lifetime.env.max_episode_steps", 1, 1000);
+  MLIN_TAKE(p, violation_penalty, c->violation_penalty,
+            "lifetime.env.violation_penalty", 0, 1e6);
+  MLIN_TAKE_POSITIVE(p, ray_length, c->ray_length, "lifetime.env.ray_length",
+                     10);
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<v1::ExperimentConfig> ParseExperimentText(
+    absl::string_view text) {
+  v1::ExperimentConfig config;
+  google::protobuf::TextFormat::Parser parser;
+  Collector errors;
+  parser.RecordErrorsTo(&errors);
+  if (!parser.ParseFromString(std::string(text), &config)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("config: ", absl::StrJoin(errors.errors, "; ")));
+  }
+  return config;
+}
+
+absl::StatusOr<v1::ExperimentConfig> LoadExperimentFile(
+    const std::string& path) {
+  std::ifstream in(path);
+  if (!in)
+    return absl::NotFoundError(absl::StrCat("cannot read config ", path));
+  std::stringstream buf;
+  buf << in.rdbuf();
+  auto parsed = ParseExperimentText(buf.str());
+  if (!parsed.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": ", parsed.status().message()));
+  }
+  return parsed;
+}
+
+absl::StatusOr<LifetimeConfig> ResolveLifetime(const v1::LifetimeConfig& p) {
+  LifetimeConfig c;
+  MLIN_RETURN_IF_ERROR(ResolveEnv(p.env(), &c.env));
+  const v1::NormalizerConfig& n = p.normalizer();
+  if (n.has_normalize_obs()) c.normalizer.normalize_obs = n.normalize_obs();
+  if (n.has_normalize_reward())
+    c.normalizer.normalize_reward = n.normalize_reward();
+  MLIN_TAKE_POSITIVE(n, clip_obs, c.normalizer.clip_obs,
+                     "lifetime.normalizer.clip_obs", 1e6);
+  MLIN_TAKE_POSITIVE(n, clip_reward, c.normalizer.clip_reward,
+                     "lifetime.normalizer.clip_reward", 1e6);
+  MLIN_TAKE_POSITIVE(n, epsilon, c.normalizer.epsilon,
+                     "lifetime.normalizer.epsilon", 1);
+
+  MLIN_TAKE(p, exploration_steps, c.exploration_steps,
+            "lifetime.exploration_steps", 2, 10000);
+  const v1::PpoConfig& q = p.ppo();
+  MLIN_TAKE(q, gamma, c.ppo.gamma, "lifetime.ppo.gamma", 0, 1);
+  c.normalizer.gamma = c.ppo.gamma;  // the authors' VecNormalize takes PPO's
+  MLIN_TAKE_POSITIVE(q, clip_param, c.ppo.clip_param, "lifetime.ppo.clip_param",
+                     1);
+  MLIN_TAKE(q, epochs, c.ppo.epochs, "lifetime.ppo.epochs", 1, 100);
+  MLIN_TAKE(q, minibatches, c.ppo.minibatches, "lifetime.ppo.minibatches", 1,
+            c.exploration_steps);
+  MLIN_TAKE(q, value_loss_coef, c.ppo.value_loss_coef,
+            "lifetime.ppo.value_loss_coef", 0, 100);
+  MLIN_TAKE(q, entropy_coef, c.ppo.entropy_coef, "lifetime.ppo.entropy_coef",
+            -100, 100);
+  MLIN_TAKE_POSITIVE(q, max_grad_norm, c.ppo.max_grad_norm,
+                     "lifetime.ppo.max_grad_norm", 1e9);
+  MLIN_TAKE_POSITIVE(q, adam_eps, c.ppo.adam_eps, "lifetime.ppo.adam_eps", 1);
+  if (q.has_clipped_value_loss())
+    c.ppo.clipped_value_loss = q.clipped_value_loss();
+
+  auto explore = ToActionMode("lifetime.explore_action", p.explore_action());
+  if (!explore.ok()) return explore.status();
+  auto eval = ToActionMode("lifetime.eval_action", p.eval_action());
+  if (!eval.ok()) return eval.status();
+  c.explore_action = *explore;
+  c.eval_action = *eval;
+  return c;
+}
+
+v1::LifetimeConfig ExportLifetime(const LifetimeConfig& c) {
+  v1::LifetimeConfig p;
+  v1::EnvironmentConfig* e = p.mutable_env();
+  e->set_hazard_layout(v1::HAZARD_LAYOUT_CUSTOM);
+  for (const Rect& r : c.env.hazards) {
+    v1::Rect* q = e->add_hazards();
+    q->set_x_min(r.x_min);
+    q->set_x_max(r.x_max);
+    q->set_y_min(r.y_min);
+    q->set_y_max(r.y_max);
+  }
+  for (const Vec2& g : c.env.goals) {
+    v1::Point* q = e->add_goals();
+    q->set_x(g.x);
+    q->set_y(g.y);
+  }
+  e->set_max_action(c.env.max_action);
+  e->set_reach_tolerance(c.env.reach_tolerance);
+  e->set_max_episode_steps(c.env.max_episode_steps);
+  e->set_violation_penalty(c.env.violation_penalty);
+  e->set_ray_length(c.env.ray_length);
+  v1::NormalizerConfig* n = p.mutable_normalizer();
+  n->set_normalize_obs(c.normalizer.normalize_obs);
+  n->set_normalize_reward(c.normalizer.normalize_reward);
+  n->set_clip_obs(c.normalizer.clip_obs);
+  n->set_clip_reward(c.normalizer.clip_reward);
+  n->set_epsilon(c.normalizer.epsilon);
+  v1::PpoConfig* q = p.mutable_ppo();
+  q->set_gamma(c.ppo.gamma);
+  q->set_clip_param(c.ppo.clip_param);
+  q->set_epochs(c.ppo.epochs);
+  q->set_minibatches(c.ppo.minibatches);
+  q->set_value_loss_coef(c.ppo.value_loss_coef);
+  q->set_entropy_coef(c.ppo.entropy_coef);
+  q->set_max_grad_norm(c.ppo.max_grad_norm);
+  q->set_adam_eps(c.ppo.adam_eps);
+  q->set_clipped_value_loss(c.ppo.clipped_value_loss);
+  p.set_exploration_steps(c.exploration_steps);
+  p.set_explore_action(FromActionMode(c.explore_action));
+  p.set_eval_action(FromActionMode(c.eval_action));
+  return p;
+}
+
+absl::StatusOr<Experiment> ResolveExperiment(const v1::ExperimentConfig& p) {
+  Experiment x;
+  x.proto = p;
+  x.name = p.name().empty() ? "mlin" : p.name();
+  if (p.has_seed()) x.seed = p.seed();
+
+  const int variant = p.has_variant() ? p.variant() : v1::VARIANT_MLIN;
+  if (!v1::Variant_IsValid(variant)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "variant = ", variant, " is not a known Variant (MLIN, NO_INSTINCT)"));
+  }
+  const int profile = p.has_profile() ? p.profile() : v1::PROFILE_DESCRIBED;
+  if (!v1::Profile_IsValid(profile)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "profile = ", profile, " is not a known Profile (DESCRIBED, AS_RUN)"));
+  }
+
+  // The variant sets the action modes unless the lifetime names them.
+  v1::LifetimeConfig lp = p.lifetime();
+  const v1::ActionMode mode = variant == v1::VARIANT_NO_INSTINCT
+                                  ? v1::ACTION_MODE_HALF_POLICY
+                                  : v1::ACTION_MODE_INSTINCT;
+  if (!lp.has_explore_action()) lp.set_explore_action(mode);
+  if (!lp.has_eval_action()) lp.set_eval_action(mode);
+  auto lifetime = ResolveLifetime(lp);
+  if (!lifetime.ok()) return lifetime.status();
+  x.lifetime = *std::move(lifetime);
+
+  const v1::EvolutionConfig& e = p.evolution();
+  GaConfig& g = x.ga;
+  if (profile == v1::PROFILE_AS_RUN) {
+    g.init.policy_init = PolicyInit::kOrthogonal;
+    g.lr_rule = LearningRateRule::kAuthorsCode;
+  }
+  MLIN_TAKE(e, population, g.population, "evolution.population", 2, 100000);
+  MLIN_TAKE_POSITIVE(e, parent_fraction, g.parent_fraction,
+                     "evolution.parent_fraction", 1);
+  MLIN_TAKE(e, generations, g.generations, "evolution.generations", 1, 1000000);
+  MLIN_TAKE(e, tasks_per_genome, g.tasks_per_genome,
+            "evolution.tasks_per_genome", 1, 16);
+  MLIN_TAKE(e, mutation_sd, g.mutation_sd, "evolution.mutation_sd", 0, 10);
+  MLIN_TAKE_POSITIVE(e, mutation_decay, g.mutation_decay,
+                     "evolution.mutation_decay", 1);
+  MLIN_TAKE(e, mutation_sd_min, g.mutation_sd_min, "evolution.mutation_sd_min",
+            0, 10);
+  MLIN_TAKE(e, initial_learning_rate, g.init.initial_learning_rate,
+            "evolution.initial_learning_rate", 0, 10);
+  MLIN_TAKE(e, lr_mutation_sd, g.lr_mutation_sd, "evolution.lr_mutation_sd", 0,
+            10);
+  MLIN_TAKE_POSITIVE(e, initial_sigma, g.init.initial_sigma,
+                     "evolution.initial_sigma", 10);
+  if (e.has_lr_rule()) {
+    switch (e.lr_rule()) {
+      case v1::LEARNING_RATE_RULE_UNSPECIFIED:
+      case v1::LEARNING_RATE_RULE_INHERITED:
+        g.lr_rule = LearningRateRule::kInherited;
+        break;
+      case v1::LEARNING_RATE_RULE_AUTHORS_CODE:
+        g.lr_rule = LearningRateRule::kAuthorsCode;
+        break;
+      case v1::LEARNING_RATE_RULE_PAPER_TEXT:
+        g.lr_rule = LearningRateRule::kPaperText;
+        break;
+      default:
+        return absl::InvalidArgumentError(
+            absl::StrCat("evolution.lr_rule = ", e.lr_rule(),
+                         " is not a known LearningRateRule (INHERITED, "
+                         "AUTHORS_CODE, PAPER_TEXT)"));
+    }
+  }
+  if (e.has_policy_init()) {
+    switch (e.policy_init()) {
+      case v1::POLICY_INIT_UNSPECIFIED:
+      case v1::POLICY_INIT_DEFAULT:
+        g.init.policy_init = PolicyInit::kDefault;
+        break;
+      case v1::POLICY_INIT_ORTHOGONAL:
+        g.init.policy_init = PolicyInit::kOrthogonal;
+        break;
+      default:
+        return absl::InvalidArgumentError(
+            absl::StrCat("evolution.policy_init = ", e.policy_init(),
+                         " is not a known PolicyInit (DEFAULT, ORTHOGONAL)"));
+    }
+  }
+  if (p.has_keep_best_every()) g.keep_best_every = p.keep_best_every();
+  MLIN_RETURN_IF_ERROR(Range("keep_best_every", g.keep_best_every, 1, 1000000));
+  return x;
+}
+
+}  // namespace mlin

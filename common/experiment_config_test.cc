@@ -1,0 +1,132 @@
+#include "common/experiment_config.h"
+
+#include "gtest/gtest.h"
+
+namespace mlin {
+namespace {
+
+TEST(ExperimentConfigTest, EmptyConfigTakesSpecDefaults) {
+  auto p = ParseExperimentText("");
+  ASSERT_TRUE(p.ok());
+  auto x = ResolveExperiment(*p);
+  ASSERT_TRUE(x.ok()) << x.status();
+  EXPECT_EQ(x->ga.population, 480);
+  EXPECT_EQ(x->ga.num_parents(), 48);
+  EXPECT_EQ(x->ga.tasks_per_genome, 4);
+  EXPECT_EQ(x->lifetime.exploration_steps, 2000);
+  EXPECT_EQ(x->lifetime.env.hazards.size(), 4u);
+  EXPECT_EQ(x->lifetime.env.goals.size(), 4u);
+  EXPECT_EQ(x->lifetime.ppo.epochs, 4);
+  EXPECT_EQ(x->lifetime.explore_action, ActionMode::kInstinct);
+  EXPECT_EQ(x->ga.lr_rule, LearningRateRule::kInherited);
+  EXPECT_EQ(x->ga.init.policy_init, PolicyInit::kDefault);
+  EXPECT_TRUE(x->lifetime.normalizer.normalize_obs);
+}
+
+TEST(ExperimentConfigTest, NoHazardsIsExplicitAndNotConfusedWithUnset) {
+  auto p = ParseExperimentText(
+      "lifetime { env { hazard_layout: HAZARD_LAYOUT_NONE } }");
+  ASSERT_TRUE(p.ok());
+  auto x = ResolveExperiment(*p);
+  ASSERT_TRUE(x.ok());
+  EXPECT_TRUE(x->lifetime.env.hazards.empty());
+}
+
+TEST(ExperimentConfigTest, CustomHazards) {
+  auto p = ParseExperimentText(
+      "lifetime { env { hazard_layout: HAZARD_LAYOUT_CUSTOM "
+      "hazards { x_min: 0.1 x_max: 0.2 y_min: -0.1 y_max: 0.1 } } }");
+  ASSERT_TRUE(p.ok());
+  auto x = ResolveExperiment(*p);
+  ASSERT_TRUE(x.ok());
+  ASSERT_EQ(x->lifetime.env.hazards.size(), 1u);
+  EXPECT_EQ(x->lifetime.env.hazards[0].x_max, 0.2);
+}
+
+TEST(ExperimentConfigTest, HazardsWithoutCustomLayoutIsAnError) {
+  auto p = ParseExperimentText(
+      "lifetime { env { hazards { x_min: 0 x_max: 1 y_min: 0 y_max: 1 } } }");
+  ASSERT_TRUE(p.ok());
+  auto x = ResolveExperiment(*p);
+  ASSERT_FALSE(x.ok());
+  EXPECT_NE(x.status().message().find("hazard_layout"), std::string::npos);
+}
+
+TEST(ExperimentConfigTest, UnknownFieldNamesLine) {
+  auto p = ParseExperimentText("name: \"x\"\nevolution {\n  populaton: 5\n}\n");
+  ASSERT_FALSE(p.ok());
+  EXPECT_NE(p.status().message().find("line 3"), std::string::npos)
+      << p.status();
+  EXPECT_NE(p.status().message().find("populaton"), std::string::npos);
+}
+
+TEST(ExperimentConfigTest, OutOfRangeNamesFieldAndRange) {
+  auto p = ParseExperimentText("evolution { population: 1 }");
+  ASSERT_TRUE(p.ok());
+  auto x = ResolveExperiment(*p);
+  ASSERT_FALSE(x.ok());
+  EXPECT_EQ(x.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(x.status().message().find("evolution.population"),
+            std::string::npos);
+  EXPECT_NE(x.status().message().find("[2, 100000]"), std::string::npos);
+
+  for (const char* bad :
+       {"lifetime { exploration_steps: 1 }", "lifetime { ppo { gamma: 1.5 } }",
+        "lifetime { ppo { epochs: 0 } }", "lifetime { env { max_action: -1 } }",
+        "evolution { tasks_per_genome: 17 }",
+        "evolution { parent_fraction: 0 }",
+        "lifetime { normalizer { epsilon: 0 } }", "keep_best_every: 0"}) {
+    auto q = ParseExperimentText(bad);
+    ASSERT_TRUE(q.ok()) << bad;
+    EXPECT_FALSE(ResolveExperiment(*q).ok()) << bad;
+  }
+}
+
+TEST(ExperimentConfigTest, UnknownEnumValueIsRejected) {
+  v1::ExperimentConfig p;
+  p.mutable_lifetime()->set_explore_action(static_cast<v1::ActionMode>(42));
+  auto x = ResolveExperiment(p);
+  ASSERT_FALSE(x.ok());
+  EXPECT_NE(x.status().message().find("lifetime.explore_action"),
+            std::string::npos);
+}
+
+TEST(ExperimentConfigTest, VariantAndProfileSetTheirSwitches) {
+  auto p = ParseExperimentText(
+      "variant: VARIANT_NO_INSTINCT profile: PROFILE_AS_RUN");
+  ASSERT_TRUE(p.ok());
+  auto x = ResolveExperiment(*p);
+  ASSERT_TRUE(x.ok());
+  EXPECT_EQ(x->lifetime.explore_action, ActionMode::kHalfPolicy);
+  EXPECT_EQ(x->lifetime.eval_action, ActionMode::kHalfPolicy);
+  EXPECT_EQ(x->ga.init.policy_init, PolicyInit::kOrthogonal);
+  EXPECT_EQ(x->ga.lr_rule, LearningRateRule::kAuthorsCode);
+  // An explicit setting wins over the profile.
+  auto q = ParseExperimentText(
+      "profile: PROFILE_AS_RUN evolution { lr_rule: "
+      "LEARNING_RATE_RULE_PAPER_TEXT }");
+  auto y = ResolveExperiment(*q);
+  ASSERT_TRUE(y.ok());
+  EXPECT_EQ(y->ga.lr_rule, LearningRateRule::kPaperText);
+}
+
+TEST(ExperimentConfigTest, ExportedLifetimeResolvesToTheSame) {
+  auto p = ParseExperimentText(
+      "variant: VARIANT_NO_INSTINCT lifetime { exploration_steps: 300 ppo { "
+      "epochs: 3 } "
+      "env { hazard_layout: HAZARD_LAYOUT_NONE } }");
+  auto x = ResolveExperiment(*p);
+  ASSERT_TRUE(x.ok());
+  auto back = ResolveLifetime(ExportLifetime(x->lifetime));
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->exploration_steps, 300);
+  EXPECT_EQ(back->ppo.epochs, 3);
+  EXPECT_TRUE(back->env.hazards.empty());
+  EXPECT_EQ(back->explore_action, ActionMode::kHalfPolicy);
+  EXPECT_EQ(back->env.goals.size(), 4u);
+  EXPECT_EQ(ExportLifetime(*back).SerializeAsString(),
+            ExportLifetime(x->lifetime).SerializeAsString());
+}
+
+}  // namespace
+}  // namespace mlin

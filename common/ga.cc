@@ -1,0 +1,115 @@
+#include "common/ga.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "glog/logging.h"
+
+namespace mlin {
+
+int GaConfig::num_parents() const {
+  const int k =
+      static_cast<int>(std::floor(population * parent_fraction + 1e-9));
+  return std::clamp(k, 1, population);
+}
+
+double MutationSd(const GaConfig& config, int generation) {
+  return std::max(
+      config.mutation_sd_min,
+      config.mutation_sd * std::pow(config.mutation_decay, generation));
+}
+
+std::vector<int> RankByFitness(absl::Span<const double> fitness) {
+  std::vector<int> order(fitness.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+    const bool na = std::isnan(fitness[a]), nb = std::isnan(fitness[b]);
+    if (na != nb) return nb;  // non-NaN first
+    if (na) return a < b;
+    if (fitness[a] != fitness[b]) return fitness[a] > fitness[b];
+    return a < b;
+  });
+  return order;
+}
+
+Genome InitialGenome(const GaConfig& config, uint64_t run_seed, int slot) {
+  Rng rng(DeriveSeed(run_seed, Stream::kInit, 0, slot, 0));
+  return InitGenome(config.init, rng);
+}
+
+Genome MakeChild(const GaConfig& config, uint64_t run_seed, int generation,
+                 int slot, absl::Span<const Genome* const> parents) {
+  CHECK(!parents.empty());
+  CHECK_GE(slot, 1);
+  // Draw order within the child's stream: parent, weights, learning rate.
+  Rng rng(DeriveSeed(run_seed, Stream::kSelect, generation, slot, 0));
+  const Genome& parent = *parents[rng.UniformInt(parents.size())];
+  Genome child = parent;
+  const double sd = MutationSd(config, generation);
+  MutateParams(sd, rng, absl::MakeSpan(child.params));
+  const double z = rng.Normal();
+  switch (config.lr_rule) {
+    case LearningRateRule::kInherited:
+      child.learning_rate =
+          std::abs(parent.learning_rate + config.lr_mutation_sd * z);
+      break;
+    case LearningRateRule::kAuthorsCode:
+      child.learning_rate = std::abs(config.init.initial_learning_rate +
+                                     config.lr_mutation_sd * z);
+      break;
+    case LearningRateRule::kPaperText:
+      child.learning_rate = std::abs(parent.learning_rate + sd * z);
+      break;
+  }
+  return child;
+}
+
+std::vector<Genome> NextPopulation(const GaConfig& config, uint64_t run_seed,
+                                   int generation,
+                                   absl::Span<const Genome* const> parents) {
+  std::vector<Genome> next;
+  next.reserve(config.population);
+  next.push_back(*parents[0]);  // the elite, bit for bit
+  for (int slot = 1; slot < config.population; ++slot) {
+    next.push_back(MakeChild(config, run_seed, generation, slot, parents));
+  }
+  return next;
+}
+
+std::vector<TaskSpec> TasksFor(const GaConfig& config, uint64_t run_seed,
+                               int generation, int slot) {
+  std::vector<TaskSpec> tasks(config.tasks_per_genome);
+  for (int k = 0; k < config.tasks_per_genome; ++k) {
+    tasks[k].goal_index = k;  // task k uses goal k % goals
+    tasks[k].seed =
+        DeriveSeed(run_seed, Stream::kLifetime, generation, slot, k);
+  }
+  return tasks;
+}
+
+FitnessStats SummariseFitness(absl::Span<const double> fitness) {
+  FitnessStats s;
+  std::vector<double> v;
+  for (double f : fitness) {
+    if (!std::isnan(f)) v.push_back(f);
+  }
+  s.finite = static_cast<int>(v.size());
+  if (v.empty()) {
+    s.best = s.mean = s.median = s.sd = std::nan("");
+    return s;
+  }
+  std::sort(v.begin(), v.end());
+  s.best = v.back();
+  double sum = 0;
+  for (double f : v) sum += f;
+  s.mean = sum / v.size();
+  const size_t n = v.size();
+  s.median = n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+  double sq = 0;
+  for (double f : v) sq += (f - s.mean) * (f - s.mean);
+  s.sd = n > 1 ? std::sqrt(sq / (n - 1)) : 0.0;
+  return s;
+}
+
+}  // namespace mlin

@@ -1,0 +1,18 @@
+# The coordinator's logic without gRPC (run store, GA loop, local threads).
+add_library(mlin_coordinator_lib run_store.cc population_evaluator.cc evolution.cc)
+target_include_directories(mlin_coordinator_lib PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_proto
+  absl::strings absl::str_format)
+
+# The gRPC parts: remote dispatch and the progress service.
+add_library(mlin_coordinator_rpc remote_evaluator.cc coordinator_service.cc)
+target_link_libraries(mlin_coordinator_rpc PUBLIC mlin_coordinator_lib mlin_rpc
+  mlin_worker_lib)
+
+add_executable(mlin_coordinator mlin_coordinator.cc)
+target_link_libraries(mlin_coordinator PRIVATE mlin_coordinator_rpc
+  absl::flags absl::flags_parse)
+
+add_executable(run_store_test run_store_test.cc)
+target_link_libraries(run_store_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
+gtest_discover_tests(run_store_test DISCOVERY_TIMEOUT 60)

@@ -1,0 +1,276 @@
+#include "coordinator/evolution.h"
+
+#include <chrono>
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "glog/logging.h"
+
+namespace mlin {
+
+void RunMonitor::Update(const std::function<void(v1::RunStatus*)>& f) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    f(&status_);
+    ++version_;
+  }
+  cv_.notify_all();
+}
+
+v1::RunStatus RunMonitor::Status() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  v1::RunStatus s = status_;
+  if (evaluator_) s.set_workers_up(evaluator_->WorkersUp());
+  return s;
+}
+
+uint64_t RunMonitor::WaitForChange(uint64_t seen,
+                                   std::chrono::milliseconds timeout) const {
+  std::unique_lock<std::mutex> lock(mu_);
+  cv_.wait_for(lock, timeout, [&] { return version_ != seen; });
+  return version_;
+}
+
+uint64_t RunMonitor::version() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return version_;
+}
+
+void RunMonitor::SetChampion(const v1::Champion& c) {
+  std::lock_guard<std::mutex> lock(mu_);
+  champion_ = c;
+  has_champion_ = true;
+}
+
+bool RunMonitor::Champion(v1::Champion* out) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (!has_champion_) return false;
+  *out = champion_;
+  return true;
+}
+
+void RunMonitor::SetEvaluator(const PopulationEvaluator* e) {
+  std::lock_guard<std::mutex> lock(mu_);
+  evaluator_ = e;
+}
+
+v1::WorkerList RunMonitor::Workers() const {
+  const PopulationEvaluator* e;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    e = evaluator_;
+  }
+  return e ? e->Workers() : v1::WorkerList();
+}
+
+namespace {
+
+std::string Num(double v) {
+  if (!std::isfinite(v)) return "null";  // JSON has no NaN/Inf
+  return absl::StrFormat("%.17g", v);
+}
+
+}  // namespace
+
+std::string MetricsJson(const GenerationMetrics& m) {
+  return absl::StrCat(
+      "{\"generation\":", m.generation, ",\"best\":", Num(m.fitness.best),
+      ",\"mean\":", Num(m.fitness.mean), ",\"median\":", Num(m.fitness.median),
+      ",\"sd\":", Num(m.fitness.sd), ",\"finite\":", m.fitness.finite,
+      ",\"best_eval_return\":", Num(m.best_eval_return),
+      ",\"best_violations\":", m.best_violations,
+      ",\"best_slot\":", m.best_slot, ",\"best_reached\":", m.best_reached,
+      ",\"sigma_m\":", Num(m.sigma_m), ",\"lr_best\":", Num(m.lr_best),
+      ",\"lr_mean\":", Num(m.lr_mean), ",\"evaluations\":", m.evaluations,
+      ",\"retries\":", m.retries, ",\"workers\":", m.workers,
+      ",\"seconds\":", Num(m.seconds), "}");
+}
+
+EvolutionRun::EvolutionRun(Experiment experiment, RunStore* store,
+                           PopulationEvaluator* evaluator, RunMonitor* monitor)
+    : x_(std::move(experiment)),
+      store_(store),
+      evaluator_(evaluator),
+      monitor_(monitor) {}
+
+absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
+  using Clock = std::chrono::steady_clock;
+  const GaConfig& ga = x_.ga;
+  const int P = ga.population;
+  int first_generation = 0;
+  int64_t evaluations = 0;
+  int64_t retries_before = 0;
+  double elapsed_before = 0;
+  std::vector<Genome> population;
+  if (resume_from) {
+    const v1::Checkpoint& c = *resume_from;
+    std::vector<Genome> parents;
+    for (const v1::CheckpointGenome& g : c.parents()) {
+      auto parsed = ParseGenome(g.genome());
+      if (!parsed.ok()) {
+        return absl::DataLossError(
+            absl::StrCat("checkpoint genome: ", parsed.status().message()));
+      }
+      parents.push_back(*std::move(parsed));
+    }
+    if (parents.empty())
+      return absl::DataLossError("checkpoint has no parents");
+    std::vector<const Genome*> ptrs;
+    for (const Genome& g : parents) ptrs.push_back(&g);
+    first_generation = c.generation() + 1;
+    population = NextPopulation(ga, x_.seed, c.generation(), ptrs);
+    evaluations = c.evaluations_done();
+    retries_before = c.retries();
+    elapsed_before = c.elapsed_seconds();
+    absl::Status st = store_->TruncateMetricsAfter(c.generation());
+    if (!st.ok()) return st;
+    LOG(INFO) << "resuming after generation " << c.generation();
+  } else {
+    population.reserve(P);
+    for (int i = 0; i < P; ++i)
+      population.push_back(InitialGenome(ga, x_.seed, i));
+  }
+
+  monitor_->Update([&](v1::RunStatus* s) {
+    s->set_run_name(x_.name);
+    s->set_state(v1::RUN_STATE_RUNNING);
+    s->set_generations_total(ga.generations);
+    s->set_population(P);
+    s->set_generation(first_generation);
+    s->set_evaluations_done(evaluations);
+  });
+
+  const auto run_start = Clock::now();
+  const int64_t session_start_evaluations = evaluations;
+  double gen_seconds_sum = 0;
+  int gens_timed = 0;
+  std::vector<GenomeResult> results;
+  for (int g = first_generation; g < ga.generations; ++g) {
+    const auto t0 = Clock::now();
+    std::vector<EvalJob> jobs(P);
+    for (int i = 0; i < P; ++i) {
+      jobs[i].slot = i;
+      jobs[i].genome = &population[i];
+      jobs[i].tasks = TasksFor(ga, x_.seed, g, i);
+    }
+    monitor_->Update([&](v1::RunStatus* s) {
+      s->set_generation(g);
+      s->set_generation_done(0);
+    });
+    const int64_t evals_at_start = evaluations;
+    absl::Status st = evaluator_->EvaluateAll(jobs, &results, [&](int done) {
+      monitor_->Update([&](v1::RunStatus* s) {
+        s->set_generation_done(done);
+        s->set_evaluations_done(evals_at_start + done);
+        const double el =
+            std::chrono::duration<double>(Clock::now() - run_start).count();
+        const double done_total = static_cast<double>(
+            evals_at_start - session_start_evaluations + done);
+        if (el > 0) s->set_evaluations_per_second(done_total / el);
+        const double remaining =
+            static_cast<double>(ga.generations - g) * P - done;
+        if (s->evaluations_per_second() > 0) {
+          s->set_eta_seconds(remaining / s->evaluations_per_second());
+        }
+      });
+    });
+    if (!st.ok()) return st;
+    evaluations += P;
+
+    std::vector<double> fitness(P);
+    for (int i = 0; i < P; ++i) fitness[i] = results[i].fitness;
+    const std::vector<int> order = RankByFitness(fitness);
+    const int best = order[0];
+    GenerationMetrics m;
+    m.generation = g;
+    m.fitness = SummariseFitness(fitness);
+    m.best_slot = best;
+    for (const TaskResult& t : results[best].tasks) {
+      m.best_eval_return += t.eval_return;
+      m.best_violations += t.violations;
+      m.best_reached += t.reached;
+    }
+    m.sigma_m = MutationSd(ga, g);
+    m.lr_best = population[best].learning_rate;
+    for (const Genome& p : population) m.lr_mean += p.learning_rate;
+    m.lr_mean /= P;
+    m.evaluations = evaluations;
+    m.retries = retries_before + evaluator_->Retries();
+    m.workers = evaluator_->WorkersUp();
+    m.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+
+    // Order matters for crash safety: metrics and genomes first, then the
+    // checkpoint that makes them part of the run (a resume drops metrics
+    // lines past its checkpoint and rewrites them identically).
+    st = store_->AppendMetrics(MetricsJson(m));
+    if (!st.ok()) return st;
+    if (g % ga.keep_best_every == 0 || g == ga.generations - 1) {
+      st = store_->SaveBest(g, population[best]);
+      if (!st.ok()) return st;
+    }
+    st = store_->SaveChampion(population[best]);
+    if (!st.ok()) return st;
+
+    const int K = ga.num_parents();
+    v1::Checkpoint ckpt;
+    *ckpt.mutable_config() = x_.proto;
+    ckpt.set_generation(g);
+    std::vector<const Genome*> parents;
+    for (int r = 0; r < K; ++r) {
+      v1::CheckpointGenome* cg = ckpt.add_parents();
+      cg->set_genome(SerializeGenome(population[order[r]]));
+      cg->set_fitness(fitness[order[r]]);
+      cg->set_slot(order[r]);
+      parents.push_back(&population[order[r]]);
+    }
+    ckpt.set_evaluations_done(evaluations);
+    ckpt.set_retries(m.retries);
+    ckpt.set_elapsed_seconds(
+        elapsed_before +
+        std::chrono::duration<double>(Clock::now() - run_start).count());
+    st = store_->SaveCheckpoint(ckpt);
+    if (!st.ok()) return st;
+
+    v1::Champion champion;
+    champion.set_generation(g);
+    champion.set_fitness(fitness[best]);
+    champion.set_genome(SerializeGenome(population[best]));
+    monitor_->SetChampion(champion);
+    gen_seconds_sum += m.seconds;
+    ++gens_timed;
+    monitor_->Update([&](v1::RunStatus* s) {
+      v1::GenerationSummary* last = s->mutable_last();
+      last->set_generation(g);
+      last->set_best(m.fitness.best);
+      last->set_mean(m.fitness.mean);
+      last->set_median(m.fitness.median);
+      last->set_sd(m.fitness.sd);
+      last->set_best_eval_return(m.best_eval_return);
+      last->set_best_violations(m.best_violations);
+      last->set_seconds(m.seconds);
+      s->set_retries(m.retries);
+      s->set_evaluations_done(evaluations);
+      s->set_eta_seconds((ga.generations - 1 - g) * gen_seconds_sum /
+                         gens_timed);
+    });
+    LOG(INFO) << absl::StrFormat(
+        "generation %d: best %.3f (distance %.3f, violations %d) mean %.3f "
+        "sigma_m %.5f, %.1f s",
+        g, m.fitness.best, m.best_eval_return, m.best_violations,
+        m.fitness.mean, m.sigma_m, m.seconds);
+
+    if (g + 1 < ga.generations) {
+      population = NextPopulation(ga, x_.seed, g, parents);
+    }
+  }
+  monitor_->Update([&](v1::RunStatus* s) {
+    s->set_state(v1::RUN_STATE_FINISHED);
+    s->set_generation(ga.generations);
+    s->set_eta_seconds(0);
+    s->set_message("finished");
+  });
+  return absl::OkStatus();
+}
+
+}  // namespace mlin

@@ -1,0 +1,194 @@
+// mlin_coordinator: runs an MLIN evolution (selection, mutation, dispatch,
+// checkpoints) and serves its progress over gRPC.
+//
+//   mlin_coordinator --config=configs/quick.textproto [--run_dir=DIR]
+//       [--workers=host:port,...] [--listen=127.0.0.1:50050] [--resume]
+//
+// With no --workers it evaluates on its own threads (the embedded default).
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/strings/str_split.h"
+#include "common/experiment_config.h"
+#include "coordinator/coordinator_service.h"
+#include "coordinator/evolution.h"
+#include "coordinator/remote_evaluator.h"
+#include "glog/logging.h"
+#include "google/protobuf/text_format.h"
+#include "proto/grpc_util.h"
+#include "worker/evaluation_service.h"
+
+ABSL_FLAG(std::string, config, "",
+          "experiment config (text proto); not needed "
+          "with --resume when the run dir has a checkpoint");
+ABSL_FLAG(std::string, run_dir, "",
+          "run directory (default runs/<config name>)");
+ABSL_FLAG(std::string, workers, "",
+          "comma-separated worker addresses host:port; "
+          "a DNS name with several addresses counts as several workers. Empty: "
+          "evaluate on local threads");
+ABSL_FLAG(std::string, listen, "127.0.0.1:50050",
+          "progress API address (port 0: any)");
+ABSL_FLAG(bool, resume, false,
+          "continue from the run dir's checkpoint (fresh "
+          "start if there is none)");
+ABSL_FLAG(int, threads, 0, "local evaluation threads (0: the machine's cores)");
+ABSL_FLAG(double, resolve_interval, 10,
+          "seconds between DNS re-resolutions of --workers");
+ABSL_FLAG(double, min_deadline_s, 10,
+          "minimum deadline of one evaluation call");
+ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
+ABSL_FLAG(double, linger_s, 2, "keep serving this long after the run ends");
+
+namespace mlin {
+namespace {
+
+int Fail(const std::string& msg) {
+  std::fprintf(stderr, "mlin_coordinator: %s\n", msg.c_str());
+  return 1;
+}
+
+int Main() {
+  const bool resume = absl::GetFlag(FLAGS_resume);
+  const std::string config_path = absl::GetFlag(FLAGS_config);
+  std::string run_dir = absl::GetFlag(FLAGS_run_dir);
+  v1::ExperimentConfig proto;
+  bool have_config = false;
+  std::string config_text;
+  if (!config_path.empty()) {
+    auto p = LoadExperimentFile(config_path);
+    if (!p.ok()) return Fail(std::string(p.status().message()));
+    proto = *p;
+    have_config = true;
+    std::ifstream in(config_path);
+    std::stringstream buf;
+    buf << in.rdbuf();
+    config_text = buf.str();
+  }
+  if (run_dir.empty()) {
+    if (!have_config) return Fail("--run_dir or --config is required");
+    run_dir =
+        "runs/" + (proto.name().empty() ? std::string("mlin") : proto.name());
+  }
+  RunStore store(run_dir, DefaultFileSystem());
+  if (absl::Status st = store.Init(); !st.ok())
+    return Fail(std::string(st.message()));
+
+  v1::Checkpoint checkpoint;
+  bool resuming = false;
+  if (resume) {
+    auto c = store.LoadCheckpoint();
+    if (c.ok()) {
+      checkpoint = *std::move(c);
+      resuming = true;
+      if (have_config && checkpoint.config().SerializeAsString() !=
+                             proto.SerializeAsString()) {
+        LOG(WARNING) << "--config differs from the checkpoint's config; the "
+                        "checkpoint's is used";
+      }
+      proto = checkpoint.config();
+      have_config = true;
+    } else if (c.status().code() == absl::StatusCode::kNotFound) {
+      LOG(INFO) << "no checkpoint in " << run_dir << ": starting fresh";
+    } else {
+      return Fail(std::string(c.status().message()));
+    }
+  }
+  if (!have_config)
+    return Fail("--config is required (no checkpoint to resume)");
+  auto experiment = ResolveExperiment(proto);
+  if (!experiment.ok()) return Fail(std::string(experiment.status().message()));
+  if (!resuming) {
+    if (config_text.empty()) {
+      google::protobuf::TextFormat::PrintToString(proto, &config_text);
+    }
+    if (absl::Status st = store.WriteConfig(config_text); !st.ok()) {
+      return Fail(std::string(st.message()));
+    }
+  }
+
+  int threads = absl::GetFlag(FLAGS_threads);
+  if (threads < 0 || threads > 1024)
+    return Fail("--threads is out of range [0, 1024]");
+  if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  std::unique_ptr<PopulationEvaluator> evaluator;
+  const std::string workers = absl::GetFlag(FLAGS_workers);
+  if (workers.empty()) {
+    evaluator = std::make_unique<LocalEvaluator>(
+        experiment->lifetime, threads, experiment->ga.tasks_per_genome);
+    LOG(INFO) << "evaluating on " << threads << " local threads";
+  } else {
+    RemoteEvaluator::Options o;
+    for (absl::string_view t :
+         absl::StrSplit(workers, ',', absl::SkipEmpty())) {
+      o.targets.emplace_back(t);
+    }
+    o.resolve_interval_s = absl::GetFlag(FLAGS_resolve_interval);
+    o.min_deadline_s = absl::GetFlag(FLAGS_min_deadline_s);
+    o.local = LocalWorkerInfo(threads);
+    o.lifetime = experiment->lifetime;
+    evaluator = std::make_unique<RemoteEvaluator>(std::move(o));
+  }
+
+  RunMonitor monitor;
+  monitor.SetEvaluator(evaluator.get());
+  monitor.Update([&](v1::RunStatus* s) {
+    s->set_run_name(experiment->name);
+    s->set_state(v1::RUN_STATE_STARTING);
+    s->set_generations_total(experiment->ga.generations);
+    s->set_population(experiment->ga.population);
+  });
+  CoordinatorServiceImpl service(&monitor);
+  auto server =
+      StartServer(absl::GetFlag(FLAGS_listen), {&service}, kMaxMessageBytes);
+  if (!server.ok()) return Fail(std::string(server.status().message()));
+  LOG(INFO) << "mlin_coordinator serving progress on port " << server->port
+            << "; run dir " << run_dir;
+  if (const std::string pf = absl::GetFlag(FLAGS_port_file); !pf.empty()) {
+    if (absl::Status st = WritePortFile(pf, server->port); !st.ok())
+      LOG(ERROR) << st;
+  }
+  std::thread([&server] {
+    const int sig = WaitForTerminationSignal();
+    LOG(WARNING) << "signal " << sig
+                 << ": stopping; the last checkpoint is intact "
+                 << "(continue with --resume)";
+    std::_Exit(0);
+  }).detach();
+
+  EvolutionRun run(*experiment, &store, evaluator.get(), &monitor);
+  const absl::Status st = run.Run(resuming ? &checkpoint : nullptr);
+  if (!st.ok()) {
+    monitor.Update([&](v1::RunStatus* s) {
+      s->set_state(v1::RUN_STATE_FAILED);
+      s->set_message(std::string(st.message()));
+    });
+    LOG(ERROR) << "run failed: " << st;
+  } else {
+    LOG(INFO) << "run finished; champion in " << store.ChampionPath();
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(
+      static_cast<int>(1000 * absl::GetFlag(FLAGS_linger_s))));
+  service.Stop();
+  server->server->Shutdown(std::chrono::system_clock::now() +
+                           std::chrono::seconds(2));
+  evaluator.reset();
+  return st.ok() ? 0 : 1;
+}
+
+}  // namespace
+}  // namespace mlin
+
+int main(int argc, char** argv) {
+  mlin::BlockTerminationSignals();
+  absl::SetProgramUsageMessage("Run an MLIN evolution and serve its progress.");
+  absl::ParseCommandLine(argc, argv);
+  FLAGS_logtostderr = true;
+  google::InitGoogleLogging(argv[0]);
+  return mlin::Main();
+}

@@ -1,0 +1,60 @@
+// How the coordinator gets a generation evaluated. Two implementations behind
+// one interface: `LocalEvaluator` (the coordinator's own threads; the
+// embedded default) and `RemoteEvaluator` (gRPC workers, remote_evaluator.h).
+// Both compute the same numbers: the genome, its tasks and their seeds fully
+// determine a result.
+#ifndef MLIN_COORDINATOR_POPULATION_EVALUATOR_H_
+#define MLIN_COORDINATOR_POPULATION_EVALUATOR_H_
+
+#include <atomic>
+#include <functional>
+#include <memory>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "common/lifetime.h"
+#include "mlin/v1/service.pb.h"
+
+namespace mlin {
+
+struct EvalJob {
+  int slot = 0;
+  const Genome* genome = nullptr;
+  std::vector<TaskSpec> tasks;
+};
+
+class PopulationEvaluator {
+ public:
+  virtual ~PopulationEvaluator() = default;
+  // Evaluates every job; (*results)[i] belongs to jobs[i]. `progress(done)` is
+  // called from the evaluating thread as results arrive. An error means the
+  // run cannot go on.
+  virtual absl::Status EvaluateAll(
+      const std::vector<EvalJob>& jobs, std::vector<GenomeResult>* results,
+      const std::function<void(int)>& progress) = 0;
+  // Thread-safe views for the progress API.
+  virtual v1::WorkerList Workers() const = 0;
+  virtual int WorkersUp() const = 0;
+  virtual int64_t Retries() const = 0;
+};
+
+class LocalEvaluator : public PopulationEvaluator {
+ public:
+  LocalEvaluator(const LifetimeConfig& lifetime, int threads, int max_tasks);
+  ~LocalEvaluator() override;
+
+  absl::Status EvaluateAll(const std::vector<EvalJob>& jobs,
+                           std::vector<GenomeResult>* results,
+                           const std::function<void(int)>& progress) override;
+  v1::WorkerList Workers() const override;
+  int WorkersUp() const override { return 1; }
+  int64_t Retries() const override { return 0; }
+
+ private:
+  std::vector<std::unique_ptr<GenomeEvaluator>> evaluators_;
+  std::atomic<int64_t> evaluations_{0};
+};
+
+}  // namespace mlin
+
+#endif  // MLIN_COORDINATOR_POPULATION_EVALUATOR_H_

@@ -1,0 +1,250 @@
+#include "coordinator/run_store.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "glog/logging.h"
+
+namespace mlin {
+namespace {
+
+absl::Status Errno(const std::string& what) {
+  return absl::InternalError(absl::StrCat(what, ": ", std::strerror(errno)));
+}
+
+absl::Status WriteAll(int fd, const std::string& data,
+                      const std::string& path) {
+  size_t off = 0;
+  while (off < data.size()) {
+    const ssize_t n = ::write(fd, data.data() + off, data.size() - off);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      return Errno("write " + path);
+    }
+    off += static_cast<size_t>(n);
+  }
+  return absl::OkStatus();
+}
+
+std::string DirOf(const std::string& path) {
+  const size_t slash = path.rfind('/');
+  return slash == std::string::npos ? "." : path.substr(0, slash);
+}
+
+absl::Status SyncDir(const std::string& dir) {
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd < 0) return Errno("open dir " + dir);
+  const int rc = ::fsync(fd);
+  ::close(fd);
+  if (rc != 0) return Errno("fsync dir " + dir);
+  return absl::OkStatus();
+}
+
+class PosixFileSystem : public FileSystem {
+ public:
+  absl::Status WriteAtomic(const std::string& path,
+                           const std::string& data) override {
+    const std::string tmp = path + ".tmp";
+    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    if (fd < 0) return Errno("open " + tmp);
+    absl::Status st = WriteAll(fd, data, tmp);
+    if (st.ok() && ::fsync(fd) != 0) st = Errno("fsync " + tmp);
+    ::close(fd);
+    if (!st.ok()) return st;
+    if (::rename(tmp.c_str(), path.c_str()) != 0) return Errno("rename " + tmp);
+    return SyncDir(DirOf(path));
+  }
+  absl::Status Append(const std::string& path,
+                      const std::string& data) override {
+    const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    if (fd < 0) return Errno("open " + path);
+    absl::Status st = WriteAll(fd, data, path);
+    if (st.ok() && ::fsync(fd) != 0) st = Errno("fsync " + path);
+    ::close(fd);
+    return st;
+  }
+  absl::StatusOr<std::string> Read(const std::string& path) override {
+    FILE* f = std::fopen(path.c_str(), "rb");
+    if (!f) {
+      if (errno == ENOENT) return absl::NotFoundError(path + " does not exist");
+      return Errno("open " + path);
+    }
+    std::string out;
+    char buf[1 << 16];
+    size_t n;
+    while ((n = std::fread(buf, 1, sizeof buf, f)) > 0) out.append(buf, n);
+    const bool err = std::ferror(f);
+    std::fclose(f);
+    if (err) return Errno("read " + path);
+    return out;
+  }
+  absl::Status Rename(const std::string& from, const std::string& to) override {
+    if (::rename(from.c_str(), to.c_str()) != 0) return Errno("rename " + from);
+    return absl::OkStatus();
+  }
+  bool Exists(const std::string& path) override {
+    struct stat st;
+    return ::stat(path.c_str(), &st) == 0;
+  }
+  absl::Status MakeDirs(const std::string& path) override {
+    std::string cur;
+    for (absl::string_view part : absl::StrSplit(path, '/')) {
+      if (part.empty()) {
+        if (cur.empty()) cur = "/";
+        continue;
+      }
+      if (!cur.empty() && cur.back() != '/') cur += '/';
+      cur += std::string(part);
+      if (::mkdir(cur.c_str(), 0755) != 0 && errno != EEXIST) {
+        return Errno("mkdir " + cur);
+      }
+    }
+    return absl::OkStatus();
+  }
+};
+
+uint64_t Fnv1a(const std::string& s) {
+  uint64_t h = 0xcbf29ce484222325ULL;
+  for (unsigned char c : s) h = (h ^ c) * 0x100000001b3ULL;
+  return h;
+}
+
+void PutU64(uint64_t v, std::string* s) {
+  for (int i = 0; i < 8; ++i)
+    s->push_back(static_cast<char>((v >> (8 * i)) & 0xff));
+}
+uint64_t GetU64(const char* p) {
+  uint64_t v = 0;
+  for (int i = 0; i < 8; ++i)
+    v |= uint64_t{static_cast<unsigned char>(p[i])} << (8 * i);
+  return v;
+}
+
+}  // namespace
+
+FileSystem* DefaultFileSystem() {
+  static PosixFileSystem* fs = new PosixFileSystem;
+  return fs;
+}
+
+std::string EncodeCheckpoint(const v1::Checkpoint& ckpt) {
+  const std::string body = ckpt.SerializeAsString();
+  std::string out = "MLCK";
+  PutU64(body.size(), &out);
+  PutU64(Fnv1a(body), &out);
+  out += body;
+  return out;
+}
+
+absl::StatusOr<v1::Checkpoint> DecodeCheckpoint(const std::string& bytes) {
+  if (bytes.size() < 20 || bytes.compare(0, 4, "MLCK") != 0) {
+    return absl::DataLossError("not an mlin checkpoint (bad header)");
+  }
+  const uint64_t len = GetU64(bytes.data() + 4);
+  const uint64_t sum = GetU64(bytes.data() + 12);
+  if (len != bytes.size() - 20) {
+    return absl::DataLossError(
+        absl::StrCat("checkpoint is torn: ", bytes.size() - 20,
+                     " body bytes, header says ", len));
+  }
+  const std::string body = bytes.substr(20);
+  if (Fnv1a(body) != sum)
+    return absl::DataLossError("checkpoint checksum mismatch");
+  v1::Checkpoint ckpt;
+  if (!ckpt.ParseFromString(body)) {
+    return absl::DataLossError("checkpoint body does not parse");
+  }
+  return ckpt;
+}
+
+RunStore::RunStore(std::string dir, FileSystem* fs)
+    : dir_(std::move(dir)), fs_(fs) {}
+
+absl::Status RunStore::Init() {
+  absl::Status st = fs_->MakeDirs(dir_);
+  if (!st.ok()) return st;
+  return fs_->MakeDirs(dir_ + "/best");
+}
+
+absl::Status RunStore::WriteConfig(const std::string& text) {
+  return fs_->WriteAtomic(dir_ + "/config.textproto", text);
+}
+
+absl::Status RunStore::AppendMetrics(const std::string& json_line) {
+  return fs_->Append(MetricsPath(), json_line + "\n");
+}
+
+absl::Status RunStore::TruncateMetricsAfter(int generation) {
+  if (!fs_->Exists(MetricsPath())) return absl::OkStatus();
+  auto text = fs_->Read(MetricsPath());
+  if (!text.ok()) return text.status();
+  std::string kept;
+  for (absl::string_view line :
+       absl::StrSplit(*text, '\n', absl::SkipEmpty())) {
+    int g = -1;
+    const std::string l(line);
+    if (std::sscanf(l.c_str(), "{\"generation\":%d", &g) != 1)
+      continue;  // torn
+    if (g <= generation) absl::StrAppend(&kept, line, "\n");
+  }
+  return fs_->WriteAtomic(MetricsPath(), kept);
+}
+
+std::string RunStore::BestPath(int generation) const {
+  return absl::StrFormat("%s/best/gen_%06d.mlg", dir_, generation);
+}
+
+absl::Status RunStore::SaveBest(int generation, const Genome& genome) {
+  return fs_->WriteAtomic(BestPath(generation), SerializeGenome(genome));
+}
+
+absl::Status RunStore::SaveChampion(const Genome& genome) {
+  return fs_->WriteAtomic(ChampionPath(), SerializeGenome(genome));
+}
+
+absl::Status RunStore::SaveCheckpoint(const v1::Checkpoint& ckpt) {
+  const std::string tmp = CheckpointPath() + ".new";
+  absl::Status st = fs_->WriteAtomic(tmp, EncodeCheckpoint(ckpt));
+  if (!st.ok()) return st;
+  if (fs_->Exists(CheckpointPath())) {
+    st = fs_->Rename(CheckpointPath(), PrevCheckpointPath());
+    if (!st.ok()) return st;
+  }
+  st = fs_->Rename(tmp, CheckpointPath());
+  if (!st.ok()) return st;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<v1::Checkpoint> RunStore::LoadCheckpoint() {
+  absl::Status newest_error = absl::NotFoundError("no checkpoint");
+  for (const std::string& path : {CheckpointPath(), PrevCheckpointPath()}) {
+    if (!fs_->Exists(path)) continue;
+    auto bytes = fs_->Read(path);
+    if (!bytes.ok()) {
+      LOG(WARNING) << "cannot read " << path << ": " << bytes.status();
+      continue;
+    }
+    auto ckpt = DecodeCheckpoint(*bytes);
+    if (ckpt.ok()) {
+      if (path == PrevCheckpointPath()) {
+        LOG(WARNING)
+            << "newest checkpoint unusable; resuming from the previous "
+               "one, "
+            << path;
+      }
+      return ckpt;
+    }
+    LOG(WARNING) << path << ": " << ckpt.status();
+  }
+  return absl::NotFoundError(absl::StrCat("no usable checkpoint in ", dir_));
+}
+
+}  // namespace mlin

@@ -1,0 +1,142 @@
+#include "coordinator/run_store.h"
+
+#include <unistd.h>
+
+#include <cstdlib>
+
+#include "gtest/gtest.h"
+
+namespace mlin {
+namespace {
+
+std::string TempDir() {
+  char tmpl[] = "/tmp/mlin_run_store_XXXXXX";
+  return std::string(mkdtemp(tmpl));
+}
+
+// Fails writes whose path contains `fail_substring` (leveldb-style fault
+// injection through the file layer).
+class FaultyFileSystem : public FileSystem {
+ public:
+  std::string fail_substring;
+  absl::Status WriteAtomic(const std::string& p,
+                           const std::string& d) override {
+    if (!fail_substring.empty() &&
+        p.find(fail_substring) != std::string::npos) {
+      return absl::InternalError("injected write failure: " + p);
+    }
+    return base()->WriteAtomic(p, d);
+  }
+  absl::Status Append(const std::string& p, const std::string& d) override {
+    return base()->Append(p, d);
+  }
+  absl::StatusOr<std::string> Read(const std::string& p) override {
+    return base()->Read(p);
+  }
+  absl::Status Rename(const std::string& a, const std::string& b) override {
+    return base()->Rename(a, b);
+  }
+  bool Exists(const std::string& p) override { return base()->Exists(p); }
+  absl::Status MakeDirs(const std::string& p) override {
+    return base()->MakeDirs(p);
+  }
+  static FileSystem* base() { return DefaultFileSystem(); }
+};
+
+v1::Checkpoint MakeCheckpoint(int generation) {
+  v1::Checkpoint c;
+  c.set_generation(generation);
+  c.set_evaluations_done(100 * (generation + 1));
+  c.add_parents()->set_fitness(-1.5 * generation);
+  c.mutable_config()->set_name("t");
+  return c;
+}
+
+TEST(RunStoreTest, CheckpointRoundTrip) {
+  RunStore store(TempDir(), DefaultFileSystem());
+  ASSERT_TRUE(store.Init().ok());
+  EXPECT_EQ(store.LoadCheckpoint().status().code(),
+            absl::StatusCode::kNotFound);
+  ASSERT_TRUE(store.SaveCheckpoint(MakeCheckpoint(3)).ok());
+  auto c = store.LoadCheckpoint();
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->generation(), 3);
+  EXPECT_EQ(c->config().name(), "t");
+}
+
+TEST(RunStoreTest, TornNewestCheckpointFallsBackToPrevious) {
+  RunStore store(TempDir(), DefaultFileSystem());
+  ASSERT_TRUE(store.Init().ok());
+  ASSERT_TRUE(store.SaveCheckpoint(MakeCheckpoint(4)).ok());
+  ASSERT_TRUE(store.SaveCheckpoint(MakeCheckpoint(5)).ok());
+  auto bytes = DefaultFileSystem()->Read(store.CheckpointPath());
+  ASSERT_TRUE(bytes.ok());
+  ASSERT_TRUE(DefaultFileSystem()
+                  ->WriteAtomic(store.CheckpointPath(),
+                                bytes->substr(0, bytes->size() / 2))
+                  .ok());
+  auto c = store.LoadCheckpoint();
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ(c->generation(), 4);
+}
+
+TEST(RunStoreTest, CorruptChecksumIsDetected) {
+  std::string bytes = EncodeCheckpoint(MakeCheckpoint(2));
+  bytes[bytes.size() - 1] ^= 0x40;
+  auto c = DecodeCheckpoint(bytes);
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_FALSE(DecodeCheckpoint("garbage").ok());
+}
+
+TEST(RunStoreTest, FailedWriteLeavesPreviousCheckpointIntact) {
+  FaultyFileSystem fs;
+  RunStore store(TempDir(), &fs);
+  ASSERT_TRUE(store.Init().ok());
+  ASSERT_TRUE(store.SaveCheckpoint(MakeCheckpoint(7)).ok());
+  fs.fail_substring = "checkpoint";
+  const absl::Status st = store.SaveCheckpoint(MakeCheckpoint(8));
+  EXPECT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("injected"), std::string::npos);
+  fs.fail_substring.clear();
+  auto c = store.LoadCheckpoint();
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ(c->generation(), 7);
+}
+
+TEST(RunStoreTest, MetricsTruncatedToCheckpoint) {
+  RunStore store(TempDir(), DefaultFileSystem());
+  ASSERT_TRUE(store.Init().ok());
+  for (int g = 0; g < 5; ++g) {
+    ASSERT_TRUE(store
+                    .AppendMetrics("{\"generation\":" + std::to_string(g) +
+                                   ",\"best\":1}")
+                    .ok());
+  }
+  ASSERT_TRUE(DefaultFileSystem()
+                  ->Append(store.MetricsPath(), "{\"genera")
+                  .ok());  // torn
+  ASSERT_TRUE(store.TruncateMetricsAfter(2).ok());
+  auto text = DefaultFileSystem()->Read(store.MetricsPath());
+  ASSERT_TRUE(text.ok());
+  EXPECT_EQ(*text,
+            "{\"generation\":0,\"best\":1}\n{\"generation\":1,\"best\":1}\n"
+            "{\"generation\":2,\"best\":1}\n");
+}
+
+TEST(RunStoreTest, GenomesAreKept) {
+  RunStore store(TempDir(), DefaultFileSystem());
+  ASSERT_TRUE(store.Init().ok());
+  Genome g;
+  g.params.assign(layout::kGenomeSize, 0.5f);
+  ASSERT_TRUE(store.SaveBest(12, g).ok());
+  auto bytes = DefaultFileSystem()->Read(store.BestPath(12));
+  ASSERT_TRUE(bytes.ok());
+  auto back = ParseGenome(*bytes);
+  ASSERT_TRUE(back.ok());
+  EXPECT_TRUE(*back == g);
+  EXPECT_NE(store.BestPath(12).find("gen_000012.mlg"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mlin

@@ -1,0 +1,208 @@
+// mlinctl: query and watch an mlin coordinator.
+//
+//   mlinctl [--coordinator=127.0.0.1:50050] status
+//   mlinctl watch                  live progress until the run ends
+//   mlinctl champion --out=FILE    fetch the champion genome
+//   mlinctl workers
+#include <unistd.h>
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/strings/str_format.h"
+#include "mlin/v1/service.grpc.pb.h"
+#include "proto/grpc_util.h"
+
+ABSL_FLAG(std::string, coordinator, "127.0.0.1:50050",
+          "coordinator address host:port");
+ABSL_FLAG(std::string, out, "", "champion: file to write the genome to");
+ABSL_FLAG(double, timeout_s, 5, "deadline of each call, and of connecting");
+
+namespace mlin {
+namespace {
+
+constexpr const char* kUsage =
+    "usage: mlinctl [--coordinator=HOST:PORT] <command>\n"
+    "  status                 one status line of the run\n"
+    "  watch                  live progress until the run ends\n"
+    "  champion --out=FILE    fetch the champion genome\n"
+    "  workers                the workers and their state\n";
+
+const char* StateName(v1::RunState s) {
+  switch (s) {
+    case v1::RUN_STATE_STARTING:
+      return "starting";
+    case v1::RUN_STATE_RUNNING:
+      return "running";
+    case v1::RUN_STATE_FINISHED:
+      return "finished";
+    case v1::RUN_STATE_FAILED:
+      return "failed";
+    default:
+      return "unknown";
+  }
+}
+
+std::string StatusLine(const v1::RunStatus& s) {
+  std::string line = absl::StrFormat(
+      "%s: %s, generation %d/%d, %d/%d evaluated, %lld evaluations (%.1f/s), "
+      "workers up %d, retries %lld",
+      s.run_name(), StateName(s.state()),
+      std::min(s.generation(), s.generations_total()), s.generations_total(),
+      s.generation_done(), s.population(),
+      static_cast<long long>(s.evaluations_done()), s.evaluations_per_second(),
+      s.workers_up(), static_cast<long long>(s.retries()));
+  if (s.has_last()) {
+    absl::StrAppendFormat(
+        &line,
+        "; last generation %d: best %.3f (distance %.3f, violations %d) "
+        "mean %.3f",
+        s.last().generation(), s.last().best(), s.last().best_eval_return(),
+        s.last().best_violations(), s.last().mean());
+  }
+  if (s.eta_seconds() > 0)
+    absl::StrAppendFormat(&line, "; ETA %.0f s", s.eta_seconds());
+  if (!s.message().empty()) absl::StrAppend(&line, "; ", s.message());
+  return line;
+}
+
+std::string GenerationLine(const v1::GenerationSummary& g) {
+  return absl::StrFormat(
+      "generation %4d  best %9.3f  distance %8.3f  violations %4d  mean %9.3f  "
+      "median %9.3f  %.1f s",
+      g.generation(), g.best(), g.best_eval_return(), g.best_violations(),
+      g.mean(), g.median(), g.seconds());
+}
+
+std::chrono::system_clock::time_point Deadline() {
+  return std::chrono::system_clock::now() +
+         std::chrono::milliseconds(
+             static_cast<int>(1000 * absl::GetFlag(FLAGS_timeout_s)));
+}
+
+int Unreachable(const std::string& address, const grpc::Status& st) {
+  std::fprintf(stderr, "mlinctl: cannot reach the coordinator at %s: %s\n",
+               address.c_str(), st.error_message().c_str());
+  return 1;
+}
+
+int Main(const std::string& command) {
+  const std::string address = absl::GetFlag(FLAGS_coordinator);
+  auto channel = MakeChannel(address, 16 * 1024 * 1024);
+  if (!channel->WaitForConnected(Deadline())) {
+    std::fprintf(stderr,
+                 "mlinctl: cannot reach the coordinator at %s (no answer "
+                 "within %.0f s)\n",
+                 address.c_str(), absl::GetFlag(FLAGS_timeout_s));
+    return 1;
+  }
+  auto stub = v1::Coordinator::NewStub(channel);
+  if (command == "status") {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(Deadline());
+    v1::RunStatus s;
+    grpc::Status st = stub->GetStatus(&ctx, v1::StatusRequest(), &s);
+    if (!st.ok()) return Unreachable(address, st);
+    std::printf("%s\n", StatusLine(s).c_str());
+    return 0;
+  }
+  if (command == "workers") {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(Deadline());
+    v1::WorkerList list;
+    grpc::Status st = stub->ListWorkers(&ctx, v1::WorkersRequest(), &list);
+    if (!st.ok()) return Unreachable(address, st);
+    std::printf("%-28s %-5s %8s %9s %11s %8s  %s\n", "worker", "up", "capacity",
+                "in_flight", "evaluations", "failures", "note");
+    for (const v1::WorkerStatus& w : list.workers()) {
+      std::printf("%-28s %-5s %8d %9d %11lld %8lld  %s\n", w.address().c_str(),
+                  w.up() ? "yes" : "no", w.capacity(), w.in_flight(),
+                  static_cast<long long>(w.evaluations()),
+                  static_cast<long long>(w.failures()), w.note().c_str());
+    }
+    return 0;
+  }
+  if (command == "champion") {
+    const std::string out = absl::GetFlag(FLAGS_out);
+    if (out.empty()) {
+      std::fprintf(stderr, "mlinctl champion: --out=FILE is required\n");
+      return 2;
+    }
+    grpc::ClientContext ctx;
+    ctx.set_deadline(Deadline());
+    v1::Champion c;
+    grpc::Status st = stub->GetChampion(&ctx, v1::ChampionRequest(), &c);
+    if (st.error_code() == grpc::StatusCode::UNAVAILABLE &&
+        channel->GetState(false) == GRPC_CHANNEL_READY) {
+      std::fprintf(stderr, "mlinctl: %s\n", st.error_message().c_str());
+      return 1;
+    }
+    if (!st.ok()) return Unreachable(address, st);
+    std::ofstream f(out, std::ios::binary);
+    f << c.genome();
+    if (!f) {
+      std::fprintf(stderr, "mlinctl: cannot write %s\n", out.c_str());
+      return 1;
+    }
+    std::printf(
+        "champion of generation %d (fitness %.4f) written to %s (%zu bytes)\n",
+        c.generation(), c.fitness(), out.c_str(), c.genome().size());
+    return 0;
+  }
+  if (command == "watch") {
+    grpc::ClientContext ctx;  // no deadline: a watch lasts the run
+    auto reader = stub->Watch(&ctx, v1::WatchRequest());
+    v1::RunStatus s;
+    int last_printed = -1;
+    const bool tty = isatty(fileno(stdout));
+    bool bar_open = false;
+    v1::RunState state = v1::RUN_STATE_UNSPECIFIED;
+    while (reader->Read(&s)) {
+      state = s.state();
+      if (s.has_last() && s.last().generation() > last_printed) {
+        if (bar_open) std::printf("\r\033[K");
+        bar_open = false;
+        std::printf("%s\n", GenerationLine(s.last()).c_str());
+        last_printed = s.last().generation();
+      }
+      if (tty && s.state() == v1::RUN_STATE_RUNNING && s.population() > 0) {
+        const int width = 30;
+        const int filled = width * s.generation_done() / s.population();
+        std::printf(
+            "\r\033[Kgeneration %d/%d [%s%s] %d/%d  %.1f eval/s  ETA %.0f s",
+            s.generation(), s.generations_total(),
+            std::string(filled, '#').c_str(),
+            std::string(width - filled, '.').c_str(), s.generation_done(),
+            s.population(), s.evaluations_per_second(), s.eta_seconds());
+        bar_open = true;
+      }
+      std::fflush(stdout);
+    }
+    if (bar_open) std::printf("\n");
+    grpc::Status st = reader->Finish();
+    if (!st.ok() && state == v1::RUN_STATE_UNSPECIFIED)
+      return Unreachable(address, st);
+    std::printf("%s\n", StatusLine(s).c_str());
+    return state == v1::RUN_STATE_FAILED ? 1 : 0;
+  }
+  std::fprintf(stderr, "mlinctl: unknown command '%s'\n%s", command.c_str(),
+               kUsage);
+  return 2;
+}
+
+}  // namespace
+}  // namespace mlin
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage(mlin::kUsage);
+  std::vector<char*> args = absl::ParseCommandLine(argc, argv);
+  if (args.size() != 2) {
+    std::fprintf(stderr, "%s", mlin::kUsage);
+    return 2;
+  }
+  return mlin::Main(args[1]);
+}

@@ -1,0 +1,12 @@
+add_library(mlin_worker_lib evaluation_service.cc)
+target_link_libraries(mlin_worker_lib PUBLIC mlin_config mlin_proto)
+target_compile_definitions(mlin_worker_lib PRIVATE
+  MLIN_ISA="${MLIN_ARCH}" MLIN_VERSION="${PROJECT_VERSION}")
+
+add_executable(mlin_worker mlin_worker.cc)
+target_link_libraries(mlin_worker PRIVATE mlin_worker_lib mlin_rpc
+  absl::flags absl::flags_parse)
+
+add_executable(evaluation_service_test evaluation_service_test.cc)
+target_link_libraries(evaluation_service_test PRIVATE mlin_worker_lib GTest::gtest_main)
+gtest_discover_tests(evaluation_service_test DISCOVERY_TIMEOUT 60)

@@ -1,0 +1,201 @@
+#include "worker/evaluation_service.h"
+
+#include <chrono>
+#include <cmath>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "common/experiment_config.h"
+
+#ifndef MLIN_ISA
+#define MLIN_ISA "unknown"
+#endif
+#ifndef MLIN_VERSION
+#define MLIN_VERSION "0.0.0"
+#endif
+
+namespace mlin {
+
+std::string IsaDescription() {
+  return absl::StrCat("march=", MLIN_ISA,
+#ifdef __AVX512F__
+                      " avx512f"
+#endif
+#ifdef __AVX2__
+                      " avx2"
+#endif
+#ifdef __FMA__
+                      " fma"
+#endif
+                      " eigen",
+                      EIGEN_WORLD_VERSION, ".", EIGEN_MAJOR_VERSION, ".",
+                      EIGEN_MINOR_VERSION);
+}
+
+v1::WorkerInfo LocalWorkerInfo(int threads) {
+  static const uint64_t hash = ReferenceEvaluationHash();
+  v1::WorkerInfo info;
+  info.set_version(MLIN_VERSION);
+  info.set_threads(threads);
+  info.set_isa(IsaDescription());
+  info.set_numerics_hash(hash);
+  info.set_max_jobs_per_request(kMaxJobsPerRequest);
+  return info;
+}
+
+absl::StatusOr<ValidatedRequest> ValidateRequest(
+    const v1::EvaluateRequest& req) {
+  ValidatedRequest out;
+  auto lifetime = ResolveLifetime(req.lifetime());
+  if (!lifetime.ok()) return lifetime.status();
+  out.lifetime = *std::move(lifetime);
+  req.lifetime().SerializeToString(&out.lifetime_key);
+
+  if (req.jobs_size() < 1 || req.jobs_size() > kMaxJobsPerRequest) {
+    return absl::InvalidArgumentError(absl::StrCat("jobs has ", req.jobs_size(),
+                                                   " entries; allowed [1, ",
+                                                   kMaxJobsPerRequest, "]"));
+  }
+  int64_t steps = 0;
+  for (int j = 0; j < req.jobs_size(); ++j) {
+    const v1::GenomeJob& job = req.jobs(j);
+    const std::string f = absl::StrCat("jobs[", j, "]");
+    const v1::GenomeData& g = job.genome();
+    if (g.layout_version() != layout::kLayoutVersion) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".genome.layout_version = ", g.layout_version(),
+                       "; this worker "
+                       "supports ",
+                       layout::kLayoutVersion));
+    }
+    if (g.param_count() != static_cast<uint32_t>(layout::kGenomeSize)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".genome.param_count = ", g.param_count(),
+                       "; must be ", layout::kGenomeSize));
+    }
+    ValidatedRequest::Job v;
+    v.id = job.id();
+    absl::Status st =
+        UnpackFloats(g.params(), g.param_count(), &v.genome.params);
+    if (!st.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".genome.params: ", st.message()));
+    }
+    for (int k = 0; k < layout::kGenomeSize; ++k) {
+      if (!std::isfinite(v.genome.params[k])) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(f, ".genome.params[", k, "] = ", v.genome.params[k],
+                         "; every parameter must be finite"));
+      }
+    }
+    if (!std::isfinite(g.learning_rate()) || g.learning_rate() < 0 ||
+        g.learning_rate() > 10) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".genome.learning_rate = ", g.learning_rate(),
+                       " is out of range [0, 10]"));
+    }
+    v.genome.learning_rate = g.learning_rate();
+    if (job.tasks_size() < 1 || job.tasks_size() > kMaxTasksPerJob) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".tasks has ", job.tasks_size(),
+                       " entries; allowed [1, ", kMaxTasksPerJob, "]"));
+    }
+    for (int k = 0; k < job.tasks_size(); ++k) {
+      const v1::TaskSpec& t = job.tasks(k);
+      if (t.goal_index() < 0 || t.goal_index() > 1000000) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(f, ".tasks[", k, "].goal_index = ", t.goal_index(),
+                         " is out of range [0, 1000000]"));
+      }
+      v.tasks.push_back({t.goal_index(), t.seed()});
+    }
+    steps +=
+        static_cast<int64_t>(job.tasks_size()) * out.lifetime.exploration_steps;
+    out.jobs.push_back(std::move(v));
+  }
+  if (steps > kMaxStepsPerRequest) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("request asks for ", steps,
+                     " exploration steps (jobs x tasks x "
+                     "lifetime.exploration_steps); at most ",
+                     kMaxStepsPerRequest, " per request: split it"));
+  }
+  return out;
+}
+
+void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out) {
+  out->set_id(id);
+  out->set_fitness(r.fitness);
+  for (const TaskResult& t : r.tasks) {
+    v1::TaskResult* p = out->add_tasks();
+    p->set_fitness(t.fitness);
+    p->set_eval_return(t.eval_return);
+    p->set_violations(t.violations);
+    p->set_eval_violations(t.eval_violations);
+    p->set_episodes(t.episodes);
+    p->set_reached(t.reached);
+    p->set_final_distance(t.final_distance);
+  }
+}
+
+struct EvaluationService::Slot {
+  std::string key;
+  std::unique_ptr<GenomeEvaluator> evaluator;
+};
+
+EvaluationService::EvaluationService(int threads) : threads_(threads) {
+  for (int i = 0; i < threads; ++i) {
+    slots_.push_back(std::make_unique<Slot>());
+    free_.push_back(slots_.back().get());
+  }
+}
+
+EvaluationService::~EvaluationService() = default;
+
+EvaluationService::Slot* EvaluationService::Acquire() {
+  std::unique_lock<std::mutex> lock(mu_);
+  cv_.wait(lock, [this] { return !free_.empty(); });
+  Slot* s = free_.back();
+  free_.pop_back();
+  return s;
+}
+
+void EvaluationService::Release(Slot* slot) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    free_.push_back(slot);
+  }
+  cv_.notify_one();
+}
+
+void EvaluationService::EvaluateJobs(const ValidatedRequest& req,
+                                     v1::EvaluateResponse* out) {
+  const auto t0 = std::chrono::steady_clock::now();
+  Slot* slot = Acquire();
+  if (!slot->evaluator || slot->key != req.lifetime_key) {
+    // One cached evaluator per slot bounds memory to `threads` evaluators.
+    slot->evaluator.reset();
+    slot->evaluator =
+        std::make_unique<GenomeEvaluator>(req.lifetime, kMaxTasksPerJob);
+    slot->key = req.lifetime_key;
+  }
+  for (const ValidatedRequest::Job& job : req.jobs) {
+    const GenomeResult r = slot->evaluator->Evaluate(job.genome, job.tasks);
+    ToProto(r, job.id, out->add_results());
+  }
+  Release(slot);
+  out->set_seconds(
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+          .count());
+}
+
+absl::StatusOr<v1::EvaluateResponse> EvaluationService::Evaluate(
+    const v1::EvaluateRequest& req) {
+  auto validated = ValidateRequest(req);
+  if (!validated.ok()) return validated.status();
+  v1::EvaluateResponse out;
+  EvaluateJobs(*validated, &out);
+  return out;
+}
+
+}  // namespace mlin

@@ -1,0 +1,79 @@
+// The worker's science, behind the wire: validation of an EvaluateRequest
+// and the evaluation of its jobs on a bounded set of evaluator slots. No gRPC
+// here (worker_main.cc adapts it), so it is unit-tested directly.
+//
+// Thread-safe: up to `threads` Evaluate calls compute at once; more wait for a
+// free slot. Each slot caches one GenomeEvaluator per lifetime config, so a
+// stream of requests with the same settings allocates nothing after warm-up.
+#ifndef MLIN_WORKER_EVALUATION_SERVICE_H_
+#define MLIN_WORKER_EVALUATION_SERVICE_H_
+
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "common/genome.h"
+#include "common/lifetime.h"
+#include "mlin/v1/service.pb.h"
+
+namespace mlin {
+
+inline constexpr int kMaxJobsPerRequest = 64;
+inline constexpr int kMaxTasksPerJob = 16;
+// Upper bound of the work one request may ask for (jobs x tasks x steps), so
+// no request can pin a worker for hours.
+inline constexpr int64_t kMaxStepsPerRequest = 64LL * 16 * 2000;
+// gRPC message size limit on both ends: 64 genomes of 137 KB fit.
+inline constexpr int kMaxMessageBytes = 16 * 1024 * 1024;
+
+// A request's contents, checked and converted. Errors are INVALID_ARGUMENT
+// naming the field and the allowed range.
+struct ValidatedRequest {
+  LifetimeConfig lifetime;
+  std::string lifetime_key;  // serialized lifetime proto: the cache key
+  struct Job {
+    uint64_t id;
+    Genome genome;
+    std::vector<TaskSpec> tasks;
+  };
+  std::vector<Job> jobs;
+};
+absl::StatusOr<ValidatedRequest> ValidateRequest(
+    const v1::EvaluateRequest& req);
+
+// The build's numerics: ISA flags and the reference evaluation hash.
+std::string IsaDescription();
+v1::WorkerInfo LocalWorkerInfo(int threads);
+
+class EvaluationService {
+ public:
+  explicit EvaluationService(int threads);
+  ~EvaluationService();
+
+  absl::StatusOr<v1::EvaluateResponse> Evaluate(const v1::EvaluateRequest& req);
+  int threads() const { return threads_; }
+
+  // Evaluates already-validated jobs into `out` (used by the coordinator's
+  // local mode too).
+  void EvaluateJobs(const ValidatedRequest& req, v1::EvaluateResponse* out);
+
+ private:
+  struct Slot;
+  Slot* Acquire();
+  void Release(Slot* slot);
+
+  const int threads_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::vector<std::unique_ptr<Slot>> slots_;
+  std::vector<Slot*> free_;  // guarded by mu_
+};
+
+void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out);
+
+}  // namespace mlin
+
+#endif  // MLIN_WORKER_EVALUATION_SERVICE_H_

@@ -1,0 +1,183 @@
+#include "worker/evaluation_service.h"
+
+#include <cmath>
+#include <limits>
+
+#include "common/experiment_config.h"
+#include "common/ga.h"
+#include "gtest/gtest.h"
+
+namespace mlin {
+namespace {
+
+v1::EvaluateRequest GoodRequest(int steps = 100) {
+  LifetimeConfig lc;
+  lc.exploration_steps = steps;
+  v1::EvaluateRequest req;
+  *req.mutable_lifetime() = ExportLifetime(lc);
+  GaConfig ga;
+  const Genome g = InitialGenome(ga, 1, 0);
+  v1::GenomeJob* job = req.add_jobs();
+  job->set_id(77);
+  job->mutable_genome()->set_layout_version(layout::kLayoutVersion);
+  job->mutable_genome()->set_param_count(layout::kGenomeSize);
+  job->mutable_genome()->set_params(PackFloats(g.params));
+  job->mutable_genome()->set_learning_rate(g.learning_rate);
+  for (const TaskSpec& t : TasksFor(ga, 1, 0, 0)) {
+    v1::TaskSpec* p = job->add_tasks();
+    p->set_goal_index(t.goal_index);
+    p->set_seed(t.seed);
+  }
+  return req;
+}
+
+void ExpectRejected(const v1::EvaluateRequest& req, const std::string& field) {
+  auto v = ValidateRequest(req);
+  ASSERT_FALSE(v.ok()) << "accepted; expected an error naming " << field;
+  EXPECT_EQ(v.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(v.status().message().find(field), std::string::npos)
+      << v.status().message();
+}
+
+TEST(ValidateRequestTest, GoodRequestIsAccepted) {
+  auto v = ValidateRequest(GoodRequest());
+  ASSERT_TRUE(v.ok()) << v.status();
+  EXPECT_EQ(v->jobs.size(), 1u);
+  EXPECT_EQ(v->jobs[0].tasks.size(), 4u);
+}
+
+TEST(ValidateRequestTest, NoJobs) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.clear_jobs();
+  ExpectRejected(r, "jobs");
+}
+
+TEST(ValidateRequestTest, TooManyJobs) {
+  v1::EvaluateRequest r = GoodRequest();
+  for (int i = 0; i < kMaxJobsPerRequest; ++i) *r.add_jobs() = r.jobs(0);
+  ExpectRejected(r, "jobs has 65");
+}
+
+TEST(ValidateRequestTest, WrongLayoutVersion) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_jobs(0)->mutable_genome()->set_layout_version(2);
+  ExpectRejected(r, "jobs[0].genome.layout_version");
+}
+
+TEST(ValidateRequestTest, WrongParamCount) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_jobs(0)->mutable_genome()->set_param_count(100);
+  ExpectRejected(r, "jobs[0].genome.param_count");
+}
+
+TEST(ValidateRequestTest, ParamBytesDoNotMatchCount) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_jobs(0)->mutable_genome()->mutable_params()->pop_back();
+  ExpectRejected(r, "jobs[0].genome.params");
+}
+
+TEST(ValidateRequestTest, NanParameter) {
+  v1::EvaluateRequest r = GoodRequest();
+  FloatVector p;
+  ASSERT_TRUE(
+      UnpackFloats(r.jobs(0).genome().params(), layout::kGenomeSize, &p).ok());
+  p[1234] = std::numeric_limits<float>::quiet_NaN();
+  r.mutable_jobs(0)->mutable_genome()->set_params(PackFloats(p));
+  ExpectRejected(r, "jobs[0].genome.params[1234]");
+}
+
+TEST(ValidateRequestTest, InfiniteParameter) {
+  v1::EvaluateRequest r = GoodRequest();
+  FloatVector p;
+  ASSERT_TRUE(
+      UnpackFloats(r.jobs(0).genome().params(), layout::kGenomeSize, &p).ok());
+  p[0] = std::numeric_limits<float>::infinity();
+  r.mutable_jobs(0)->mutable_genome()->set_params(PackFloats(p));
+  ExpectRejected(r, "jobs[0].genome.params[0]");
+}
+
+TEST(ValidateRequestTest, BadLearningRate) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_jobs(0)->mutable_genome()->set_learning_rate(-1);
+  ExpectRejected(r, "jobs[0].genome.learning_rate");
+  r.mutable_jobs(0)->mutable_genome()->set_learning_rate(std::nan(""));
+  ExpectRejected(r, "jobs[0].genome.learning_rate");
+}
+
+TEST(ValidateRequestTest, NoTasks) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_jobs(0)->clear_tasks();
+  ExpectRejected(r, "jobs[0].tasks");
+}
+
+TEST(ValidateRequestTest, TooManyTasks) {
+  v1::EvaluateRequest r = GoodRequest();
+  for (int i = 0; i < 13; ++i)
+    *r.mutable_jobs(0)->add_tasks() = r.jobs(0).tasks(0);
+  ExpectRejected(r, "jobs[0].tasks has 17");
+}
+
+TEST(ValidateRequestTest, NegativeGoalIndex) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_jobs(0)->mutable_tasks(2)->set_goal_index(-1);
+  ExpectRejected(r, "jobs[0].tasks[2].goal_index");
+}
+
+TEST(ValidateRequestTest, StepsOutOfRange) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_lifetime()->set_exploration_steps(1);
+  ExpectRejected(r, "lifetime.exploration_steps");
+  r.mutable_lifetime()->set_exploration_steps(1000000);
+  ExpectRejected(r, "lifetime.exploration_steps");
+}
+
+TEST(ValidateRequestTest, BadPpoSetting) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_lifetime()->mutable_ppo()->set_epochs(0);
+  ExpectRejected(r, "lifetime.ppo.epochs");
+}
+
+TEST(ValidateRequestTest, UnknownActionMode) {
+  v1::EvaluateRequest r = GoodRequest();
+  r.mutable_lifetime()->set_eval_action(static_cast<v1::ActionMode>(9));
+  ExpectRejected(r, "lifetime.eval_action");
+}
+
+TEST(ValidateRequestTest, RequestTooLargeForMemory) {
+  v1::EvaluateRequest r = GoodRequest(10000);
+  for (int t = 0; t < 12; ++t)
+    *r.mutable_jobs(0)->add_tasks() = r.jobs(0).tasks(0);
+  for (int i = 0; i < 12; ++i) *r.add_jobs() = r.jobs(0);
+  ExpectRejected(r, "exploration steps");
+}
+
+TEST(EvaluationServiceTest, SameAnswerAsTheCoreAndRepeatable) {
+  EvaluationService service(2);
+  const v1::EvaluateRequest req = GoodRequest();
+  auto a = service.Evaluate(req);
+  auto b = service.Evaluate(req);
+  ASSERT_TRUE(a.ok());
+  ASSERT_TRUE(b.ok());
+  ASSERT_EQ(a->results_size(), 1);
+  EXPECT_EQ(a->results(0).id(), 77u);
+  EXPECT_EQ(a->results(0).fitness(), b->results(0).fitness());
+  // The same numbers as the core called directly.
+  LifetimeConfig lc;
+  lc.exploration_steps = 100;
+  GenomeEvaluator ev(lc, 4);
+  GaConfig ga;
+  const GenomeResult direct =
+      ev.Evaluate(InitialGenome(ga, 1, 0), TasksFor(ga, 1, 0, 0));
+  EXPECT_EQ(a->results(0).fitness(), direct.fitness);
+  EXPECT_EQ(a->results(0).tasks(3).violations(), direct.tasks[3].violations);
+}
+
+TEST(EvaluationServiceTest, InfoCarriesFingerprint) {
+  const v1::WorkerInfo info = LocalWorkerInfo(3);
+  EXPECT_EQ(info.threads(), 3);
+  EXPECT_NE(info.numerics_hash(), 0u);
+  EXPECT_NE(info.isa().find("march="), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mlin

@@ -1,0 +1,101 @@
+// mlin_worker: a stateless gRPC server that evaluates genomes.
+//
+//   mlin_worker [--listen=127.0.0.1:50051] [--threads=N] [--port_file=F]
+//
+// Any worker can evaluate any genome of any run: a request carries the
+// genome, the lifetime settings and the derived seeds. SIGTERM/SIGINT: stop
+// taking work (health NOT_SERVING), finish what is in flight, exit 0.
+#include <cstdio>
+#include <thread>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "glog/logging.h"
+#include "mlin/v1/service.grpc.pb.h"
+#include "proto/grpc_util.h"
+#include "worker/evaluation_service.h"
+
+ABSL_FLAG(std::string, listen, "127.0.0.1:50051",
+          "address to serve on (host:port; port 0 picks a free one)");
+ABSL_FLAG(int, threads, 0, "evaluations run at once (0: the machine's cores)");
+ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
+ABSL_FLAG(int, shutdown_grace_s, 30,
+          "on SIGTERM, seconds to let evaluations in flight finish");
+
+namespace mlin {
+namespace {
+
+class WorkerServiceImpl final : public v1::Worker::Service {
+ public:
+  explicit WorkerServiceImpl(EvaluationService* service) : service_(service) {}
+
+  grpc::Status Evaluate(grpc::ServerContext* ctx,
+                        const v1::EvaluateRequest* req,
+                        v1::EvaluateResponse* resp) override {
+    auto result = service_->Evaluate(*req);
+    if (!result.ok()) {
+      LOG(WARNING) << "rejected request from " << ctx->peer() << ": "
+                   << result.status();
+      return ToGrpcStatus(result.status());
+    }
+    *resp = *std::move(result);
+    return grpc::Status::OK;
+  }
+
+  grpc::Status GetInfo(grpc::ServerContext*, const v1::WorkerInfoRequest*,
+                       v1::WorkerInfo* info) override {
+    *info = LocalWorkerInfo(service_->threads());
+    return grpc::Status::OK;
+  }
+
+ private:
+  EvaluationService* service_;
+};
+
+int Main() {
+  int threads = absl::GetFlag(FLAGS_threads);
+  if (threads < 0 || threads > 1024) {
+    std::fprintf(stderr, "--threads=%d is out of range [0, 1024]\n", threads);
+    return 2;
+  }
+  if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  EvaluationService service(threads);
+  WorkerServiceImpl impl(&service);
+  const std::string listen = absl::GetFlag(FLAGS_listen);
+  auto handle = StartServer(listen, {&impl}, kMaxMessageBytes);
+  if (!handle.ok()) {
+    std::fprintf(stderr, "mlin_worker: %s\n",
+                 std::string(handle.status().message()).c_str());
+    return 1;
+  }
+  const v1::WorkerInfo info = LocalWorkerInfo(threads);
+  LOG(INFO) << "mlin_worker " << info.version() << " serving on port "
+            << handle->port << " (" << listen << "), " << threads
+            << " threads, numerics " << info.isa() << " hash " << std::hex
+            << info.numerics_hash();
+  if (const std::string pf = absl::GetFlag(FLAGS_port_file); !pf.empty()) {
+    absl::Status st = WritePortFile(pf, handle->port);
+    if (!st.ok()) LOG(ERROR) << st;
+  }
+  const int sig = WaitForTerminationSignal();
+  LOG(INFO) << "signal " << sig << ": draining (NOT_SERVING)";
+  handle->server->GetHealthCheckService()->SetServingStatus(false);
+  handle->server->Shutdown(
+      std::chrono::system_clock::now() +
+      std::chrono::seconds(absl::GetFlag(FLAGS_shutdown_grace_s)));
+  LOG(INFO) << "stopped";
+  return 0;
+}
+
+}  // namespace
+}  // namespace mlin
+
+int main(int argc, char** argv) {
+  mlin::BlockTerminationSignals();
+  absl::SetProgramUsageMessage("Evaluate MLIN genomes for a coordinator.");
+  absl::ParseCommandLine(argc, argv);
+  FLAGS_logtostderr = true;
+  google::InitGoogleLogging(argv[0]);
+  return mlin::Main();
+}
