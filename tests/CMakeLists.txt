@@ -1,1 +1,19 @@
-
+# Tests that cross processes: real coordinator, workers and mlinctl on
+# 127.0.0.1 (tests/integration_test.py). One ctest entry per case.
+set(MLIN_INTEGRATION_CASES
+  two_workers_finish_tiny_config
+  one_worker_matches_local_threads
+  three_workers_match_local_threads
+  worker_killed_mid_run
+  coordinator_killed_and_resumed
+  mismatched_worker_is_refused
+  mlinctl_against_live_coordinator
+  mlinctl_unreachable_coordinator
+  worker_sigterm_exits_zero
+  bad_config_names_field)
+foreach(c ${MLIN_INTEGRATION_CASES})
+  add_test(NAME integration.${c}
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration_test.py
+      --build_dir=${CMAKE_BINARY_DIR} IntegrationTest.test_${c})
+  set_tests_properties(integration.${c} PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+endforeach()

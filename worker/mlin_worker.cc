@@ -20,6 +20,9 @@ ABSL_FLAG(std::string, listen, "127.0.0.1:50051",
           "address to serve on (host:port; port 0 picks a free one)");
 ABSL_FLAG(int, threads, 0, "evaluations run at once (0: the machine's cores)");
 ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
+ABSL_FLAG(uint64_t, testonly_numerics_hash, 0,
+          "testing only: report this numerics hash instead of the build's, to "
+          "exercise the coordinator's refusal of mismatched workers");
 ABSL_FLAG(int, shutdown_grace_s, 30,
           "on SIGTERM, seconds to let evaluations in flight finish");
 
@@ -46,6 +49,9 @@ class WorkerServiceImpl final : public v1::Worker::Service {
   grpc::Status GetInfo(grpc::ServerContext*, const v1::WorkerInfoRequest*,
                        v1::WorkerInfo* info) override {
     *info = LocalWorkerInfo(service_->threads());
+    if (const uint64_t h = absl::GetFlag(FLAGS_testonly_numerics_hash); h != 0) {
+      info->set_numerics_hash(h);
+    }
     return grpc::Status::OK;
   }
 
