@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # One command from a fresh Debian 12 machine: install, build, run the main
-# job. Extra arguments go to the main job.
+# job (a small MLIN evolution on local threads, about a minute on 2 cores).
+# Extra arguments go to mlin_coordinator.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install_deps.sh
 scripts/build.sh
-exec build/tools/mlin_eval "$@"
+exec build/coordinator/mlin_coordinator --config=configs/quick.textproto \
+  --run_dir=runs/quick "$@"

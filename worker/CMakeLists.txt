@@ -3,8 +3,11 @@ target_link_libraries(mlin_worker_lib PUBLIC mlin_config mlin_proto)
 target_compile_definitions(mlin_worker_lib PRIVATE
   MLIN_ISA="${MLIN_ARCH}" MLIN_VERSION="${PROJECT_VERSION}")
 
+add_library(mlin_worker_rpc worker_service.cc)
+target_link_libraries(mlin_worker_rpc PUBLIC mlin_worker_lib mlin_rpc)
+
 add_executable(mlin_worker mlin_worker.cc)
-target_link_libraries(mlin_worker PRIVATE mlin_worker_lib mlin_rpc
+target_link_libraries(mlin_worker PRIVATE mlin_worker_rpc
   absl::flags absl::flags_parse)
 
 add_executable(evaluation_service_test evaluation_service_test.cc)

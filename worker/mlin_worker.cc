@@ -15,6 +15,7 @@
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
 #include "worker/evaluation_service.h"
+#include "worker/worker_service.h"
 
 ABSL_FLAG(std::string, listen, "127.0.0.1:50051",
           "address to serve on (host:port; port 0 picks a free one)");
@@ -29,36 +30,6 @@ ABSL_FLAG(int, shutdown_grace_s, 30,
 namespace mlin {
 namespace {
 
-class WorkerServiceImpl final : public v1::Worker::Service {
- public:
-  explicit WorkerServiceImpl(EvaluationService* service) : service_(service) {}
-
-  grpc::Status Evaluate(grpc::ServerContext* ctx,
-                        const v1::EvaluateRequest* req,
-                        v1::EvaluateResponse* resp) override {
-    auto result = service_->Evaluate(*req);
-    if (!result.ok()) {
-      LOG(WARNING) << "rejected request from " << ctx->peer() << ": "
-                   << result.status();
-      return ToGrpcStatus(result.status());
-    }
-    *resp = *std::move(result);
-    return grpc::Status::OK;
-  }
-
-  grpc::Status GetInfo(grpc::ServerContext*, const v1::WorkerInfoRequest*,
-                       v1::WorkerInfo* info) override {
-    *info = LocalWorkerInfo(service_->threads());
-    if (const uint64_t h = absl::GetFlag(FLAGS_testonly_numerics_hash); h != 0) {
-      info->set_numerics_hash(h);
-    }
-    return grpc::Status::OK;
-  }
-
- private:
-  EvaluationService* service_;
-};
-
 int Main() {
   int threads = absl::GetFlag(FLAGS_threads);
   if (threads < 0 || threads > 1024) {
@@ -67,7 +38,7 @@ int Main() {
   }
   if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
   EvaluationService service(threads);
-  WorkerServiceImpl impl(&service);
+  WorkerServiceImpl impl(&service, absl::GetFlag(FLAGS_testonly_numerics_hash));
   const std::string listen = absl::GetFlag(FLAGS_listen);
   auto handle = StartServer(listen, {&impl}, kMaxMessageBytes);
   if (!handle.ok()) {

@@ -1,0 +1,33 @@
+// The gRPC Worker service: a thin adapter over EvaluationService that maps
+// absl::Status to gRPC codes (INVALID_ARGUMENT names the field).
+#ifndef MLIN_WORKER_WORKER_SERVICE_H_
+#define MLIN_WORKER_WORKER_SERVICE_H_
+
+#include <cstdint>
+
+#include "mlin/v1/service.grpc.pb.h"
+#include "worker/evaluation_service.h"
+
+namespace mlin {
+
+class WorkerServiceImpl final : public v1::Worker::Service {
+ public:
+  // `numerics_hash_override` != 0 replaces the reported hash (tests only).
+  explicit WorkerServiceImpl(EvaluationService* service,
+                             uint64_t numerics_hash_override = 0)
+      : service_(service), hash_override_(numerics_hash_override) {}
+
+  grpc::Status Evaluate(grpc::ServerContext* ctx,
+                        const v1::EvaluateRequest* req,
+                        v1::EvaluateResponse* resp) override;
+  grpc::Status GetInfo(grpc::ServerContext*, const v1::WorkerInfoRequest*,
+                       v1::WorkerInfo* info) override;
+
+ private:
+  EvaluationService* service_;
+  uint64_t hash_override_;
+};
+
+}  // namespace mlin
+
+#endif  // MLIN_WORKER_WORKER_SERVICE_H_
