@@ -9,25 +9,30 @@ add_library(mlin_core
   ppo.cc
   lifetime.cc
   ga.cc
+  adaptation.cc
 )
 target_include_directories(mlin_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_core PUBLIC
   Eigen3::Eigen glog::glog
   absl::status absl::statusor absl::strings absl::span)
 
-set(MLIN_CORE_TESTS rng nav_env normalizer genome mlp ppo lifetime ga)
-foreach(t ${MLIN_CORE_TESTS})
-  add_executable(${t}_test ${t}_test.cc)
-  target_link_libraries(${t}_test PRIVATE mlin_core GTest::gtest_main)
-  gtest_discover_tests(${t}_test DISCOVERY_TIMEOUT 60)
-endforeach()
+if(MLIN_BUILD_TESTS)
+  set(MLIN_CORE_TESTS rng nav_env normalizer genome mlp ppo lifetime ga adaptation)
+  foreach(t ${MLIN_CORE_TESTS})
+    add_executable(${t}_test ${t}_test.cc)
+    target_link_libraries(${t}_test PRIVATE mlin_core GTest::gtest_main)
+    gtest_discover_tests(${t}_test DISCOVERY_TIMEOUT 60)
+  endforeach()
+endif()
 
 # Config files and the wire's config messages -> the core's structs.
 # Protobuf only; built with the service.
 if(MLIN_BUILD_SERVICE)
   add_library(mlin_config experiment_config.cc)
   target_link_libraries(mlin_config PUBLIC mlin_core mlin_proto absl::str_format)
-  add_executable(experiment_config_test experiment_config_test.cc)
-  target_link_libraries(experiment_config_test PRIVATE mlin_config GTest::gtest_main)
-  gtest_discover_tests(experiment_config_test DISCOVERY_TIMEOUT 60)
+  if(MLIN_BUILD_TESTS)
+    add_executable(experiment_config_test experiment_config_test.cc)
+    target_link_libraries(experiment_config_test PRIVATE mlin_config GTest::gtest_main)
+    gtest_discover_tests(experiment_config_test DISCOVERY_TIMEOUT 60)
+  endif()
 endif()

@@ -224,6 +224,10 @@ const Rollout& GenomeEvaluator::rollout(int k) const {
   return tasks_.at(k)->rollout;
 }
 
+const Normalizer& GenomeEvaluator::normalizer(int k) const {
+  return tasks_.at(k)->normalizer;
+}
+
 uint64_t ReferenceEvaluationHash() {
   LifetimeConfig config;
   config.exploration_steps = 200;

@@ -111,6 +111,9 @@ class GenomeEvaluator {
   const EvaluatorTimings& timings() const { return timings_; }
   // The exploration data of task k of the last Evaluate (for tests).
   const Rollout& rollout(int k) const;
+  // The normaliser of task k after the last Evaluate (its statistics are
+  // those the deterministic episode used).
+  const Normalizer& normalizer(int k) const;
 
  private:
   struct TaskState;

@@ -13,6 +13,8 @@ add_executable(mlin_coordinator mlin_coordinator.cc)
 target_link_libraries(mlin_coordinator PRIVATE mlin_coordinator_rpc
   absl::flags absl::flags_parse)
 
-add_executable(run_store_test run_store_test.cc)
-target_link_libraries(run_store_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
-gtest_discover_tests(run_store_test DISCOVERY_TIMEOUT 60)
+if(MLIN_BUILD_TESTS)
+  add_executable(run_store_test run_store_test.cc)
+  target_link_libraries(run_store_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
+  gtest_discover_tests(run_store_test DISCOVERY_TIMEOUT 60)
+endif()

@@ -20,3 +20,14 @@ add_library(mlin_rpc grpc_util.cc)
 target_link_libraries(mlin_rpc PUBLIC mlin_grpc gRPC::grpc++_reflection
   absl::status absl::statusor absl::strings)
 target_include_directories(mlin_rpc PUBLIC ${PROJECT_SOURCE_DIR})
+
+# Health-check client stubs (mlinctl health, the containers' HEALTHCHECK).
+add_library(mlin_health_client grpc/health/v1/health.proto)
+target_link_libraries(mlin_health_client PUBLIC gRPC::grpc++)
+target_include_directories(mlin_health_client PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET mlin_health_client LANGUAGE cpp
+  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR})
+protobuf_generate(TARGET mlin_health_client LANGUAGE grpc
+  GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+  PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
+  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR})

@@ -17,3 +17,8 @@ foreach(c ${MLIN_INTEGRATION_CASES})
       --build_dir=${CMAKE_BINARY_DIR} IntegrationTest.test_${c})
   set_tests_properties(integration.${c} PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 endforeach()
+
+# deploy/k8s structural checks (no cluster needed).
+add_test(NAME k8s_manifests
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/k8s_manifest_test.py
+    --build_dir=${CMAKE_BINARY_DIR})

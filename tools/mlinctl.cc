@@ -4,6 +4,10 @@
 //   mlinctl watch                  live progress until the run ends
 //   mlinctl champion --out=FILE    fetch the champion genome
 //   mlinctl workers
+//   mlinctl adapt --method=M [--genome=FILE] [--json] [--protocol=described|as_run]
+//   mlinctl adapt --all --genome=MLIN --no_instinct_genome=ML [--protocol=both]
+//   mlinctl trajectories --genome=FILE [--method=M] --out=FILE.json
+//   mlinctl arrows --genome=FILE [--grid=21] --out=FILE.json
 #include <unistd.h>
 
 #include <cstdio>
@@ -15,12 +19,36 @@
 #include "absl/flags/usage.h"
 #include "absl/strings/str_format.h"
 #include "mlin/v1/service.grpc.pb.h"
+#include "absl/strings/str_split.h"
+#include "grpc/health/v1/health.grpc.pb.h"
 #include "proto/grpc_util.h"
+#include "tools/analysis.h"
 
 ABSL_FLAG(std::string, coordinator, "127.0.0.1:50050",
           "coordinator address host:port");
 ABSL_FLAG(std::string, out, "", "champion: file to write the genome to");
 ABSL_FLAG(double, timeout_s, 5, "deadline of each call, and of connecting");
+ABSL_FLAG(std::string, method, "mlin",
+          "adapt/trajectories: mlin, no_instinct, instinct_removed, random_policy, pure_rl");
+ABSL_FLAG(std::string, genome, "", "adapt/trajectories/arrows: genome file (.mlg)");
+ABSL_FLAG(std::string, no_instinct_genome, "",
+          "adapt --all: the champion of a no-instinct run");
+ABSL_FLAG(bool, all, false, "adapt: every method, both tables");
+ABSL_FLAG(bool, json, false, "adapt: print JSON");
+ABSL_FLAG(std::string, protocol, "described",
+          "adapt: described or as_run (SPEC §5); with --all also 'both'");
+ABSL_FLAG(int, repetitions, 20, "adapt: lifetimes per seed (task = repetition % 4)");
+ABSL_FLAG(int, steps, 0, "adapt/trajectories: exploration steps per lifetime (0: "
+          "4000 for adapt as in SPEC §5, 2000 for trajectories as in the paper's figures)");
+ABSL_FLAG(uint64_t, seed, 1, "adapt/trajectories/arrows: seed of the lifetimes");
+ABSL_FLAG(int, seeds, 1, "adapt: independent seeds (seed, seed+1, ...)");
+ABSL_FLAG(std::string, workers, "", "adapt: evaluate on these workers instead of "
+          "local threads (host:port,...)");
+ABSL_FLAG(int, threads, 0, "adapt: local threads (0: all cores)");
+ABSL_FLAG(bool, no_hazards, false, "adapt/trajectories/arrows: no hazard zones");
+ABSL_FLAG(bool, instinct_removed_full, false,
+          "instinct_removed as a_f = a_p (authors' code before c5c108e), not 0.5 a_p");
+ABSL_FLAG(int, grid, 21, "arrows: points per axis over [-0.5, 0.5]");
 
 namespace mlin {
 namespace {
@@ -30,7 +58,16 @@ constexpr const char* kUsage =
     "  status                 one status line of the run\n"
     "  watch                  live progress until the run ends\n"
     "  champion --out=FILE    fetch the champion genome\n"
-    "  workers                the workers and their state\n";
+    "  workers                the workers and their state\n"
+    "  adapt --method=M [--genome=FILE] [--protocol=P] [--json]\n"
+    "                         the adaptation test of Tables 1-2 (local threads)\n"
+    "  adapt --all --genome=F --no_instinct_genome=G [--protocol=both]\n"
+    "  trajectories --genome=F [--method=M] --out=F.json\n"
+    "                         exploration and deterministic paths, four goals\n"
+    "  arrows --genome=F [--grid=N] --out=F.json\n"
+    "  health                 exit 0 if the server at --coordinator (any mlin\n"
+    "                         server: coordinator or worker) is SERVING\n"
+    "                         the modulated instinct action a_i*(1-s) on a grid\n";
 
 const char* StateName(v1::RunState s) {
   switch (s) {
@@ -90,7 +127,42 @@ int Unreachable(const std::string& address, const grpc::Status& st) {
   return 1;
 }
 
+AnalysisOptions Analysis() {
+  AnalysisOptions o;
+  o.method = absl::GetFlag(FLAGS_method);
+  o.protocol = absl::GetFlag(FLAGS_protocol);
+  o.genome = absl::GetFlag(FLAGS_genome);
+  o.no_instinct_genome = absl::GetFlag(FLAGS_no_instinct_genome);
+  o.all = absl::GetFlag(FLAGS_all);
+  o.json = absl::GetFlag(FLAGS_json);
+  o.repetitions = absl::GetFlag(FLAGS_repetitions);
+  o.steps = absl::GetFlag(FLAGS_steps);
+  o.seed = absl::GetFlag(FLAGS_seed);
+  o.seeds = absl::GetFlag(FLAGS_seeds);
+  for (absl::string_view w : absl::StrSplit(absl::GetFlag(FLAGS_workers), ',', absl::SkipEmpty())) {
+    o.workers.emplace_back(w);
+  }
+  o.threads = absl::GetFlag(FLAGS_threads);
+  o.no_hazards = absl::GetFlag(FLAGS_no_hazards);
+  o.instinct_removed_full = absl::GetFlag(FLAGS_instinct_removed_full);
+  o.out = absl::GetFlag(FLAGS_out);
+  o.grid = absl::GetFlag(FLAGS_grid);
+  return o;
+}
+
 int Main(const std::string& command) {
+  const int steps = absl::GetFlag(FLAGS_steps);
+  if (command == "adapt") {
+    AnalysisOptions o = Analysis();
+    o.steps = steps == 0 ? 4000 : steps;
+    return RunAdapt(o);
+  }
+  if (command == "trajectories") {
+    AnalysisOptions o = Analysis();
+    o.steps = steps == 0 ? 2000 : steps;
+    return RunTrajectories(o);
+  }
+  if (command == "arrows") return RunArrows(Analysis());
   const std::string address = absl::GetFlag(FLAGS_coordinator);
   auto channel = MakeChannel(address, 16 * 1024 * 1024);
   if (!channel->WaitForConnected(Deadline())) {
@@ -99,6 +171,17 @@ int Main(const std::string& command) {
                  "within %.0f s)\n",
                  address.c_str(), absl::GetFlag(FLAGS_timeout_s));
     return 1;
+  }
+  if (command == "health") {
+    auto health = grpc::health::v1::Health::NewStub(channel);
+    grpc::ClientContext ctx;
+    ctx.set_deadline(Deadline());
+    grpc::health::v1::HealthCheckResponse resp;
+    grpc::Status st = health->Check(&ctx, grpc::health::v1::HealthCheckRequest(), &resp);
+    if (!st.ok()) return Unreachable(address, st);
+    const bool serving = resp.status() == grpc::health::v1::HealthCheckResponse::SERVING;
+    std::printf("%s: %s\n", address.c_str(), serving ? "SERVING" : "NOT_SERVING");
+    return serving ? 0 : 1;
   }
   auto stub = v1::Coordinator::NewStub(channel);
   if (command == "status") {

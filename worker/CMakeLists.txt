@@ -10,6 +10,8 @@ add_executable(mlin_worker mlin_worker.cc)
 target_link_libraries(mlin_worker PRIVATE mlin_worker_rpc
   absl::flags absl::flags_parse)
 
-add_executable(evaluation_service_test evaluation_service_test.cc)
-target_link_libraries(evaluation_service_test PRIVATE mlin_worker_lib GTest::gtest_main)
-gtest_discover_tests(evaluation_service_test DISCOVERY_TIMEOUT 60)
+if(MLIN_BUILD_TESTS)
+  add_executable(evaluation_service_test evaluation_service_test.cc)
+  target_link_libraries(evaluation_service_test PRIVATE mlin_worker_lib GTest::gtest_main)
+  gtest_discover_tests(evaluation_service_test DISCOVERY_TIMEOUT 60)
+endif()

@@ -1,0 +1,65 @@
+# Workers: a Deployment behind a headless Service. The coordinator's
+# --workers is the Service's DNS name; a headless Service resolves to every
+# ready pod's address, re-resolved while the run goes on, so scaling the
+# Deployment adds or removes workers mid-run.
+#
+# Resources (measured, docs/DEPLOY.md): one evaluation thread is one core and
+# ~31 MB resident at SPEC's defaults; 2 threads per pod.
+apiVersion: v1
+kind: Service
+metadata:
+  name: mlin-workers
+  namespace: mlin
+spec:
+  clusterIP: None
+  selector:
+    app: mlin-worker
+  ports:
+    - name: grpc
+      port: 50051
+      targetPort: 50051
+---
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: mlin-worker
+  namespace: mlin
+spec:
+  replicas: 4
+  selector:
+    matchLabels:
+      app: mlin-worker
+  template:
+    metadata:
+      labels:
+        app: mlin-worker
+    spec:
+      terminationGracePeriodSeconds: 40
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+      containers:
+        - name: worker
+          image: mlin:latest
+          imagePullPolicy: IfNotPresent
+          command: ["mlin_worker", "--listen=0.0.0.0:50051", "--threads=2",
+                    "--shutdown_grace_s=30"]
+          ports:
+            - containerPort: 50051
+              name: grpc
+          resources:
+            requests:
+              cpu: "2"
+              memory: 128Mi
+            limits:
+              cpu: "2"
+              memory: 256Mi
+          readinessProbe:
+            exec:
+              command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50051", "health"]
+            periodSeconds: 5
+          livenessProbe:
+            exec:
+              command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50051", "health"]
+            periodSeconds: 20
+            failureThreshold: 3

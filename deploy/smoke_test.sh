@@ -1,0 +1,157 @@
+#!/usr/bin/env bash
+# The docker-compose cluster, tested for real (issue 5):
+#  1. a Docker daemon (started here if none runs) and a local
+#     debian:bookworm-slim (pulled, or debootstrapped + imported, cached);
+#  2. the image from deploy/Dockerfile;
+#  3. a local-threads reference run of configs/smoke.textproto in the image;
+#  4. coordinator + 3 workers with docker-compose, followed through the
+#     published port; one worker container killed once generation 2's metrics
+#     line is out; one worker added once generation 5's is out;
+#  5. the run must end with the reference's metrics and champion, and the
+#     added worker must have evaluated genomes. Then everything is torn down.
+# On failure it prints the containers' logs. Bounded: MLIN_SMOKE_LIMIT_S.
+#
+#   deploy/smoke_test.sh [build_dir]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+BUILD=${1:-build}
+LIMIT=${MLIN_SMOKE_LIMIT_S:-1200}
+CACHE=${MLIN_CACHE_DIR:-/var/cache/mlin}
+IMAGE=${MLIN_SMOKE_IMAGE:-mlin:smoke}
+PROJECT=mlinsmoke$$
+T0=$SECONDS
+log() { echo "[smoke +$((SECONDS - T0))s] $*"; }
+fail() { echo "[smoke] FAILED: $*" >&2; exit 1; }
+deadline_check() { [ $((SECONDS - T0)) -lt "$LIMIT" ] || fail "over the ${LIMIT}s limit"; }
+
+# ---- tools
+missing=()
+command -v dockerd >/dev/null || missing+=(docker.io)
+command -v docker-compose >/dev/null || missing+=(docker-compose)
+command -v debootstrap >/dev/null || missing+=(debootstrap)
+if [ ${#missing[@]} -gt 0 ]; then
+  log "installing ${missing[*]}"
+  DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 install -y -q \
+    "${missing[@]}" >/dev/null
+fi
+
+# ---- daemon
+DOCKERD_PID=""
+TMPD=$(mktemp -d /tmp/mlin-smoke.XXXXXX)
+COMPOSE=(docker-compose -p "$PROJECT" -f "$ROOT/deploy/docker-compose.yml")
+cleanup() {
+  rc=$?
+  if [ $rc -ne 0 ] && [ -n "${DOCKER_HOST:-}${DOCKERD_PID}" -o -S /var/run/docker.sock ]; then
+    echo "---- container logs (failure)"; "${COMPOSE[@]}" logs --no-color --tail=80 2>&1 || true
+  fi
+  "${COMPOSE[@]}" down -v --remove-orphans >/dev/null 2>&1 || true
+  if [ -n "$DOCKERD_PID" ]; then kill "$DOCKERD_PID" 2>/dev/null || true; wait "$DOCKERD_PID" 2>/dev/null || true; fi
+  rm -rf "$TMPD"
+  exit $rc
+}
+trap cleanup EXIT
+if ! docker info >/dev/null 2>&1; then
+  log "starting dockerd"
+  dockerd --host "unix://$TMPD/docker.sock" --pidfile "$TMPD/docker.pid" \
+    --exec-root "$TMPD/exec" >"$TMPD/dockerd.log" 2>&1 &
+  DOCKERD_PID=$!
+  export DOCKER_HOST="unix://$TMPD/docker.sock"
+  for _ in $(seq 1 120); do docker info >/dev/null 2>&1 && break; sleep 0.5; done
+  docker info >/dev/null 2>&1 || { cat "$TMPD/dockerd.log"; fail "dockerd did not start"; }
+fi
+
+# ---- base image
+if ! docker image inspect debian:bookworm-slim >/dev/null 2>&1; then
+  if ! timeout 30 docker pull -q debian:bookworm-slim >/dev/null 2>&1; then
+    mkdir -p "$CACHE"
+    if [ ! -f "$CACHE/bookworm-minbase.tar" ]; then
+      log "debootstrap bookworm (cached in $CACHE)"
+      debootstrap --variant=minbase bookworm "$TMPD/rootfs" http://deb.debian.org/debian \
+        >"$TMPD/debootstrap.log" 2>&1 || { tail -20 "$TMPD/debootstrap.log"; fail "debootstrap"; }
+      tar -C "$TMPD/rootfs" -c . > "$CACHE/bookworm-minbase.tar.tmp"
+      mv "$CACHE/bookworm-minbase.tar.tmp" "$CACHE/bookworm-minbase.tar"
+      rm -rf "$TMPD/rootfs"
+    fi
+    docker import "$CACHE/bookworm-minbase.tar" debian:bookworm-slim >/dev/null
+  fi
+fi
+log "base image ready"
+
+# ---- image
+DOCKER_BUILDKIT=0 docker build -q -t "$IMAGE" -f deploy/Dockerfile . >"$TMPD/build.log" 2>&1 \
+  || { tail -40 "$TMPD/build.log"; fail "docker build"; }
+log "image $IMAGE built"
+deadline_check
+
+# ---- reference: local threads inside the same image (same build, same numerics)
+docker run --rm "$IMAGE" sh -c 'mlin_coordinator --config=/opt/mlin/configs/smoke.textproto \
+    --run_dir=/tmp/ref --listen=127.0.0.1:0 --linger_s=0 >/dev/null 2>&1 \
+    && cat /tmp/ref/metrics.jsonl && sha256sum /tmp/ref/champion.mlg' > "$TMPD/ref.txt" \
+  || fail "reference run in the image"
+grep '^{' "$TMPD/ref.txt" > "$TMPD/ref_metrics.jsonl"
+REF_SHA=$(grep champion.mlg "$TMPD/ref.txt" | cut -d' ' -f1)
+log "reference run: $(wc -l < "$TMPD/ref_metrics.jsonl") generations, champion $REF_SHA"
+
+# ---- cluster
+PORT=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+export MLIN_IMAGE=$IMAGE MLIN_CONFIG=smoke MLIN_PORT=$PORT MLIN_LINGER_S=600
+"${COMPOSE[@]}" up -d --no-build --scale worker=3 >/dev/null 2>&1 || fail "docker-compose up"
+log "cluster up: coordinator on 127.0.0.1:$PORT, 3 workers"
+if [ -x "$BUILD/tools/mlinctl" ]; then
+  CTL=("$BUILD/tools/mlinctl" "--coordinator=127.0.0.1:$PORT" --timeout_s=3)
+else
+  CTL=("${COMPOSE[@]}" exec -T coordinator mlinctl --timeout_s=3)
+fi
+last_generation() {
+  "${CTL[@]}" status 2>/dev/null | sed -n 's/.*last generation \([0-9]*\):.*/\1/p'
+}
+wait_generation() {  # wait until generation $1's metrics are out
+  while :; do
+    deadline_check
+    g=$(last_generation); [ -n "$g" ] && [ "$g" -ge "$1" ] && return 0
+    sleep 0.2
+  done
+}
+wait_generation 2
+victim=$("${COMPOSE[@]}" ps -q worker | head -1)
+docker kill "$victim" >/dev/null
+log "generation 2 done: killed worker ${victim:0:12}"
+wait_generation 5
+before=$("${COMPOSE[@]}" ps -q worker | sort)
+"${COMPOSE[@]}" up -d --no-build --no-recreate --scale worker=4 >/dev/null 2>&1 || fail "scale up"
+after=$("${COMPOSE[@]}" ps -q worker | sort)
+added=$(comm -13 <(echo "$before") <(echo "$after") | head -1)
+[ -n "$added" ] || fail "no worker was added"
+NEW_IP=$(docker inspect -f '{{range .NetworkSettings.Networks}}{{.IPAddress}}{{end}}' "$added")
+log "generation 5 done: added worker ${added:0:12} at $NEW_IP"
+
+timeout $((LIMIT - (SECONDS - T0))) "${CTL[@]}" watch > "$TMPD/watch.txt" 2>&1 \
+  || { cat "$TMPD/watch.txt"; fail "watch did not end cleanly"; }
+tail -1 "$TMPD/watch.txt"
+"${CTL[@]}" workers > "$TMPD/workers.txt"
+cat "$TMPD/workers.txt"
+"${CTL[@]}" champion --out="$TMPD/champion.mlg" >/dev/null
+docker cp "$("${COMPOSE[@]}" ps -q coordinator):/runs/smoke/metrics.jsonl" "$TMPD/metrics.jsonl"
+
+# ---- checks
+/usr/bin/python3 - "$TMPD/ref_metrics.jsonl" "$TMPD/metrics.jsonl" <<'EOP' || fail "metrics differ"
+import json, sys
+drop = {"seconds", "workers", "retries"}
+load = lambda p: [{k: v for k, v in json.loads(l).items() if k not in drop} for l in open(p)]
+a, b = load(sys.argv[1]), load(sys.argv[2])
+assert len(a) == len(b) == 25, (len(a), len(b))
+for g, (x, y) in enumerate(zip(a, b)):
+    assert x == y, "generation %d: %s vs %s" % (g, x, y)
+print("[smoke] metrics identical to the local-threads run (%d generations)" % len(a))
+EOP
+GOT_SHA=$(sha256sum "$TMPD/champion.mlg" | cut -d' ' -f1)
+[ "$GOT_SHA" = "$REF_SHA" ] || fail "champion differs: $GOT_SHA vs $REF_SHA"
+echo "[smoke] champion byte-identical ($GOT_SHA)"
+awk -v ip="$NEW_IP:50051" '$1 == ip && $5 > 0 { found = 1 } END { exit !found }' "$TMPD/workers.txt" \
+  || fail "the added worker $NEW_IP never evaluated a genome"
+echo "[smoke] the added worker was used"
+grep -q failed <("${COMPOSE[@]}" logs --no-color coordinator 2>&1) \
+  || fail "the coordinator never noticed the killed worker"
+echo "[smoke] the killed worker's failure was seen and survived"
+log "passed"
