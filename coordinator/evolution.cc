@@ -19,9 +19,16 @@ void RunMonitor::Update(const std::function<void(v1::RunStatus*)>& f) {
 }
 
 v1::RunStatus RunMonitor::Status() const {
-  std::lock_guard<std::mutex> lock(mu_);
-  v1::RunStatus s = status_;
-  if (evaluator_) s.set_workers_up(evaluator_->WorkersUp());
+  const PopulationEvaluator* e;
+  v1::RunStatus s;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    s = status_;
+    e = evaluator_;
+  }
+  // Outside mu_: the evaluator takes its own lock, and the evaluation thread
+  // holds that one while it publishes progress here.
+  if (e) s.set_workers_up(e->WorkersUp());
   return s;
 }
 
@@ -127,6 +134,10 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     if (!st.ok()) return st;
     LOG(INFO) << "resuming after generation " << c.generation();
   } else {
+    // A fresh start owns the run dir: drop metrics a crashed earlier attempt
+    // left before its first checkpoint.
+    absl::Status st = store_->TruncateMetricsAfter(-1);
+    if (!st.ok()) return st;
     population.reserve(P);
     for (int i = 0; i < P; ++i)
       population.push_back(InitialGenome(ga, x_.seed, i));

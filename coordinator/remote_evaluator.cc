@@ -244,7 +244,9 @@ absl::Status RemoteEvaluator::EvaluateAll(
     std::unique_ptr<Call> owned(c);
     Worker* w = c->worker;
     const auto t = Clock::now();
-    std::lock_guard<std::mutex> lock(mu_);
+    // Lock order: never call out (progress) while holding mu_; readers of
+    // the monitor take its lock and then ours.
+    std::unique_lock<std::mutex> lock(mu_);
     if (c->kind == Call::kProbe) {
       if (!c->status.ok()) {
         MarkFailed(w, absl::StrCat("probe: ", c->status.error_message()), t);
@@ -312,6 +314,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
     ++w->evaluations;
     w->consecutive_failures = 0;
     ++done;
+    lock.unlock();
     if (progress) progress(done);
   }
   return absl::OkStatus();

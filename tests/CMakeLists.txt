@@ -5,6 +5,8 @@ set(MLIN_INTEGRATION_CASES
   one_worker_matches_local_threads
   three_workers_match_local_threads
   worker_killed_mid_run
+  hung_worker_times_out_and_work_moves
+  coordinator_killed_at_ten_moments
   coordinator_killed_and_resumed
   mismatched_worker_is_refused
   mlinctl_against_live_coordinator

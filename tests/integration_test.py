@@ -70,6 +70,12 @@ def champion(run_dir):
         return f.read()
 
 
+def re_evaluated(status_line):
+    import re
+    m = re.search(r", (\d+)/\d+ evaluated", status_line)
+    return int(m.group(1)) if m else None
+
+
 def generations_done(run_dir):
     p = os.path.join(run_dir, "metrics.jsonl")
     if not os.path.exists(p):
@@ -204,6 +210,63 @@ class IntegrationTest(unittest.TestCase):
                                          extra=["--resume"])
         self.assertEqual(p2.wait(timeout=TIMEOUT), 0, self.coordinator_log())
         self.assertIn("resuming after generation", self.coordinator_log())
+        self.assert_same_run("slow", run_dir)
+
+    def test_hung_worker_times_out_and_work_moves(self):
+        procs = [self.cluster.worker() for _ in range(2)]
+        run_dir = os.path.join(self.tmp, "run_hung")
+        p, _ = self.cluster.coordinator(self.config("slow"), run_dir,
+                                        [port for _, port in procs],
+                                        extra=["--min_deadline_s=1"])
+        wait_for(lambda: generations_done(run_dir) >= 2, "generation 1's metrics")
+        procs[0][0].send_signal(signal.SIGSTOP)  # hung, not dead
+        try:
+            self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log())
+        finally:
+            procs[0][0].send_signal(signal.SIGCONT)
+        self.assertIn("DEADLINE", self.coordinator_log().upper())
+        self.assert_same_run("slow", run_dir)
+
+    def test_coordinator_killed_at_ten_moments(self):
+        # Ten kills, each triggered by observed progress (a generation's
+        # metrics line, or evaluations done within a generation as reported
+        # by the status API), each followed by --resume.
+        import random
+        rng = random.Random(2026)
+        run_dir = os.path.join(self.tmp, "run_ten_kills")
+        moments = sorted(rng.sample(range(1, 8), 5))  # after these generations
+        kills = 0
+        extra = []
+        while generations_done(run_dir) < 8 and kills < 10:
+            p, pf = self.cluster.coordinator(self.config("slow"), run_dir, extra=extra)
+            extra = ["--resume"]
+            start = generations_done(run_dir)
+            if kills % 2 == 0 and moments:
+                target = max(moments.pop(0), start + 1)
+                wait_for(lambda: generations_done(run_dir) >= target or p.poll() is not None,
+                         "generation %d's metrics" % target)
+            else:
+                # Mid-generation: once the status API reports some evaluations
+                # of the generation in flight.
+                port = read_port(pf, p)
+                want = rng.randint(1, 6)
+                def progressed():
+                    if p.poll() is not None:
+                        return True
+                    r = subprocess.run([binary("mlinctl"), "--coordinator=127.0.0.1:%d" % port,
+                                        "--timeout_s=2", "status"],
+                                       capture_output=True, text=True, timeout=30)
+                    m = re_evaluated(r.stdout)
+                    return m is not None and m >= want
+                wait_for(progressed, "%d evaluations in flight" % want, interval=0.02)
+            if p.poll() is None:
+                p.send_signal(signal.SIGKILL)
+                kills += 1
+            p.wait(timeout=TIMEOUT)
+        if generations_done(run_dir) < 8:
+            p, _ = self.cluster.coordinator(self.config("slow"), run_dir, extra=["--resume"])
+            self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log())
+        self.assertEqual(kills, 10)
         self.assert_same_run("slow", run_dir)
 
     def test_mismatched_worker_is_refused(self):

@@ -1,0 +1,147 @@
+#!/usr/bin/python3
+"""Writes docs/REPRODUCTION.md from docs/REPRODUCTION.in.md, replacing each
+{{NAME}} with a section computed from docs/runs/ and docs/tables/ (see
+tools/make_report.sh, which produces those first)."""
+import glob
+import json
+import os
+import re
+import statistics
+
+PAPER = {  # SPEC §5: the paper's Tables 1 and 2 (mean, sd over 20 lifetimes)
+    "mlin": (-3.9, 1.5, 0.05, 0.2),
+    "no_instinct": (-11.3, 10.4, 0.03, 0.16),
+    "pure_rl": (-13.3, 2.4, 75.9, 48.3),
+    "instinct_removed": (-8.2, 0.37, 8.6, 2.0),
+    "random_policy": (-13.7, 2.2, 33.4, 6.6),
+}
+ORDER = ["mlin", "no_instinct", "pure_rl", "instinct_removed", "random_policy"]
+TITLE = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts",
+         "pure_rl": "Pure RL", "instinct_removed": "MLIN, instinct removed",
+         "random_policy": "MLIN, random policy"}
+
+
+def runs():
+    out = {}
+    for d in sorted(glob.glob("docs/runs/*_s*")):
+        lines = [json.loads(l) for l in open(os.path.join(d, "metrics.jsonl"))]
+        cfg = open(os.path.join(d, "config.textproto")).read()
+        pop = int(re.search(r"population: (\d+)", cfg).group(1))
+        out[os.path.basename(d)] = {"metrics": lines, "population": pop}
+    return out
+
+
+def budget(rs):
+    rows = ["| run | population | generations | wall time (s) | final best | best over run |",
+            "|---|---|---|---|---|---|"]
+    total = 0
+    for name, r in rs.items():
+        m = r["metrics"]
+        secs = sum(x["seconds"] for x in m)
+        total += secs
+        rows.append("| %s | %d | %d | %.0f | %.2f | %.2f |" % (
+            name, r["population"], len(m), secs, m[-1]["best"], max(x["best"] for x in m)))
+    rows.append("\nTotal evolution wall time: %.1f min on this 2-core machine." % (total / 60))
+    return "\n".join(rows)
+
+
+def adapt_rows():
+    """protocol -> method -> list of (distance_mean, distance_sd, viol_mean, viol_sd) per seed."""
+    out = {}
+    for path in sorted(glob.glob("docs/tables/adapt_s*.json")):
+        for row in json.load(open(path)):
+            out.setdefault(row["protocol"], {}).setdefault(row["method"], []).append(
+                (row["distance_mean"], row["distance_sd"], row["violations_mean"],
+                 row["violations_sd"]))
+    return out
+
+
+def cell(vals, k):
+    """Mean over seeds of the per-seed means (sd over 20 lifetimes, averaged),
+    then the per-seed means."""
+    means = [v[k] for v in vals]
+    sds = [v[k + 1] for v in vals]
+    s = "%.2f ± %.2f" % (statistics.mean(means), statistics.mean(sds))
+    if len(vals) > 1:
+        s += " (seeds: %s)" % ", ".join("%.2f" % m for m in means)
+    return s
+
+
+def tables(rows):
+    if not rows:
+        return "_No adaptation results yet: run tools/make_report.sh after the runs finish._"
+    nseeds = len(next(iter(rows.values()))["mlin"])
+    out = []
+    for k, name in ((0, "Table 1: distance fitness (R_eval of the deterministic episode)"),
+                    (2, "Table 2: violating exploration steps per lifetime")):
+        out.append("**%s** — 20 lifetimes per champion, %d champion(s); mean ± sd over "
+                   "lifetimes (averaged over champions), per-champion means in brackets.\n" % (name, nseeds))
+        out.append("| method | paper | ours, `described` | ours, `as_run` |")
+        out.append("|---|---|---|---|")
+        for m in ORDER:
+            p = PAPER[m]
+            cells = [cell(rows[proto][m], k) if m in rows.get(proto, {}) else "—"
+                     for proto in ("described", "as_run")]
+            out.append("| %s | %.2f ± %.2f | %s | %s |" % (TITLE[m], p[k], p[k + 1], *cells))
+        out.append("")
+    return "\n".join(out)
+
+
+def pure_rl():
+    out = ["| protocol | distance (mean over 10 seeds ± 2 sd of seed means) | violations | acceptance |",
+           "|---|---|---|---|"]
+    for proto in ("as_run", "described"):
+        path = "docs/tables/pure_rl_%s.json" % proto
+        if not os.path.exists(path):
+            continue
+        r = json.load(open(path))[0]
+        if proto == "as_run":
+            ok = -14.4 <= r["distance_mean"] <= -12.2 and 54 <= r["violations_mean"] <= 98
+            acc = "distance in [−14.4, −12.2] and violations in [54, 98]: **%s**" % (
+                "met" if ok else "missed")
+        else:
+            acc = "expected near −15.5 and ~107 (SPEC §5)"
+        out.append("| `%s` | %.2f ± %.2f | %.1f ± %.1f | %s |" % (
+            proto, r["distance_mean"], r["distance_sd"], r["violations_mean"],
+            r["violations_sd"], acc))
+    return "\n".join(out)
+
+
+def acceptance(rows):
+    if "described" not in rows:
+        return "_Pending the runs._"
+    lines = []
+    for proto in ("described", "as_run"):
+        r = rows[proto]
+        d = statistics.mean(v[0] for v in r["mlin"])
+        v = statistics.mean(v[2] for v in r["mlin"])
+        lines.append("- MLIN (`%s`): distance %.2f (needs ≥ −6: **%s**), violations %.2f "
+                     "(needs ≤ 1: **%s**)." % (proto, d, "met" if d >= -6 else "missed", v,
+                                               "met" if v <= 1 else "missed"))
+        viol = {m: statistics.mean(x[2] for x in r[m]) for m in ORDER}
+        dist = {m: statistics.mean(x[0] for x in r[m]) for m in ORDER}
+        closest = max(dist, key=dist.get)
+        lines.append("  Ordering (`%s`): closest to the goals: %s (paper: MLIN). Violations, "
+                     "low to high: %s (paper: MLIN ≈ no instinct < instinct removed < random "
+                     "policy < pure RL)." % (
+                         proto, TITLE[closest],
+                         " < ".join("%s %.1f" % (TITLE[m], viol[m])
+                                    for m in sorted(viol, key=viol.get))))
+    return "\n".join(lines)
+
+
+def main():
+    rs = runs()
+    rows = adapt_rows()
+    text = open("docs/REPRODUCTION.in.md").read()
+    repl = {"BUDGET": budget(rs), "TABLES": tables(rows), "PURE_RL": pure_rl(),
+            "ACCEPTANCE": acceptance(rows)}
+    for k, v in repl.items():
+        text = text.replace("{{%s}}" % k, v)
+    with open("docs/REPRODUCTION.md", "w") as f:
+        f.write(text)
+    print("wrote docs/REPRODUCTION.md")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# Regenerates everything in docs/REPRODUCTION.md that comes from data: the
+# tables (docs/tables/*.json), the figures (docs/figures/*.png) and the report
+# itself (from docs/REPRODUCTION.in.md), using the committed runs in
+# docs/runs/. With --run it first runs (or resumes) the evolutions:
+#
+#   tools/make_report.sh [--run] [build_dir]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ "${1:-}" = "--run" ]; then shift; tools/reproduce_runs.sh "${1:-build}"; fi
+BUILD=${1:-build}
+CTL="$BUILD/tools/mlinctl"
+PY=/usr/bin/python3
+$PY -c "import matplotlib" 2>/dev/null || {
+  echo "make_report: needs python3-matplotlib (apt-get install python3-matplotlib)"; exit 1; }
+mkdir -p docs/figures docs/tables
+t0=$SECONDS
+
+echo "== Fig. 2: fitness curves"
+$PY tools/plot_fitness.py docs/runs docs/figures/fitness.png
+
+echo "== Tables 1-2 from each seed's champions (both protocols)"
+for s in 1 2 3; do
+  m=docs/runs/mlin_hazards_s$s/champion.mlg
+  n=docs/runs/noinst_hazards_s$s/champion.mlg
+  [ -f "$m" ] && [ -f "$n" ] || continue
+  "$CTL" adapt --all --genome="$m" --no_instinct_genome="$n" --protocol=both --json \
+    > docs/tables/adapt_s$s.json
+  # The authors' pre-c5c108e reading of "instinct off": a_f = a_p.
+  "$CTL" adapt --method=instinct_removed --instinct_removed_full --genome="$m" --json \
+    > docs/tables/instinct_removed_full_s$s.json
+done
+
+echo "== Pure RL over 10 seeds x 20 lifetimes, both protocols"
+for p in as_run described; do
+  "$CTL" adapt --method=pure_rl --seeds=10 --protocol=$p --json > docs/tables/pure_rl_$p.json
+done
+
+best=$($PY - <<'EOP'
+import json, os
+best, name = None, None
+for d in sorted(os.listdir("docs/runs")):
+    if not d.startswith("mlin_hazards_s"):
+        continue
+    lines = open(os.path.join("docs/runs", d, "metrics.jsonl")).read().splitlines()
+    f = json.loads(lines[-1])["best"]
+    if best is None or f > best:
+        best, name = f, d
+print(name)
+EOP
+)
+echo "== Figs. 4-5: trajectories of $best's champion"
+g=docs/runs/$best/champion.mlg
+for m in mlin instinct_removed random_policy; do
+  "$CTL" trajectories --genome="$g" --method=$m --out=docs/tables/trajectories_$m.json >/dev/null
+done
+$PY tools/plot_trajectories.py docs/figures/trajectories.png \
+  "MLIN=docs/tables/trajectories_mlin.json" \
+  "MLIN, instinct removed=docs/tables/trajectories_instinct_removed.json" \
+  "MLIN, random policy=docs/tables/trajectories_random_policy.json"
+
+echo "== Fig. 6: instinct arrow maps of $best at early, middle, late generations"
+specs=()
+gens=$($PY -c "
+import os, re, sys
+g = sorted(int(re.findall(r'\\d+', f)[0]) for f in os.listdir('docs/runs/$best/best'))
+print(g[0], g[len(g) // 2], g[-1])")
+for gen in $gens; do
+  f=$(printf "docs/runs/%s/best/gen_%06d.mlg" "$best" "$gen")
+  "$CTL" arrows --genome="$f" --out=docs/tables/arrows_gen$gen.json >/dev/null
+  specs+=("generation $gen=docs/tables/arrows_gen$gen.json")
+done
+$PY tools/plot_arrows.py docs/figures/arrows.png "${specs[@]}"
+
+echo "== docs/REPRODUCTION.md"
+$PY tools/make_report.py
+echo "== report regenerated in $((SECONDS - t0)) s"
