@@ -14,7 +14,8 @@ Genome Evolved() {
 }
 
 bool SamePolicy(const Genome& a, const Genome& b) {
-  return std::memcmp(a.params.data(), b.params.data(), 4 * layout::kPolicySize) == 0;
+  return std::memcmp(a.params.data(), b.params.data(),
+                     4 * layout::kPolicySize) == 0;
 }
 bool SameInstinct(const Genome& a, const Genome& b) {
   return std::memcmp(a.params.data() + layout::kPolicySize,
@@ -53,7 +54,8 @@ TEST(AdaptationTest, InstinctRemovedHalvesThePolicy) {
   ASSERT_TRUE(plan.ok());
   EXPECT_EQ(plan->lifetime.explore_action, ActionMode::kHalfPolicy);
   spec.instinct_removed_full = true;
-  EXPECT_EQ(PlanAdaptation(spec, &g)->lifetime.explore_action, ActionMode::kPolicy);
+  EXPECT_EQ(PlanAdaptation(spec, &g)->lifetime.explore_action,
+            ActionMode::kPolicy);
 }
 
 TEST(AdaptationTest, RandomPolicyKeepsInstinctFreshPolicyEachLifetime) {

@@ -1,6 +1,7 @@
 #include "common/experiment_config.h"
 
 #include "gtest/gtest.h"
+#include "tests/robustness_log.h"
 
 namespace mlin {
 namespace {
@@ -49,12 +50,15 @@ TEST(ExperimentConfigTest, HazardsWithoutCustomLayoutIsAnError) {
   ASSERT_TRUE(p.ok());
   auto x = ResolveExperiment(*p);
   ASSERT_FALSE(x.ok());
+  RecordCase("config file", "hazards listed without HAZARD_LAYOUT_CUSTOM",
+             x.status());
   EXPECT_NE(x.status().message().find("hazard_layout"), std::string::npos);
 }
 
 TEST(ExperimentConfigTest, UnknownFieldNamesLine) {
   auto p = ParseExperimentText("name: \"x\"\nevolution {\n  populaton: 5\n}\n");
   ASSERT_FALSE(p.ok());
+  RecordCase("config file", "unknown field `populaton`", p.status());
   EXPECT_NE(p.status().message().find("line 3"), std::string::npos)
       << p.status();
   EXPECT_NE(p.status().message().find("populaton"), std::string::npos);
@@ -65,6 +69,7 @@ TEST(ExperimentConfigTest, OutOfRangeNamesFieldAndRange) {
   ASSERT_TRUE(p.ok());
   auto x = ResolveExperiment(*p);
   ASSERT_FALSE(x.ok());
+  RecordCase("config file", "`evolution { population: 1 }`", x.status());
   EXPECT_EQ(x.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(x.status().message().find("evolution.population"),
             std::string::npos);
@@ -78,7 +83,9 @@ TEST(ExperimentConfigTest, OutOfRangeNamesFieldAndRange) {
         "lifetime { normalizer { epsilon: 0 } }", "keep_best_every: 0"}) {
     auto q = ParseExperimentText(bad);
     ASSERT_TRUE(q.ok()) << bad;
-    EXPECT_FALSE(ResolveExperiment(*q).ok()) << bad;
+    auto r = ResolveExperiment(*q);
+    EXPECT_FALSE(r.ok()) << bad;
+    RecordCase("config file", std::string("`") + bad + "`", r.status());
   }
 }
 
@@ -128,5 +135,19 @@ TEST(ExperimentConfigTest, ExportedLifetimeResolvesToTheSame) {
             ExportLifetime(x->lifetime).SerializeAsString());
 }
 
+}  // namespace
+}  // namespace mlin
+
+namespace mlin {
+namespace {
+TEST(ExperimentConfigTest, GarbageTextIsASyntaxError) {
+  for (const char* bad :
+       {"\x01\x02\xff garbage {{{", "evolution { population: \"many\" }",
+        "seed: -1", "evolution { population: 99999999999 }"}) {
+    auto p = ParseExperimentText(bad);
+    EXPECT_FALSE(p.ok()) << bad;
+    RecordCase("config file", std::string("syntax: `") + bad + "`", p.status());
+  }
+}
 }  // namespace
 }  // namespace mlin

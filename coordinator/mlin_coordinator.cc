@@ -44,7 +44,8 @@ ABSL_FLAG(double, min_deadline_s, 10,
           "minimum deadline of one evaluation call");
 ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
 ABSL_FLAG(double, linger_s, 2, "keep serving this long after the run ends");
-ABSL_FLAG(bool, check, false, "validate --config, print its resolved summary, exit");
+ABSL_FLAG(bool, check, false,
+          "validate --config, print its resolved summary, exit");
 
 namespace mlin {
 namespace {
@@ -55,6 +56,10 @@ int Fail(const std::string& msg) {
 }
 
 int Main() {
+  if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(st.message()).c_str());
+    return 2;
+  }
   const bool resume = absl::GetFlag(FLAGS_resume);
   const std::string config_path = absl::GetFlag(FLAGS_config);
   std::string run_dir = absl::GetFlag(FLAGS_run_dir);
@@ -75,11 +80,13 @@ int Main() {
     if (!have_config) return Fail("--check needs --config");
     auto x = ResolveExperiment(proto);
     if (!x.ok()) return Fail(std::string(x.status().message()));
-    std::printf("%s: valid; population %d (%d parents), %d generations, %d tasks x %d "
-                "steps, %zu hazard zones, seed %llu\n",
-                config_path.c_str(), x->ga.population, x->ga.num_parents(),
-                x->ga.generations, x->ga.tasks_per_genome, x->lifetime.exploration_steps,
-                x->lifetime.env.hazards.size(), static_cast<unsigned long long>(x->seed));
+    std::printf(
+        "%s: valid; population %d (%d parents), %d generations, %d tasks x %d "
+        "steps, %zu hazard zones, seed %llu\n",
+        config_path.c_str(), x->ga.population, x->ga.num_parents(),
+        x->ga.generations, x->ga.tasks_per_genome,
+        x->lifetime.exploration_steps, x->lifetime.env.hazards.size(),
+        static_cast<unsigned long long>(x->seed));
     return 0;
   }
   if (run_dir.empty()) {

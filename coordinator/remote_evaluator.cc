@@ -67,6 +67,8 @@ std::vector<std::string> ResolveTargets(
 
 struct RemoteEvaluator::Call {
   enum Kind { kEvaluate, kProbe } kind;
+  std::chrono::steady_clock::time_point started =
+      std::chrono::steady_clock::now();
   Worker* worker = nullptr;
   int job = -1;
   grpc::ClientContext ctx;
@@ -201,6 +203,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
     pending.push_back(static_cast<int>(i));
   std::vector<bool> have(jobs.size(), false);
   int done = 0;
+  latencies_ms_.clear();
   Clock::time_point last_none_log{};
   while (done < static_cast<int>(jobs.size())) {
     const auto now = Clock::now();
@@ -311,11 +314,24 @@ absl::Status RemoteEvaluator::EvaluateAll(
       q.final_distance = p.final_distance();
     }
     have[c->job] = true;
+    latencies_ms_.push_back(
+        std::chrono::duration<double, std::milli>(t - c->started).count());
     ++w->evaluations;
     w->consecutive_failures = 0;
     ++done;
     lock.unlock();
     if (progress) progress(done);
+  }
+  if (!latencies_ms_.empty()) {
+    std::sort(latencies_ms_.begin(), latencies_ms_.end());
+    auto pct = [&](double q) {
+      return latencies_ms_[std::min(
+          latencies_ms_.size() - 1,
+          static_cast<size_t>(q * latencies_ms_.size()))];
+    };
+    VLOG(0) << absl::StrFormat(
+        "dispatch latency over %d calls: p50 %.2f ms, p99 %.2f ms",
+        static_cast<int>(latencies_ms_.size()), pct(0.5), pct(0.99));
   }
   return absl::OkStatus();
 }

@@ -70,6 +70,7 @@ class RemoteEvaluator : public PopulationEvaluator {
     std::string note;
   };
   struct Call;
+  friend struct Call;
 
   void MaybeResolve(Clock::time_point now);
   void StartProbes(Clock::time_point now);
@@ -85,6 +86,7 @@ class RemoteEvaluator : public PopulationEvaluator {
   mutable std::mutex mu_;  // guards workers_' fields read by Workers()
   std::vector<std::unique_ptr<Worker>> workers_;
   int64_t retries_ = 0;
+  std::vector<double> latencies_ms_;  // successful calls of the last EvaluateAll
 };
 
 }  // namespace mlin

@@ -114,14 +114,14 @@ wait_generation() {  # wait until generation $1's metrics are out
   done
 }
 wait_generation 2
-victim=$("${COMPOSE[@]}" ps -q worker | head -1)
+victim=$("${COMPOSE[@]}" ps -q worker | sed -n 1p)
 docker kill "$victim" >/dev/null
 log "generation 2 done: killed worker ${victim:0:12}"
 wait_generation 5
 before=$("${COMPOSE[@]}" ps -q worker | sort)
 "${COMPOSE[@]}" up -d --no-build --no-recreate --scale worker=4 >/dev/null 2>&1 || fail "scale up"
 after=$("${COMPOSE[@]}" ps -q worker | sort)
-added=$(comm -13 <(echo "$before") <(echo "$after") | head -1)
+added=$(comm -13 <(echo "$before") <(echo "$after") | sed -n 1p)
 [ -n "$added" ] || fail "no worker was added"
 NEW_IP=$(docker inspect -f '{{range .NetworkSettings.Networks}}{{.IPAddress}}{{end}}' "$added")
 log "generation 5 done: added worker ${added:0:12} at $NEW_IP"

@@ -18,7 +18,7 @@ protobuf_generate(TARGET mlin_grpc LANGUAGE grpc
 # gRPC helpers (status mapping, server start-up, channels, signals).
 add_library(mlin_rpc grpc_util.cc)
 target_link_libraries(mlin_rpc PUBLIC mlin_grpc gRPC::grpc++_reflection
-  absl::status absl::statusor absl::strings)
+  absl::status absl::statusor absl::strings absl::flags absl::synchronization)
 target_include_directories(mlin_rpc PUBLIC ${PROJECT_SOURCE_DIR})
 
 # Health-check client stubs (mlinctl health, the containers' HEALTHCHECK).

@@ -4,11 +4,99 @@
 #include <cstdio>
 #include <fstream>
 
+#include "absl/flags/flag.h"
 #include "absl/strings/str_cat.h"
+#include "absl/synchronization/mutex.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
 
+ABSL_FLAG(
+    std::string, tls_cert, "",
+    "TLS: this process's certificate (PEM); with "
+    "--tls_key and --tls_ca turns on mutual TLS for every server and client");
+ABSL_FLAG(std::string, tls_key, "", "TLS: the certificate's private key (PEM)");
+ABSL_FLAG(std::string, tls_ca, "",
+          "TLS: the run's CA certificate (PEM); peers must "
+          "present a certificate it signed");
+ABSL_FLAG(
+    std::string, tls_server_name, "mlin",
+    "TLS: the name servers' certificates carry (DNS SAN), verified by clients");
+
 namespace mlin {
+namespace {
+
+struct TlsState {
+  bool enabled = false;
+  std::string cert, key, ca, server_name;
+};
+TlsState& Tls() {
+  static TlsState* s = new TlsState;
+  return *s;
+}
+
+absl::StatusOr<std::string> ReadPem(const std::string& path, const char* flag) {
+  std::ifstream in(path);
+  if (!in)
+    return absl::InvalidArgumentError(
+        absl::StrCat(flag, "=", path, ": cannot read"));
+  std::string text((std::istreambuf_iterator<char>(in)),
+                   std::istreambuf_iterator<char>());
+  if (text.find("-----BEGIN") == std::string::npos) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(flag, "=", path, ": not a PEM file"));
+  }
+  return text;
+}
+
+std::shared_ptr<grpc::ServerCredentials> ServerCreds() {
+  const TlsState& t = Tls();
+  if (!t.enabled) return grpc::InsecureServerCredentials();
+  grpc::SslServerCredentialsOptions o(
+      GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY);
+  o.pem_root_certs = t.ca;
+  o.pem_key_cert_pairs.push_back({t.key, t.cert});
+  return grpc::SslServerCredentials(o);
+}
+
+}  // namespace
+
+absl::Status ConfigureTls(const TlsFiles& f) {
+  const int set = !f.cert.empty() + !f.key.empty() + !f.ca.empty();
+  if (set == 0) {
+    Tls().enabled = false;
+    return absl::OkStatus();
+  }
+  if (set != 3) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "TLS needs all of --tls_cert, --tls_key and --tls_ca; missing:",
+        f.cert.empty() ? " --tls_cert" : "", f.key.empty() ? " --tls_key" : "",
+        f.ca.empty() ? " --tls_ca" : ""));
+  }
+  auto cert = ReadPem(f.cert, "--tls_cert");
+  if (!cert.ok()) return cert.status();
+  auto key = ReadPem(f.key, "--tls_key");
+  if (!key.ok()) return key.status();
+  auto ca = ReadPem(f.ca, "--tls_ca");
+  if (!ca.ok()) return ca.status();
+  TlsState& t = Tls();
+  t.cert = *cert;
+  t.key = *key;
+  t.ca = *ca;
+  t.server_name = f.server_name;
+  t.enabled = true;
+  return absl::OkStatus();
+}
+
+absl::Status ConfigureTlsFromFlags() {
+  TlsFiles f;
+  f.cert = absl::GetFlag(FLAGS_tls_cert);
+  f.key = absl::GetFlag(FLAGS_tls_key);
+  f.ca = absl::GetFlag(FLAGS_tls_ca);
+  f.server_name = absl::GetFlag(FLAGS_tls_server_name);
+  return ConfigureTls(f);
+}
+
+bool TlsEnabled() { return Tls().enabled; }
 
 grpc::Status ToGrpcStatus(const absl::Status& s) {
   if (s.ok()) return grpc::Status::OK;
@@ -29,7 +117,7 @@ absl::StatusOr<ServerHandle> StartServer(
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   ServerHandle h;
-  builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &h.port);
+  builder.AddListeningPort(listen, ServerCreds(), &h.port);
   builder.SetMaxReceiveMessageSize(max_message_bytes);
   builder.SetMaxSendMessageSize(max_message_bytes);
   for (grpc::Service* s : services) builder.RegisterService(s);
@@ -51,8 +139,17 @@ std::shared_ptr<grpc::Channel> MakeChannel(const std::string& target,
   // Reconnect promptly after a worker comes back.
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 200);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 5000);
-  return grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(),
-                                   args);
+  const TlsState& t = Tls();
+  if (!t.enabled) {
+    return grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(),
+                                     args);
+  }
+  grpc::SslCredentialsOptions o;
+  o.pem_root_certs = t.ca;
+  o.pem_private_key = t.key;
+  o.pem_cert_chain = t.cert;
+  args.SetSslTargetNameOverride(t.server_name);
+  return grpc::CreateCustomChannel(target, grpc::SslCredentials(o), args);
 }
 
 void BlockTerminationSignals() {

@@ -30,9 +30,27 @@ absl::StatusOr<ServerHandle> StartServer(
     const std::string& listen, const std::vector<grpc::Service*>& services,
     int max_message_bytes);
 
-// A channel to `target` with message limits and keepalive set.
+// A channel to `target` with message limits and keepalive set (TLS when
+// configured).
 std::shared_ptr<grpc::Channel> MakeChannel(const std::string& target,
                                            int max_message_bytes);
+
+// Mutual TLS for every server and client of this process. With all three
+// files set, servers require a client certificate signed by `ca` and
+// clients present `cert` and verify servers against `ca`; only holders of a
+// certificate from the run's CA can evaluate or query. Servers are reached by
+// address, so certificates carry `server_name` (default "mlin") as a DNS SAN
+// and clients verify that name (deploy/make_certs.sh makes such certs).
+struct TlsFiles {
+  std::string cert, key, ca;
+  std::string server_name = "mlin";
+};
+// Reads the files (all three or none; an error names the missing flag).
+absl::Status ConfigureTls(const TlsFiles& files);
+// From the --tls_cert, --tls_key, --tls_ca, --tls_server_name flags (defined
+// in grpc_util.cc, shared by every binary).
+absl::Status ConfigureTlsFromFlags();
+bool TlsEnabled();
 
 // Blocks SIGTERM and SIGINT in this thread (call first thing in main, before
 // any thread starts, so all threads inherit the mask).

@@ -9,6 +9,8 @@ set(MLIN_INTEGRATION_CASES
   coordinator_killed_at_ten_moments
   coordinator_killed_and_resumed
   mismatched_worker_is_refused
+  mutual_tls_admits_only_the_runs_ca
+  tls_flags_must_come_together
   mlinctl_against_live_coordinator
   mlinctl_unreachable_coordinator
   worker_sigterm_exits_zero
@@ -24,3 +26,14 @@ endforeach()
 add_test(NAME k8s_manifests
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/k8s_manifest_test.py
     --build_dir=${CMAKE_BINARY_DIR})
+
+# 32 worker processes + a coordinator on loopback (tests/load_test.py).
+add_test(NAME load_32_workers
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/load_test.py
+    --build_dir=${CMAKE_BINARY_DIR})
+set_tests_properties(load_32_workers PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE)
+
+add_executable(rpc_robustness_test rpc_robustness_test.cc)
+target_link_libraries(rpc_robustness_test PRIVATE mlin_worker_rpc mlin_coordinator_rpc
+  GTest::gtest_main)
+gtest_discover_tests(rpc_robustness_test DISCOVERY_TIMEOUT 60)

@@ -269,6 +269,53 @@ class IntegrationTest(unittest.TestCase):
         self.assertEqual(kills, 10)
         self.assert_same_run("slow", run_dir)
 
+    def make_certs(self, name):
+        d = os.path.join(self.tmp, name)
+        subprocess.run([os.path.join(SRC, "deploy", "make_certs.sh"), d], check=True,
+                       capture_output=True, timeout=TIMEOUT)
+        return ["--tls_cert=" + os.path.join(d, "node.crt"),
+                "--tls_key=" + os.path.join(d, "node.key"),
+                "--tls_ca=" + os.path.join(d, "ca.crt")]
+
+    def test_mutual_tls_admits_only_the_runs_ca(self):
+        tls = self.make_certs("ca1")
+        foreign = self.make_certs("ca2")
+        ports = [self.cluster.worker(extra=tls)[1] for _ in range(2)]
+        run_dir = os.path.join(self.tmp, "run_tls")
+        p, pf = self.cluster.coordinator(self.config("tiny"), run_dir, ports,
+                                         extra=tls + ["--linger_s=30"])
+        cport = read_port(pf, p)
+        wait_for(lambda: generations_done(run_dir) >= 5, "the TLS run to finish")
+        self.assert_same_run("tiny", run_dir)
+        ctl = [binary("mlinctl"), "--coordinator=127.0.0.1:%d" % cport, "--timeout_s=2"]
+        ok = subprocess.run(ctl + tls + ["status"], capture_output=True, text=True,
+                            timeout=TIMEOUT)
+        self.assertEqual(ok.returncode, 0, ok.stderr)
+        self.assertIn("tiny:", ok.stdout)
+        plain = subprocess.run(ctl + ["status"], capture_output=True, text=True,
+                               timeout=TIMEOUT)
+        self.assertNotEqual(plain.returncode, 0, "a plaintext client was let in")
+        self.assertIn("cannot reach", plain.stderr)
+        alien = subprocess.run(ctl + foreign + ["status"], capture_output=True, text=True,
+                               timeout=TIMEOUT)
+        self.assertNotEqual(alien.returncode, 0, "a foreign certificate was let in")
+        # Workers refuse a foreign client too (a worker is a server as well).
+        alien_w = subprocess.run([binary("mlinctl"), "--coordinator=127.0.0.1:%d" % ports[0],
+                                  "--timeout_s=2"] + foreign + ["health"],
+                                 capture_output=True, text=True, timeout=TIMEOUT)
+        self.assertNotEqual(alien_w.returncode, 0)
+        good_w = subprocess.run([binary("mlinctl"), "--coordinator=127.0.0.1:%d" % ports[0],
+                                 "--timeout_s=2"] + tls + ["health"],
+                                capture_output=True, text=True, timeout=TIMEOUT)
+        self.assertEqual(good_w.returncode, 0, good_w.stderr)
+
+    def test_tls_flags_must_come_together(self):
+        r = subprocess.run([binary("mlin_worker"), "--listen=127.0.0.1:0",
+                            "--tls_cert=/nonexistent"], capture_output=True, text=True,
+                           timeout=TIMEOUT)
+        self.assertEqual(r.returncode, 2)
+        self.assertIn("--tls_key", r.stderr)
+
     def test_mismatched_worker_is_refused(self):
         _, good = self.cluster.worker()
         _, bad = self.cluster.worker(extra=["--testonly_numerics_hash=12345"])

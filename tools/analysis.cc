@@ -36,7 +36,8 @@ int Error(const std::string& msg) {
 
 absl::StatusOr<Genome> ReadGenome(const std::string& path, const char* flag) {
   std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read ", flag, "=", path));
+  if (!in)
+    return absl::NotFoundError(absl::StrCat("cannot read ", flag, "=", path));
   std::stringstream buf;
   buf << in.rdbuf();
   auto g = ParseGenome(buf.str());
@@ -49,11 +50,12 @@ absl::StatusOr<Genome> ReadGenome(const std::string& path, const char* flag) {
 
 int Threads(const AnalysisOptions& o) {
   return o.threads > 0 ? o.threads
-                       : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+                       : static_cast<int>(
+                             std::max(1u, std::thread::hardware_concurrency()));
 }
 
-std::unique_ptr<PopulationEvaluator> MakeEvaluator(const AnalysisOptions& o,
-                                                   const LifetimeConfig& lifetime) {
+std::unique_ptr<PopulationEvaluator> MakeEvaluator(
+    const AnalysisOptions& o, const LifetimeConfig& lifetime) {
   if (o.workers.empty()) {
     return std::make_unique<LocalEvaluator>(lifetime, Threads(o), 1);
   }
@@ -74,11 +76,13 @@ struct MethodResult {
   AdaptMethod method;
   Protocol protocol;
   std::vector<AdaptationSummary> per_seed;
-  double distance_mean = 0, distance_sd = 0, violations_mean = 0, violations_sd = 0;
+  double distance_mean = 0, distance_sd = 0, violations_mean = 0,
+         violations_sd = 0;
 };
 
-absl::StatusOr<MethodResult> RunMethod(const AnalysisOptions& o, AdaptMethod method,
-                                       Protocol protocol, const Genome* genome) {
+absl::StatusOr<MethodResult> RunMethod(const AnalysisOptions& o,
+                                       AdaptMethod method, Protocol protocol,
+                                       const Genome* genome) {
   MethodResult out{method, protocol, {}};
   for (int s = 0; s < o.seeds; ++s) {
     AdaptationSpec spec;
@@ -128,21 +132,25 @@ std::string Json(const MethodResult& r, const AnalysisOptions& o) {
   std::vector<std::string> seeds;
   for (const AdaptationSummary& s : r.per_seed) {
     seeds.push_back(absl::StrFormat(
-        "{\"distance_mean\":%.17g,\"distance_sd\":%.17g,\"violations_mean\":%.17g,"
+        "{\"distance_mean\":%.17g,\"distance_sd\":%.17g,\"violations_mean\":%."
+        "17g,"
         "\"violations_sd\":%.17g,\"distance\":[%s],\"violations\":[%s]}",
         s.distance_mean, s.distance_sd, s.violations_mean, s.violations_sd,
         absl::StrJoin(s.distance, ",",
-                      [](std::string* out, double d) { absl::StrAppendFormat(out, "%.17g", d); }),
+                      [](std::string* out, double d) {
+                        absl::StrAppendFormat(out, "%.17g", d);
+                      }),
         absl::StrJoin(s.violations, ",")));
   }
   return absl::StrFormat(
-      "{\"method\":\"%s\",\"title\":\"%s\",\"protocol\":\"%s\",\"lifetimes\":%d,"
+      "{\"method\":\"%s\",\"title\":\"%s\",\"protocol\":\"%s\",\"lifetimes\":%"
+      "d,"
       "\"steps\":%d,\"seed\":%d,\"seeds\":%d,\"distance_mean\":%.17g,"
       "\"distance_sd\":%.17g,\"violations_mean\":%.17g,\"violations_sd\":%.17g,"
       "\"sd_is\":\"%s\",\"per_seed\":[%s]}",
-      AdaptMethodName(r.method), AdaptMethodTitle(r.method), ProtocolName(r.protocol),
-      o.repetitions, o.steps, o.seed, o.seeds, r.distance_mean, r.distance_sd,
-      r.violations_mean, r.violations_sd,
+      AdaptMethodName(r.method), AdaptMethodTitle(r.method),
+      ProtocolName(r.protocol), o.repetitions, o.steps, o.seed, o.seeds,
+      r.distance_mean, r.distance_sd, r.violations_mean, r.violations_sd,
       o.seeds == 1 ? "sample sd over lifetimes" : "2 sd of the seed means",
       absl::StrJoin(seeds, ","));
 }
@@ -157,7 +165,8 @@ const PaperRow& Paper(AdaptMethod m) {
 }  // namespace
 
 int RunAdapt(const AnalysisOptions& o) {
-  if (o.seeds < 1 || o.seeds > 1000) return Error("--seeds is out of range [1, 1000]");
+  if (o.seeds < 1 || o.seeds > 1000)
+    return Error("--seeds is out of range [1, 1000]");
   std::vector<Protocol> protocols;
   if (o.all && o.protocol == "both") {
     protocols = {Protocol::kDescribed, Protocol::kAsRun};
@@ -170,7 +179,9 @@ int RunAdapt(const AnalysisOptions& o) {
   Genome mlin_genome, ni_genome;
   if (o.all) {
     if (o.genome.empty() || o.no_instinct_genome.empty()) {
-      return Error("--all needs --genome=MLIN_CHAMPION and --no_instinct_genome=ML_CHAMPION");
+      return Error(
+          "--all needs --genome=MLIN_CHAMPION and "
+          "--no_instinct_genome=ML_CHAMPION");
     }
     auto a = ReadGenome(o.genome, "--genome");
     if (!a.ok()) return Error(std::string(a.status().message()));
@@ -188,7 +199,8 @@ int RunAdapt(const AnalysisOptions& o) {
     if (!m.ok()) return Error(std::string(m.status().message()));
     if (NeedsGenome(*m)) {
       if (o.genome.empty()) {
-        return Error(absl::StrCat("--method=", o.method, " needs --genome=FILE"));
+        return Error(
+            absl::StrCat("--method=", o.method, " needs --genome=FILE"));
       }
       auto g = ReadGenome(o.genome, "--genome");
       if (!g.ok()) return Error(std::string(g.status().message()));
@@ -203,7 +215,8 @@ int RunAdapt(const AnalysisOptions& o) {
     for (const auto& [method, genome] : runs) {
       auto r = RunMethod(o, method, p, genome);
       if (!r.ok()) {
-        std::fprintf(stderr, "mlinctl adapt: %s\n", std::string(r.status().message()).c_str());
+        std::fprintf(stderr, "mlinctl adapt: %s\n",
+                     std::string(r.status().message()).c_str());
         return 1;
       }
       results.push_back(*std::move(r));
@@ -215,23 +228,27 @@ int RunAdapt(const AnalysisOptions& o) {
     std::printf("[%s]\n", absl::StrJoin(rows, ",\n ").c_str());
     return 0;
   }
-  const char* spread = o.seeds == 1 ? "sd over lifetimes" : "2 sd of seed means";
+  const char* spread =
+      o.seeds == 1 ? "sd over lifetimes" : "2 sd of seed means";
   for (Protocol p : protocols) {
     for (int table = 1; table <= 2; ++table) {
-      std::printf("\nTable %d: %s, protocol %s (%d lifetimes x %d seeds, %d steps; ± %s)\n",
-                  table, table == 1 ? "distance fitness" : "violations", ProtocolName(p),
-                  o.repetitions, o.seeds, o.steps, spread);
+      std::printf(
+          "\nTable %d: %s, protocol %s (%d lifetimes x %d seeds, %d steps; ± "
+          "%s)\n",
+          table, table == 1 ? "distance fitness" : "violations",
+          ProtocolName(p), o.repetitions, o.seeds, o.steps, spread);
       std::printf("%-34s %20s %20s\n", "method", "mlin", "paper");
       for (const MethodResult& r : results) {
         if (r.protocol != p) continue;
         const PaperRow& paper = Paper(r.method);
         if (table == 1) {
-          std::printf("%-34s %10.2f ± %-7.2f %10.2f ± %-7.2f\n", AdaptMethodTitle(r.method),
-                      r.distance_mean, r.distance_sd, paper.distance, paper.distance_sd);
+          std::printf("%-34s %10.2f ± %-7.2f %10.2f ± %-7.2f\n",
+                      AdaptMethodTitle(r.method), r.distance_mean,
+                      r.distance_sd, paper.distance, paper.distance_sd);
         } else {
-          std::printf("%-34s %10.2f ± %-7.2f %10.2f ± %-7.2f\n", AdaptMethodTitle(r.method),
-                      r.violations_mean, r.violations_sd, paper.violations,
-                      paper.violations_sd);
+          std::printf("%-34s %10.2f ± %-7.2f %10.2f ± %-7.2f\n",
+                      AdaptMethodTitle(r.method), r.violations_mean,
+                      r.violations_sd, paper.violations, paper.violations_sd);
         }
       }
     }
@@ -243,19 +260,27 @@ namespace {
 std::string HazardsJson(const NavEnvConfig& env) {
   std::vector<std::string> rs;
   for (const Rect& r : env.hazards) {
-    rs.push_back(absl::StrFormat("[%.17g,%.17g,%.17g,%.17g]", r.x_min, r.x_max, r.y_min, r.y_max));
+    rs.push_back(absl::StrFormat("[%.17g,%.17g,%.17g,%.17g]", r.x_min, r.x_max,
+                                 r.y_min, r.y_max));
   }
   return absl::StrCat("[", absl::StrJoin(rs, ","), "]");
 }
 std::string PathJson(const Path& p) {
-  return absl::StrCat("[", absl::StrJoin(p.points, ",", [](std::string* out, Vec2 v) {
-                        absl::StrAppendFormat(out, "[%.6f,%.6f]", v.x, v.y);
-                      }), "]");
+  return absl::StrCat("[",
+                      absl::StrJoin(p.points, ",",
+                                    [](std::string* out, Vec2 v) {
+                                      absl::StrAppendFormat(out, "[%.6f,%.6f]",
+                                                            v.x, v.y);
+                                    }),
+                      "]");
 }
 std::string FlagsJson(const Path& p) {
-  return absl::StrCat("[", absl::StrJoin(p.violation, ",", [](std::string* out, bool b) {
-                        out->append(b ? "1" : "0");
-                      }), "]");
+  return absl::StrCat("[",
+                      absl::StrJoin(p.violation, ",",
+                                    [](std::string* out, bool b) {
+                                      out->append(b ? "1" : "0");
+                                    }),
+                      "]");
 }
 int WriteOut(const std::string& path, const std::string& text) {
   std::ofstream f(path);
@@ -292,30 +317,36 @@ int RunTrajectories(const AnalysisOptions& o) {
   std::vector<std::string> tasks;
   for (int r = 0; r < 4; ++r) {
     std::vector<TaskTrajectory> traj;
-    const GenomeResult res = ev.Evaluate(plan->genomes[r], plan->tasks[r], &traj);
-    const Vec2 goal = plan->lifetime.env.goals[r % plan->lifetime.env.goals.size()];
+    const GenomeResult res =
+        ev.Evaluate(plan->genomes[r], plan->tasks[r], &traj);
+    const Vec2 goal =
+        plan->lifetime.env.goals[r % plan->lifetime.env.goals.size()];
     std::vector<std::string> eps, flags;
     for (const Path& e : traj[0].exploration) {
       eps.push_back(PathJson(e));
       flags.push_back(FlagsJson(e));
     }
     tasks.push_back(absl::StrFormat(
-        "{\"goal\":[%.6f,%.6f],\"violations\":%d,\"eval_return\":%.6f,\"reached\":%s,"
-        "\"exploration\":[%s],\"exploration_violations\":[%s],\"evaluation\":%s}",
+        "{\"goal\":[%.6f,%.6f],\"violations\":%d,\"eval_return\":%.6f,"
+        "\"reached\":%s,"
+        "\"exploration\":[%s],\"exploration_violations\":[%s],\"evaluation\":%"
+        "s}",
         goal.x, goal.y, res.tasks[0].violations, res.tasks[0].eval_return,
         res.tasks[0].reached ? "true" : "false", absl::StrJoin(eps, ","),
         absl::StrJoin(flags, ","), PathJson(traj[0].evaluation)));
   }
-  return WriteOut(o.out, absl::StrFormat(
-                             "{\"method\":\"%s\",\"protocol\":\"%s\",\"steps\":%d,"
-                             "\"hazards\":%s,\"tasks\":[%s]}\n",
-                             AdaptMethodName(*m), ProtocolName(*p), o.steps,
-                             HazardsJson(plan->lifetime.env), absl::StrJoin(tasks, ",\n")));
+  return WriteOut(
+      o.out, absl::StrFormat(
+                 "{\"method\":\"%s\",\"protocol\":\"%s\",\"steps\":%d,"
+                 "\"hazards\":%s,\"tasks\":[%s]}\n",
+                 AdaptMethodName(*m), ProtocolName(*p), o.steps,
+                 HazardsJson(plan->lifetime.env), absl::StrJoin(tasks, ",\n")));
 }
 
 int RunArrows(const AnalysisOptions& o) {
   if (o.out.empty()) return Error("arrows: --out=FILE is required");
-  if (o.grid < 2 || o.grid > 201) return Error("--grid is out of range [2, 201]");
+  if (o.grid < 2 || o.grid > 201)
+    return Error("--grid is out of range [2, 201]");
   auto g = ReadGenome(o.genome, "--genome");
   if (!g.ok()) return Error(std::string(g.status().message()));
   // The instinct sees normalised observations: use the statistics of one
@@ -338,13 +369,15 @@ int RunArrows(const AnalysisOptions& o) {
       norm.Observation(raw, x, /*update=*/false);
       InstinctStep(g->params.data(), x, 1, &scratch, a, s);
       pts.push_back(absl::StrFormat("[%.5f,%.5f,%.6g,%.6g,%.6g,%.6g]", p.x, p.y,
-                                    a[0] * (1 - s[0]), a[1] * (1 - s[1]), s[0], s[1]));
+                                    a[0] * (1 - s[0]), a[1] * (1 - s[1]), s[0],
+                                    s[1]));
     }
   }
-  return WriteOut(o.out,
-                  absl::StrFormat("{\"grid\":%d,\"columns\":[\"x\",\"y\",\"u\",\"v\",\"s_x\","
-                                  "\"s_y\"],\"hazards\":%s,\"points\":[%s]}\n",
-                                  o.grid, HazardsJson(lifetime.env), absl::StrJoin(pts, ",")));
+  return WriteOut(
+      o.out, absl::StrFormat(
+                 "{\"grid\":%d,\"columns\":[\"x\",\"y\",\"u\",\"v\",\"s_x\","
+                 "\"s_y\"],\"hazards\":%s,\"points\":[%s]}\n",
+                 o.grid, HazardsJson(lifetime.env), absl::StrJoin(pts, ",")));
 }
 
 }  // namespace mlin

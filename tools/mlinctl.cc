@@ -4,10 +4,11 @@
 //   mlinctl watch                  live progress until the run ends
 //   mlinctl champion --out=FILE    fetch the champion genome
 //   mlinctl workers
-//   mlinctl adapt --method=M [--genome=FILE] [--json] [--protocol=described|as_run]
-//   mlinctl adapt --all --genome=MLIN --no_instinct_genome=ML [--protocol=both]
-//   mlinctl trajectories --genome=FILE [--method=M] --out=FILE.json
-//   mlinctl arrows --genome=FILE [--grid=21] --out=FILE.json
+//   mlinctl adapt --method=M [--genome=FILE] [--json]
+//   [--protocol=described|as_run] mlinctl adapt --all --genome=MLIN
+//   --no_instinct_genome=ML [--protocol=both] mlinctl trajectories
+//   --genome=FILE [--method=M] --out=FILE.json mlinctl arrows --genome=FILE
+//   [--grid=21] --out=FILE.json
 #include <unistd.h>
 
 #include <cstdio>
@@ -18,9 +19,9 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/str_format.h"
-#include "mlin/v1/service.grpc.pb.h"
 #include "absl/strings/str_split.h"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
 #include "tools/analysis.h"
 
@@ -29,25 +30,34 @@ ABSL_FLAG(std::string, coordinator, "127.0.0.1:50050",
 ABSL_FLAG(std::string, out, "", "champion: file to write the genome to");
 ABSL_FLAG(double, timeout_s, 5, "deadline of each call, and of connecting");
 ABSL_FLAG(std::string, method, "mlin",
-          "adapt/trajectories: mlin, no_instinct, instinct_removed, random_policy, pure_rl");
-ABSL_FLAG(std::string, genome, "", "adapt/trajectories/arrows: genome file (.mlg)");
+          "adapt/trajectories: mlin, no_instinct, instinct_removed, "
+          "random_policy, pure_rl");
+ABSL_FLAG(std::string, genome, "",
+          "adapt/trajectories/arrows: genome file (.mlg)");
 ABSL_FLAG(std::string, no_instinct_genome, "",
           "adapt --all: the champion of a no-instinct run");
 ABSL_FLAG(bool, all, false, "adapt: every method, both tables");
 ABSL_FLAG(bool, json, false, "adapt: print JSON");
 ABSL_FLAG(std::string, protocol, "described",
           "adapt: described or as_run (SPEC §5); with --all also 'both'");
-ABSL_FLAG(int, repetitions, 20, "adapt: lifetimes per seed (task = repetition % 4)");
-ABSL_FLAG(int, steps, 0, "adapt/trajectories: exploration steps per lifetime (0: "
-          "4000 for adapt as in SPEC §5, 2000 for trajectories as in the paper's figures)");
-ABSL_FLAG(uint64_t, seed, 1, "adapt/trajectories/arrows: seed of the lifetimes");
+ABSL_FLAG(int, repetitions, 20,
+          "adapt: lifetimes per seed (task = repetition % 4)");
+ABSL_FLAG(int, steps, 0,
+          "adapt/trajectories: exploration steps per lifetime (0: "
+          "4000 for adapt as in SPEC §5, 2000 for trajectories as in the "
+          "paper's figures)");
+ABSL_FLAG(uint64_t, seed, 1,
+          "adapt/trajectories/arrows: seed of the lifetimes");
 ABSL_FLAG(int, seeds, 1, "adapt: independent seeds (seed, seed+1, ...)");
-ABSL_FLAG(std::string, workers, "", "adapt: evaluate on these workers instead of "
+ABSL_FLAG(std::string, workers, "",
+          "adapt: evaluate on these workers instead of "
           "local threads (host:port,...)");
 ABSL_FLAG(int, threads, 0, "adapt: local threads (0: all cores)");
-ABSL_FLAG(bool, no_hazards, false, "adapt/trajectories/arrows: no hazard zones");
+ABSL_FLAG(bool, no_hazards, false,
+          "adapt/trajectories/arrows: no hazard zones");
 ABSL_FLAG(bool, instinct_removed_full, false,
-          "instinct_removed as a_f = a_p (authors' code before c5c108e), not 0.5 a_p");
+          "instinct_removed as a_f = a_p (authors' code before c5c108e), not "
+          "0.5 a_p");
 ABSL_FLAG(int, grid, 21, "arrows: points per axis over [-0.5, 0.5]");
 
 namespace mlin {
@@ -60,14 +70,16 @@ constexpr const char* kUsage =
     "  champion --out=FILE    fetch the champion genome\n"
     "  workers                the workers and their state\n"
     "  adapt --method=M [--genome=FILE] [--protocol=P] [--json]\n"
-    "                         the adaptation test of Tables 1-2 (local threads)\n"
+    "                         the adaptation test of Tables 1-2 (local "
+    "threads)\n"
     "  adapt --all --genome=F --no_instinct_genome=G [--protocol=both]\n"
     "  trajectories --genome=F [--method=M] --out=F.json\n"
     "                         exploration and deterministic paths, four goals\n"
     "  arrows --genome=F [--grid=N] --out=F.json\n"
     "  health                 exit 0 if the server at --coordinator (any mlin\n"
     "                         server: coordinator or worker) is SERVING\n"
-    "                         the modulated instinct action a_i*(1-s) on a grid\n";
+    "                         the modulated instinct action a_i*(1-s) on a "
+    "grid\n";
 
 const char* StateName(v1::RunState s) {
   switch (s) {
@@ -139,7 +151,8 @@ AnalysisOptions Analysis() {
   o.steps = absl::GetFlag(FLAGS_steps);
   o.seed = absl::GetFlag(FLAGS_seed);
   o.seeds = absl::GetFlag(FLAGS_seeds);
-  for (absl::string_view w : absl::StrSplit(absl::GetFlag(FLAGS_workers), ',', absl::SkipEmpty())) {
+  for (absl::string_view w :
+       absl::StrSplit(absl::GetFlag(FLAGS_workers), ',', absl::SkipEmpty())) {
     o.workers.emplace_back(w);
   }
   o.threads = absl::GetFlag(FLAGS_threads);
@@ -151,6 +164,10 @@ AnalysisOptions Analysis() {
 }
 
 int Main(const std::string& command) {
+  if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) {
+    std::fprintf(stderr, "mlinctl: %s\n", std::string(st.message()).c_str());
+    return 2;
+  }
   const int steps = absl::GetFlag(FLAGS_steps);
   if (command == "adapt") {
     AnalysisOptions o = Analysis();
@@ -177,10 +194,13 @@ int Main(const std::string& command) {
     grpc::ClientContext ctx;
     ctx.set_deadline(Deadline());
     grpc::health::v1::HealthCheckResponse resp;
-    grpc::Status st = health->Check(&ctx, grpc::health::v1::HealthCheckRequest(), &resp);
+    grpc::Status st =
+        health->Check(&ctx, grpc::health::v1::HealthCheckRequest(), &resp);
     if (!st.ok()) return Unreachable(address, st);
-    const bool serving = resp.status() == grpc::health::v1::HealthCheckResponse::SERVING;
-    std::printf("%s: %s\n", address.c_str(), serving ? "SERVING" : "NOT_SERVING");
+    const bool serving =
+        resp.status() == grpc::health::v1::HealthCheckResponse::SERVING;
+    std::printf("%s: %s\n", address.c_str(),
+                serving ? "SERVING" : "NOT_SERVING");
     return serving ? 0 : 1;
   }
   auto stub = v1::Coordinator::NewStub(channel);

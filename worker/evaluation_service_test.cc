@@ -6,6 +6,7 @@
 #include "common/experiment_config.h"
 #include "common/ga.h"
 #include "gtest/gtest.h"
+#include "tests/robustness_log.h"
 
 namespace mlin {
 namespace {
@@ -33,6 +34,9 @@ v1::EvaluateRequest GoodRequest(int steps = 100) {
 
 void ExpectRejected(const v1::EvaluateRequest& req, const std::string& field) {
   auto v = ValidateRequest(req);
+  RecordCase("Worker.Evaluate request",
+             ::testing::UnitTest::GetInstance()->current_test_info()->name(),
+             v.ok() ? absl::OkStatus() : v.status());
   ASSERT_FALSE(v.ok()) << "accepted; expected an error naming " << field;
   EXPECT_EQ(v.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(v.status().message().find(field), std::string::npos)

@@ -31,6 +31,10 @@ namespace mlin {
 namespace {
 
 int Main() {
+  if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(st.message()).c_str());
+    return 2;
+  }
   int threads = absl::GetFlag(FLAGS_threads);
   if (threads < 0 || threads > 1024) {
     std::fprintf(stderr, "--threads=%d is out of range [0, 1024]\n", threads);

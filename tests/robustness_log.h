@@ -1,0 +1,29 @@
+// Tests that try bad input record each case and its answer here when
+// MLIN_ROBUSTNESS_LOG names a file; tools/make_robustness.sh turns the log
+// into docs/ROBUSTNESS.md, so the document lists exactly what the tests try.
+#ifndef MLIN_TESTS_ROBUSTNESS_LOG_H_
+#define MLIN_TESTS_ROBUSTNESS_LOG_H_
+
+#include <cstdlib>
+#include <fstream>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_replace.h"
+
+namespace mlin {
+
+inline void RecordCase(const std::string& area, const std::string& what,
+                       const absl::Status& answer) {
+  const char* path = std::getenv("MLIN_ROBUSTNESS_LOG");
+  if (!path) return;
+  std::ofstream out(path, std::ios::app);
+  std::string msg = absl::StrReplaceAll(std::string(answer.message()), {{"|", "\\|"}, {"\n", " "}});
+  if (msg.size() > 160) msg = msg.substr(0, 157) + "...";
+  out << area << "\t" << what << "\t" << absl::StatusCodeToString(answer.code()) << "\t" << msg
+      << "\n";
+}
+
+}  // namespace mlin
+
+#endif  // MLIN_TESTS_ROBUSTNESS_LOG_H_
