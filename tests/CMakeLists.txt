@@ -9,6 +9,7 @@ set(MLIN_INTEGRATION_CASES
   coordinator_killed_at_ten_moments
   coordinator_killed_and_resumed
   mismatched_worker_is_refused
+  partitioned_worker
   mutual_tls_admits_only_the_runs_ca
   tls_flags_must_come_together
   mlinctl_against_live_coordinator

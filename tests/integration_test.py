@@ -316,6 +316,58 @@ class IntegrationTest(unittest.TestCase):
         self.assertEqual(r.returncode, 2)
         self.assertIn("--tls_key", r.stderr)
 
+    @unittest.skipUnless(os.geteuid() == 0 and shutil.which("ip") and shutil.which("iptables"),
+                         "needs root, ip and iptables")
+    def test_partitioned_worker(self):
+        # Two network namespaces of our own joined by a veth pair: the
+        # coordinator (and a helper worker on its loopback) in one, a worker in
+        # the other. All traffic stays inside them (PLATFORM.md).
+        tag = "%d" % (os.getpid() % 100000)
+        nc, nw = "mlinc" + tag, "mlinw" + tag
+        va, vb = "mlva" + tag, "mlvb" + tag
+        def sh(*cmd):
+            subprocess.run(cmd, check=True, capture_output=True, timeout=30)
+        def cleanup():
+            for n in (nc, nw):
+                subprocess.run(["ip", "netns", "del", n], capture_output=True, timeout=30)
+        self.addCleanup(cleanup)
+        sh("ip", "netns", "add", nc)
+        sh("ip", "netns", "add", nw)
+        sh("ip", "link", "add", va, "type", "veth", "peer", "name", vb)
+        sh("ip", "link", "set", va, "netns", nc)
+        sh("ip", "link", "set", vb, "netns", nw)
+        sh("ip", "netns", "exec", nc, "ip", "addr", "add", "10.251.0.1/30", "dev", va)
+        sh("ip", "netns", "exec", nw, "ip", "addr", "add", "10.251.0.2/30", "dev", vb)
+        for n, v in ((nc, va), (nw, vb)):
+            sh("ip", "netns", "exec", n, "ip", "link", "set", v, "up")
+            sh("ip", "netns", "exec", n, "ip", "link", "set", "lo", "up")
+        def spawn(ns, args, name):
+            p = subprocess.Popen(["ip", "netns", "exec", ns] + args,
+                                 stdout=subprocess.DEVNULL, stderr=self.cluster.log(name))
+            self.cluster.procs.append(p)
+            return p
+        pf_remote = os.path.join(self.tmp, "remote.port")
+        remote = spawn(nw, [binary("mlin_worker"), "--listen=0.0.0.0:0",
+                            "--port_file=" + pf_remote, "--threads=1"], "remote_worker")
+        rport = read_port(pf_remote, remote)
+        pf_local = os.path.join(self.tmp, "local.port")
+        local = spawn(nc, [binary("mlin_worker"), "--listen=127.0.0.1:0",
+                           "--port_file=" + pf_local, "--threads=1"], "local_worker")
+        lport = read_port(pf_local, local)
+        run_dir = os.path.join(self.tmp, "run_partition")
+        coord = spawn(nc, [binary("mlin_coordinator"), "--config=" + self.config("slow"),
+                           "--run_dir=" + run_dir, "--listen=127.0.0.1:0", "--linger_s=0",
+                           "--min_deadline_s=1",
+                           "--workers=10.251.0.2:%d,127.0.0.1:%d" % (rport, lport)],
+                      "coordinator")
+        wait_for(lambda: generations_done(run_dir) >= 2, "generation 1's metrics")
+        sh("ip", "netns", "exec", nw, "iptables", "-A", "INPUT", "-p", "tcp", "-j", "DROP")
+        wait_for(lambda: generations_done(run_dir) >= 4, "generation 3's metrics (partitioned)")
+        sh("ip", "netns", "exec", nw, "iptables", "-F", "INPUT")  # heal
+        self.assertEqual(coord.wait(timeout=TIMEOUT), 0, self.coordinator_log())
+        self.assertIn("10.251.0.2:%d failed" % rport, self.coordinator_log())
+        self.assert_same_run("slow", run_dir)
+
     def test_mismatched_worker_is_refused(self):
         _, good = self.cluster.worker()
         _, bad = self.cluster.worker(extra=["--testonly_numerics_hash=12345"])

@@ -134,8 +134,11 @@ def main():
     rs = runs()
     rows = adapt_rows()
     text = open("docs/REPRODUCTION.in.md").read()
+    discussion = "docs/REPRODUCTION.discussion.md"
     repl = {"BUDGET": budget(rs), "TABLES": tables(rows), "PURE_RL": pure_rl(),
-            "ACCEPTANCE": acceptance(rows)}
+            "ACCEPTANCE": acceptance(rows),
+            "DISCUSSION": open(discussion).read().strip() if os.path.exists(discussion)
+            else "_To be written once the runs are in._"}
     for k, v in repl.items():
         text = text.replace("{{%s}}" % k, v)
     with open("docs/REPRODUCTION.md", "w") as f:
