@@ -151,18 +151,7 @@ void RemoteEvaluator::StartEvaluate(Worker* w, int job, const EvalJob& spec) {
   c->job = job;
   v1::EvaluateRequest req;
   req.mutable_lifetime()->ParseFromString(lifetime_bytes_);
-  v1::GenomeJob* j = req.add_jobs();
-  j->set_id(static_cast<uint64_t>(job));
-  v1::GenomeData* g = j->mutable_genome();
-  g->set_layout_version(layout::kLayoutVersion);
-  g->set_param_count(static_cast<uint32_t>(spec.genome->params.size()));
-  g->set_params(PackFloats(spec.genome->params));
-  g->set_learning_rate(spec.genome->learning_rate);
-  for (const TaskSpec& t : spec.tasks) {
-    v1::TaskSpec* p = j->add_tasks();
-    p->set_goal_index(t.goal_index);
-    p->set_seed(t.seed);
-  }
+  ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(job), req.add_jobs());
   const double deadline_s =
       options_.min_deadline_s + 50.0 * expected_seconds_per_task_ *
                                     static_cast<double>(spec.tasks.size());

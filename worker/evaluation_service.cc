@@ -138,6 +138,21 @@ void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out) {
   }
 }
 
+void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
+             uint64_t id, v1::GenomeJob* out) {
+  out->set_id(id);
+  v1::GenomeData* g = out->mutable_genome();
+  g->set_layout_version(layout::kLayoutVersion);
+  g->set_param_count(static_cast<uint32_t>(genome.params.size()));
+  g->set_params(PackFloats(genome.params));
+  g->set_learning_rate(genome.learning_rate);
+  for (const TaskSpec& t : tasks) {
+    v1::TaskSpec* p = out->add_tasks();
+    p->set_goal_index(t.goal_index);
+    p->set_seed(t.seed);
+  }
+}
+
 struct EvaluationService::Slot {
   std::string key;
   std::unique_ptr<GenomeEvaluator> evaluator;

@@ -73,6 +73,9 @@ class EvaluationService {
 };
 
 void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out);
+// A genome and its tasks as one job on the wire.
+void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
+             uint64_t id, v1::GenomeJob* out);
 
 }  // namespace mlin
 

@@ -18,17 +18,7 @@ v1::EvaluateRequest GoodRequest(int steps = 100) {
   *req.mutable_lifetime() = ExportLifetime(lc);
   GaConfig ga;
   const Genome g = InitialGenome(ga, 1, 0);
-  v1::GenomeJob* job = req.add_jobs();
-  job->set_id(77);
-  job->mutable_genome()->set_layout_version(layout::kLayoutVersion);
-  job->mutable_genome()->set_param_count(layout::kGenomeSize);
-  job->mutable_genome()->set_params(PackFloats(g.params));
-  job->mutable_genome()->set_learning_rate(g.learning_rate);
-  for (const TaskSpec& t : TasksFor(ga, 1, 0, 0)) {
-    v1::TaskSpec* p = job->add_tasks();
-    p->set_goal_index(t.goal_index);
-    p->set_seed(t.seed);
-  }
+  ToProto(g, TasksFor(ga, 1, 0, 0), 77, req.add_jobs());
   return req;
 }
 

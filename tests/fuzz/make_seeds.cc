@@ -27,16 +27,7 @@ int main(int argc, char** argv) {
   lc.exploration_steps = 16;
   mlin::v1::EvaluateRequest req;
   *req.mutable_lifetime() = mlin::ExportLifetime(lc);
-  mlin::v1::GenomeJob* job = req.add_jobs();
-  job->mutable_genome()->set_layout_version(mlin::layout::kLayoutVersion);
-  job->mutable_genome()->set_param_count(mlin::layout::kGenomeSize);
-  job->mutable_genome()->set_params(mlin::PackFloats(g.params));
-  job->mutable_genome()->set_learning_rate(0.01);
-  for (const mlin::TaskSpec& t : mlin::TasksFor(ga, 1, 0, 0)) {
-    mlin::v1::TaskSpec* p = job->add_tasks();
-    p->set_goal_index(t.goal_index);
-    p->set_seed(t.seed);
-  }
+  mlin::ToProto(g, mlin::TasksFor(ga, 1, 0, 0), 0, req.add_jobs());
   Write(out + "/request/valid.bin", req.SerializeAsString());
   mlin::v1::EvaluateRequest small = req;
   small.mutable_jobs(0)->mutable_genome()->set_params("abcd");

@@ -19,14 +19,7 @@ mlin::v1::EvaluateRequest ValidRequest() {
   *req.mutable_lifetime() = mlin::ExportLifetime(lc);
   mlin::GaConfig ga;
   const mlin::Genome g = mlin::InitialGenome(ga, 1, 0);
-  mlin::v1::GenomeJob* job = req.add_jobs();
-  job->mutable_genome()->set_layout_version(mlin::layout::kLayoutVersion);
-  job->mutable_genome()->set_param_count(mlin::layout::kGenomeSize);
-  job->mutable_genome()->set_params(mlin::PackFloats(g.params));
-  job->mutable_genome()->set_learning_rate(0.01);
-  mlin::v1::TaskSpec* t = job->add_tasks();
-  t->set_goal_index(1);
-  t->set_seed(7);
+  mlin::ToProto(g, {mlin::TaskSpec{1, 7}}, 0, req.add_jobs());
   return req;
 }
 
