@@ -93,7 +93,7 @@ TEST_F(WorkerRpcTest, TruncatedMessageIsRefused) {
   bytes.resize(bytes.size() / 2);
   const grpc::Status st = Raw(bytes);
   RecordCase("Worker.Evaluate wire", "truncated protobuf", FromGrpcStatus(st));
-  EXPECT_FALSE(st.ok());
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   ExpectStillServing();
 }
 

@@ -1,21 +1,50 @@
 #include "worker/worker_service.h"
 
+#include <thread>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
 #include "glog/logging.h"
 #include "proto/grpc_util.h"
 
 namespace mlin {
 
-grpc::Status WorkerServiceImpl::Evaluate(grpc::ServerContext* ctx,
-                                         const v1::EvaluateRequest* req,
-                                         v1::EvaluateResponse* resp) {
-  auto result = service_->Evaluate(*req);
-  if (!result.ok()) {
-    LOG(WARNING) << "rejected request from " << ctx->peer() << ": "
-                 << result.status();
-    return ToGrpcStatus(result.status());
+grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
+    grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* request,
+    grpc::ByteBuffer* response) {
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  std::vector<grpc::Slice> slices;
+  std::string bytes;
+  if (request->Dump(&slices).ok()) {
+    for (const grpc::Slice& s : slices) {
+      bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+    }
   }
-  *resp = *std::move(result);
-  return grpc::Status::OK;
+  v1::EvaluateRequest req;
+  if (!req.ParseFromString(bytes)) {
+    const std::string msg =
+        absl::StrCat("request (", bytes.size(),
+                     " bytes) is not a valid mlin.v1.EvaluateRequest");
+    LOG(WARNING) << "rejected request from " << ctx->peer() << ": " << msg;
+    reactor->Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, msg));
+    return reactor;
+  }
+  auto validated = ValidateRequest(req);
+  if (!validated.ok()) {
+    LOG(WARNING) << "rejected request from " << ctx->peer() << ": "
+                 << validated.status();
+    reactor->Finish(ToGrpcStatus(validated.status()));
+    return reactor;
+  }
+  std::thread([this, reactor, response, v = *std::move(validated)]() {
+    v1::EvaluateResponse out;
+    service_->EvaluateJobs(v, &out);
+    const std::string serialized = out.SerializeAsString();
+    grpc::Slice slice(serialized);
+    *response = grpc::ByteBuffer(&slice, 1);
+    reactor->Finish(grpc::Status::OK);
+  }).detach();
+  return reactor;
 }
 
 grpc::Status WorkerServiceImpl::GetInfo(grpc::ServerContext*,
