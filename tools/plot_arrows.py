@@ -27,7 +27,7 @@ def main(out, specs):
             ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:red", alpha=0.35))
         mag = np.hypot(p[:, 2], p[:, 3])
         ax.quiver(p[:, 0], p[:, 1], p[:, 2], p[:, 3], mag, cmap="viridis",
-                  angles="xy", scale_units="xy", scale=0.5, width=0.004)
+                  angles="xy", scale_units="xy", scale=2.0, width=0.004)
         ax.set_xlim(-0.55, 0.55)
         ax.set_ylim(-0.55, 0.55)
         ax.set_aspect("equal")
