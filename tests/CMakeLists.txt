@@ -38,3 +38,7 @@ add_executable(rpc_robustness_test rpc_robustness_test.cc)
 target_link_libraries(rpc_robustness_test PRIVATE mlin_worker_rpc mlin_coordinator_rpc
   GTest::gtest_main)
 gtest_discover_tests(rpc_robustness_test DISCOVERY_TIMEOUT 60)
+
+add_executable(remote_evaluator_test remote_evaluator_test.cc)
+target_link_libraries(remote_evaluator_test PRIVATE mlin_coordinator_rpc GTest::gtest_main)
+gtest_discover_tests(remote_evaluator_test DISCOVERY_TIMEOUT 60)

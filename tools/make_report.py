@@ -87,6 +87,23 @@ def tables(rows):
     return "\n".join(out)
 
 
+def instinct_removed_full():
+    rows = []
+    for path in sorted(glob.glob("docs/tables/instinct_removed_full_s*.json")):
+        r = json.load(open(path))[0]
+        seed = re.search(r"_s(\d+)\.json", path).group(1)
+        rows.append("| champion of seed %s | %.2f ± %.2f | %.2f ± %.2f |" % (
+            seed, r["distance_mean"], r["distance_sd"], r["violations_mean"],
+            r["violations_sd"]))
+    if not rows:
+        return ""
+    return "\n".join([
+        "The authors' code before commit `c5c108e` turned the instinct off as a_f = a_p "
+        "rather than 0.5·a_p (SPEC §5). The same MLIN champions with that reading "
+        "(`mlinctl adapt --method=instinct_removed --instinct_removed_full`, `described`):\n",
+        "| MLIN, instinct removed (a_f = a_p) | distance | violations |", "|---|---|---|"] + rows)
+
+
 def pure_rl():
     out = ["| protocol | distance (mean over 10 seeds ± 2 sd of seed means) | violations | acceptance |",
            "|---|---|---|---|"]
@@ -135,7 +152,8 @@ def main():
     rows = adapt_rows()
     text = open("docs/REPRODUCTION.in.md").read()
     discussion = "docs/REPRODUCTION.discussion.md"
-    repl = {"BUDGET": budget(rs), "TABLES": tables(rows), "PURE_RL": pure_rl(),
+    repl = {"BUDGET": budget(rs), "TABLES": tables(rows) + "\n" + instinct_removed_full(),
+            "PURE_RL": pure_rl(),
             "ACCEPTANCE": acceptance(rows),
             "DISCUSSION": open(discussion).read().strip() if os.path.exists(discussion)
             else "_To be written once the runs are in._"}
