@@ -100,6 +100,12 @@ int Main() {
 
   v1::Checkpoint checkpoint;
   bool resuming = false;
+  if (!resume && (DefaultFileSystem()->Exists(store.CheckpointPath()) ||
+                  DefaultFileSystem()->Exists(store.PrevCheckpointPath()))) {
+    return Fail("run dir " + run_dir +
+                " already holds a run: continue it with --resume, or choose "
+                "another --run_dir");
+  }
   if (resume) {
     auto c = store.LoadCheckpoint();
     if (c.ok()) {
@@ -177,7 +183,7 @@ int Main() {
     LOG(WARNING) << "signal " << sig
                  << ": stopping; the last checkpoint is intact "
                  << "(continue with --resume)";
-    std::_Exit(0);
+    std::_Exit(128 + sig);
   }).detach();
 
   EvolutionRun run(*experiment, &store, evaluator.get(), &monitor);

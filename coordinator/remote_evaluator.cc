@@ -71,6 +71,7 @@ struct RemoteEvaluator::Call {
       std::chrono::steady_clock::now();
   Worker* worker = nullptr;
   int job = -1;
+  uint64_t epoch = 0;
   grpc::ClientContext ctx;
   grpc::Status status;
   v1::EvaluateResponse response;
@@ -126,10 +127,25 @@ void RemoteEvaluator::MaybeResolve(Clock::time_point now) {
 void RemoteEvaluator::StartProbes(Clock::time_point now) {
   std::lock_guard<std::mutex> lock(mu_);
   for (auto& w : workers_) {
-    const bool due = w->state == State::kNew ||
-                     (w->state == State::kDown && now >= w->next_probe);
+    if (w->probe_in_flight) continue;
+    bool due = false;
+    switch (w->state) {
+      case State::kNew:
+        due = true;
+        break;
+      case State::kDown:
+      case State::kRefused:  // a fixed worker at the same address may return
+        due = now >= w->next_probe;
+        break;
+      case State::kUp:  // re-check the numerics: the process may have changed
+        due = now >= w->next_check;
+        break;
+      case State::kProbing:
+        break;
+    }
     if (!due) continue;
-    w->state = State::kProbing;
+    if (w->state != State::kUp) w->state = State::kProbing;  // up stays usable
+    w->probe_in_flight = true;
     auto* c = new Call;
     c->kind = Call::kProbe;
     c->worker = w.get();
@@ -149,6 +165,7 @@ void RemoteEvaluator::StartEvaluate(Worker* w, int job, const EvalJob& spec) {
   c->kind = Call::kEvaluate;
   c->worker = w;
   c->job = job;
+  c->epoch = epoch_;
   v1::EvaluateRequest req;
   req.mutable_lifetime()->ParseFromString(lifetime_bytes_);
   ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(job), req.add_jobs());
@@ -168,6 +185,9 @@ void RemoteEvaluator::StartEvaluate(Worker* w, int job, const EvalJob& spec) {
 void RemoteEvaluator::MarkFailed(Worker* w, const std::string& why,
                                  Clock::time_point now) {
   ++w->failures;
+  // Back off per incident, not per failed call: the calls still in flight
+  // on a worker that is already down add nothing.
+  if (w->state == State::kDown) return;
   ++w->consecutive_failures;
   const double backoff =
       std::min(options_.max_backoff_s,
@@ -191,7 +211,9 @@ absl::Status RemoteEvaluator::EvaluateAll(
   for (size_t i = 0; i < jobs.size(); ++i)
     pending.push_back(static_cast<int>(i));
   std::vector<bool> have(jobs.size(), false);
+  std::vector<int> attempts(jobs.size(), 0);
   int done = 0;
+  ++epoch_;
   latencies_ms_.clear();
   Clock::time_point last_none_log{};
   while (done < static_cast<int>(jobs.size())) {
@@ -240,6 +262,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
     // the monitor take its lock and then ours.
     std::unique_lock<std::mutex> lock(mu_);
     if (c->kind == Call::kProbe) {
+      w->probe_in_flight = false;
       if (!c->status.ok()) {
         MarkFailed(w, absl::StrCat("probe: ", c->status.error_message()), t);
         continue;
@@ -247,6 +270,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
       if (c->info.numerics_hash() != options_.local.numerics_hash() ||
           c->info.isa() != options_.local.isa()) {
         w->state = State::kRefused;
+        w->next_probe = t + std::chrono::seconds(60);
         w->note = absl::StrFormat(
             "refused: numerics fingerprint differs (worker %s hash %016x; "
             "coordinator %s hash %016x)",
@@ -256,8 +280,12 @@ absl::Status RemoteEvaluator::EvaluateAll(
                    << ": mixed builds would break bit-identical results";
         continue;
       }
+      // consecutive_failures is reset by a successful evaluation only: a
+      // worker that answers probes but fails every call keeps backing off.
       w->capacity = std::max(1, c->info.threads());
-      w->consecutive_failures = 0;
+      w->next_check =
+          t + std::chrono::duration_cast<Clock::duration>(
+                  std::chrono::duration<double>(options_.recheck_interval_s));
       w->note.clear();
       if (w->state != State::kUp) {
         LOG(INFO) << "worker " << w->address << " up, capacity " << w->capacity;
@@ -266,6 +294,8 @@ absl::Status RemoteEvaluator::EvaluateAll(
       continue;
     }
     --w->in_flight;
+    if (c->epoch != epoch_)
+      continue;  // from an earlier EvaluateAll that failed
     const bool valid =
         c->status.ok() && c->response.results_size() == 1 &&
         c->response.results(0).id() == static_cast<uint64_t>(c->job) &&
@@ -278,6 +308,11 @@ absl::Status RemoteEvaluator::EvaluateAll(
                          ": ", c->status.error_message()));
       }
       ++retries_;
+      if (++attempts[c->job] >= options_.max_attempts) {
+        return absl::UnavailableError(absl::StrCat(
+            "genome ", c->job, " failed ", attempts[c->job],
+            " times on the workers; last: ", c->status.error_message()));
+      }
       pending.push_front(c->job);
       MarkFailed(w,
                  c->status.ok() ? "malformed response"

@@ -41,7 +41,9 @@ class RemoteEvaluator : public PopulationEvaluator {
     double min_deadline_s = 10;  // every call gets at least this
     double probe_timeout_s = 5;
     double max_backoff_s = 30;
-    v1::WorkerInfo local;  // the coordinator's own fingerprint
+    double recheck_interval_s = 30;  // re-probe live workers (numerics)
+    int max_attempts = 100;          // per genome, before the run fails
+    v1::WorkerInfo local;            // the coordinator's own fingerprint
     LifetimeConfig lifetime;
   };
   explicit RemoteEvaluator(Options options);
@@ -66,7 +68,9 @@ class RemoteEvaluator : public PopulationEvaluator {
     int64_t evaluations = 0;
     int64_t failures = 0;
     int consecutive_failures = 0;
-    Clock::time_point next_probe{};
+    Clock::time_point next_probe{};  // kDown / kRefused: when to probe again
+    Clock::time_point next_check{};  // kUp: when to re-check its numerics
+    bool probe_in_flight = false;
     std::string note;
   };
   struct Call;
@@ -86,7 +90,9 @@ class RemoteEvaluator : public PopulationEvaluator {
   mutable std::mutex mu_;  // guards workers_' fields read by Workers()
   std::vector<std::unique_ptr<Worker>> workers_;
   int64_t retries_ = 0;
-  std::vector<double> latencies_ms_;  // successful calls of the last EvaluateAll
+  uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
+  std::vector<double>
+      latencies_ms_;  // successful calls of the last EvaluateAll
 };
 
 }  // namespace mlin

@@ -88,7 +88,7 @@ class PosixFileSystem : public FileSystem {
   }
   absl::Status Rename(const std::string& from, const std::string& to) override {
     if (::rename(from.c_str(), to.c_str()) != 0) return Errno("rename " + from);
-    return absl::OkStatus();
+    return SyncDir(DirOf(to));
   }
   bool Exists(const std::string& path) override {
     struct stat st;
@@ -191,8 +191,10 @@ absl::Status RunStore::TruncateMetricsAfter(int generation) {
        absl::StrSplit(*text, '\n', absl::SkipEmpty())) {
     int g = -1;
     const std::string l(line);
-    if (std::sscanf(l.c_str(), "{\"generation\":%d", &g) != 1)
+    if (l.back() != '}' ||
+        std::sscanf(l.c_str(), "{\"generation\":%d", &g) != 1) {
       continue;  // torn
+    }
     if (g <= generation) absl::StrAppend(&kept, line, "\n");
   }
   return fs_->WriteAtomic(MetricsPath(), kept);
@@ -224,9 +226,10 @@ absl::Status RunStore::SaveCheckpoint(const v1::Checkpoint& ckpt) {
 }
 
 absl::StatusOr<v1::Checkpoint> RunStore::LoadCheckpoint() {
-  absl::Status newest_error = absl::NotFoundError("no checkpoint");
+  bool any_exists = false;
   for (const std::string& path : {CheckpointPath(), PrevCheckpointPath()}) {
     if (!fs_->Exists(path)) continue;
+    any_exists = true;
     auto bytes = fs_->Read(path);
     if (!bytes.ok()) {
       LOG(WARNING) << "cannot read " << path << ": " << bytes.status();
@@ -244,7 +247,15 @@ absl::StatusOr<v1::Checkpoint> RunStore::LoadCheckpoint() {
     }
     LOG(WARNING) << path << ": " << ckpt.status();
   }
-  return absl::NotFoundError(absl::StrCat("no usable checkpoint in ", dir_));
+  if (any_exists) {
+    // Never fall back to a fresh start over a run whose checkpoints exist
+    // but cannot be used: that would erase the run.
+    return absl::DataLossError(
+        absl::StrCat("checkpoints in ", dir_,
+                     " exist but none is usable (see the warnings); "
+                     "refusing to start over"));
+  }
+  return absl::NotFoundError(absl::StrCat("no checkpoint in ", dir_));
 }
 
 }  // namespace mlin

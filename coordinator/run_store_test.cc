@@ -80,6 +80,20 @@ TEST(RunStoreTest, TornNewestCheckpointFallsBackToPrevious) {
   EXPECT_EQ(c->generation(), 4);
 }
 
+TEST(RunStoreTest, UnusableCheckpointsAreDataLossNotAFreshStart) {
+  RunStore store(TempDir(), DefaultFileSystem());
+  ASSERT_TRUE(store.Init().ok());
+  ASSERT_TRUE(store.SaveCheckpoint(MakeCheckpoint(1)).ok());
+  ASSERT_TRUE(store.SaveCheckpoint(MakeCheckpoint(2)).ok());
+  for (const std::string& p :
+       {store.CheckpointPath(), store.PrevCheckpointPath()}) {
+    ASSERT_TRUE(DefaultFileSystem()->WriteAtomic(p, "MLCK torn").ok());
+  }
+  auto c = store.LoadCheckpoint();
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.status().code(), absl::StatusCode::kDataLoss);
+}
+
 TEST(RunStoreTest, CorruptChecksumIsDetected) {
   std::string bytes = EncodeCheckpoint(MakeCheckpoint(2));
   bytes[bytes.size() - 1] ^= 0x40;
@@ -116,6 +130,10 @@ TEST(RunStoreTest, MetricsTruncatedToCheckpoint) {
   ASSERT_TRUE(DefaultFileSystem()
                   ->Append(store.MetricsPath(), "{\"genera")
                   .ok());  // torn
+  // A line torn right after its digits ("{\"generation\":1" of 12) is dropped.
+  ASSERT_TRUE(DefaultFileSystem()
+                  ->Append(store.MetricsPath(), "\n{\"generation\":1")
+                  .ok());
   ASSERT_TRUE(store.TruncateMetricsAfter(2).ok());
   auto text = DefaultFileSystem()->Read(store.MetricsPath());
   ASSERT_TRUE(text.ok());

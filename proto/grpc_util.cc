@@ -118,6 +118,11 @@ absl::StatusOr<ServerHandle> StartServer(
   grpc::ServerBuilder builder;
   ServerHandle h;
   builder.AddListeningPort(listen, ServerCreds(), &h.port);
+  // Accept the clients' keepalive pings (every 20 s, also when idle).
+  builder.AddChannelArgument(
+      GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 10000);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PING_STRIKES, 0);
   builder.SetMaxReceiveMessageSize(max_message_bytes);
   builder.SetMaxSendMessageSize(max_message_bytes);
   for (grpc::Service* s : services) builder.RegisterService(s);

@@ -7,4 +7,4 @@ cd "$(dirname "$0")/.."
 scripts/install_deps.sh
 scripts/build.sh
 exec build/coordinator/mlin_coordinator --config=configs/quick.textproto \
-  --run_dir=runs/quick "$@"
+  --run_dir=runs/quick --resume "$@"

@@ -15,7 +15,8 @@ set(MLIN_INTEGRATION_CASES
   mlinctl_against_live_coordinator
   mlinctl_unreachable_coordinator
   worker_sigterm_exits_zero
-  bad_config_names_field)
+  bad_config_names_field
+  existing_run_needs_resume)
 foreach(c ${MLIN_INTEGRATION_CASES})
   add_test(NAME integration.${c}
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration_test.py

@@ -417,6 +417,20 @@ class IntegrationTest(unittest.TestCase):
         p.send_signal(signal.SIGTERM)
         self.assertEqual(p.wait(timeout=TIMEOUT), 0)
 
+    def test_existing_run_needs_resume(self):
+        run_dir = self.run_to_end("tiny")
+        r = subprocess.run([binary("mlin_coordinator"), "--config=" + self.config("tiny"),
+                            "--run_dir=" + run_dir, "--listen=127.0.0.1:0"],
+                           capture_output=True, text=True, timeout=TIMEOUT)
+        self.assertNotEqual(r.returncode, 0)
+        self.assertIn("--resume", r.stderr)
+        before = metrics(run_dir)
+        r = subprocess.run([binary("mlin_coordinator"), "--config=" + self.config("tiny"),
+                            "--run_dir=" + run_dir, "--listen=127.0.0.1:0", "--resume",
+                            "--linger_s=0"], capture_output=True, text=True, timeout=TIMEOUT)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(metrics(run_dir), before)  # a finished run stays as it was
+
     def test_bad_config_names_field(self):
         bad = os.path.join(self.tmp, "bad.textproto")
         with open(bad, "w") as f:

@@ -290,6 +290,13 @@ int Main(const std::string& command) {
     if (!st.ok() && state == v1::RUN_STATE_UNSPECIFIED)
       return Unreachable(address, st);
     std::printf("%s\n", StatusLine(s).c_str());
+    if (state != v1::RUN_STATE_FINISHED && state != v1::RUN_STATE_FAILED) {
+      std::fprintf(
+          stderr,
+          "mlinctl: lost the coordinator at %s before the run ended%s%s\n",
+          address.c_str(), st.ok() ? "" : ": ", st.error_message().c_str());
+      return 1;
+    }
     return state == v1::RUN_STATE_FAILED ? 1 : 0;
   }
   std::fprintf(stderr, "mlinctl: unknown command '%s'\n%s", command.c_str(),

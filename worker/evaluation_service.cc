@@ -183,10 +183,12 @@ void EvaluationService::Release(Slot* slot) {
   cv_.notify_one();
 }
 
-void EvaluationService::EvaluateJobs(const ValidatedRequest& req,
-                                     v1::EvaluateResponse* out) {
+bool EvaluationService::EvaluateJobs(const ValidatedRequest& req,
+                                     v1::EvaluateResponse* out,
+                                     const std::function<bool()>& cancelled) {
   const auto t0 = std::chrono::steady_clock::now();
   Slot* slot = Acquire();
+  bool complete = true;
   if (!slot->evaluator || slot->key != req.lifetime_key) {
     // One cached evaluator per slot bounds memory to `threads` evaluators.
     slot->evaluator.reset();
@@ -195,6 +197,10 @@ void EvaluationService::EvaluateJobs(const ValidatedRequest& req,
     slot->key = req.lifetime_key;
   }
   for (const ValidatedRequest::Job& job : req.jobs) {
+    if (cancelled && cancelled()) {
+      complete = false;
+      break;
+    }
     const GenomeResult r = slot->evaluator->Evaluate(job.genome, job.tasks);
     ToProto(r, job.id, out->add_results());
   }
@@ -202,6 +208,7 @@ void EvaluationService::EvaluateJobs(const ValidatedRequest& req,
   out->set_seconds(
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
           .count());
+  return complete;
 }
 
 absl::StatusOr<v1::EvaluateResponse> EvaluationService::Evaluate(

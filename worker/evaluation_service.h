@@ -9,6 +9,7 @@
 #define MLIN_WORKER_EVALUATION_SERVICE_H_
 
 #include <condition_variable>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -56,9 +57,11 @@ class EvaluationService {
   absl::StatusOr<v1::EvaluateResponse> Evaluate(const v1::EvaluateRequest& req);
   int threads() const { return threads_; }
 
-  // Evaluates already-validated jobs into `out` (used by the coordinator's
-  // local mode too).
-  void EvaluateJobs(const ValidatedRequest& req, v1::EvaluateResponse* out);
+  // Evaluates already-validated jobs into `out`. `cancelled`, checked once a
+  // slot is free and between jobs, lets a call the client abandoned (deadline,
+  // cancel) give its slot back; then it returns false.
+  bool EvaluateJobs(const ValidatedRequest& req, v1::EvaluateResponse* out,
+                    const std::function<bool()>& cancelled = nullptr);
 
  private:
   struct Slot;

@@ -36,9 +36,14 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
     reactor->Finish(ToGrpcStatus(validated.status()));
     return reactor;
   }
-  std::thread([this, reactor, response, v = *std::move(validated)]() {
+  std::thread([this, ctx, reactor, response, v = *std::move(validated)]() {
     v1::EvaluateResponse out;
-    service_->EvaluateJobs(v, &out);
+    if (!service_->EvaluateJobs(v, &out,
+                                [ctx] { return ctx->IsCancelled(); })) {
+      reactor->Finish(grpc::Status(grpc::StatusCode::CANCELLED,
+                                   "the client abandoned the call"));
+      return;
+    }
     const std::string serialized = out.SerializeAsString();
     grpc::Slice slice(serialized);
     *response = grpc::ByteBuffer(&slice, 1);
