@@ -62,7 +62,7 @@ def cell(vals, k):
     means = [v[k] for v in vals]
     sds = [v[k + 1] for v in vals]
     s = "%.2f ± %.2f" % (statistics.mean(means), statistics.mean(sds))
-    if len(vals) > 1:
+    if len(vals) > 1 and len(set(means)) > 1:  # pure RL needs no champion
         s += " (seeds: %s)" % ", ".join("%.2f" % m for m in means)
     return s
 
