@@ -23,14 +23,15 @@ TEST(RngTest, DifferentSeedsDiffer) {
 }
 
 TEST(RngTest, KnownFirstValuesAreStable) {
-  // Results of every experiment depend on this engine: pin its output so an
-  // accidental change to it fails loudly.
+  // Results of every experiment depend on these: pin them so an accidental
+  // change to the engine, the seeding or the seed hash fails loudly. (The
+  // first value is xoshiro256**'s with SplitMix64(0) seeding.)
   Rng r(0);
-  const uint64_t first = r.Next();
-  Rng again(0);
-  EXPECT_EQ(first, again.Next());
-  EXPECT_EQ(DeriveSeed(1, Stream::kLifetime, 2, 3, 4),
-            DeriveSeed(1, Stream::kLifetime, 2, 3, 4));
+  EXPECT_EQ(r.Next(), 11091344671253066420ULL);
+  EXPECT_EQ(r.Next(), 13793997310169335082ULL);
+  EXPECT_EQ(DeriveSeed(1, Stream::kLifetime, 2, 3, 4), 5681487386484290108ULL);
+  Rng n(42);
+  EXPECT_NEAR(n.Normal(), -0.72621913824478568, 1e-15);
 }
 
 TEST(RngTest, DeriveSeedDependsOnEveryField) {
