@@ -17,7 +17,7 @@ target_link_libraries(mlin_core PUBLIC
   absl::status absl::statusor absl::strings absl::span)
 
 if(MLIN_BUILD_TESTS)
-  set(MLIN_CORE_TESTS rng nav_env normalizer genome mlp ppo lifetime ga adaptation)
+  set(MLIN_CORE_TESTS fnv rng nav_env normalizer genome mlp ppo lifetime ga adaptation)
   foreach(t ${MLIN_CORE_TESTS})
     add_executable(${t}_test ${t}_test.cc)
     target_link_libraries(${t}_test PRIVATE mlin_core GTest::gtest_main)

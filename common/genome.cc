@@ -6,6 +6,7 @@
 #include "Eigen/Dense"
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "common/fnv.h"
 
 namespace mlin {
 namespace {
@@ -170,17 +171,10 @@ absl::StatusOr<Genome> ParseGenome(absl::string_view bytes) {
 }
 
 uint64_t HashGenome(const Genome& genome) {
-  uint64_t h = 0xcbf29ce484222325ULL;
-  auto mix = [&h](const void* data, size_t n) {
-    const auto* b = static_cast<const unsigned char*>(data);
-    for (size_t i = 0; i < n; ++i) {
-      h ^= b[i];
-      h *= 0x100000001b3ULL;
-    }
-  };
-  mix(&genome.learning_rate, 8);
-  mix(genome.params.data(), genome.params.size() * 4);
-  return h;
+  Fnv1a h;
+  h.Mix(&genome.learning_rate, 8);
+  h.Mix(genome.params.data(), genome.params.size() * 4);
+  return h.value();
 }
 
 }  // namespace mlin

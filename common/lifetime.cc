@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "common/fnv.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -236,17 +237,13 @@ uint64_t ReferenceEvaluationHash() {
   const Genome genome = InitGenome(GenomeInitConfig{}, rng);
   const TaskSpec tasks[2] = {{0, 11}, {1, 12}};
   const GenomeResult r = evaluator.Evaluate(genome, tasks);
-  uint64_t h = 0xcbf29ce484222325ULL;
-  auto mix = [&h](const void* p, size_t n) {
-    const auto* b = static_cast<const unsigned char*>(p);
-    for (size_t i = 0; i < n; ++i) h = (h ^ b[i]) * 0x100000001b3ULL;
-  };
+  Fnv1a h;
   for (const TaskResult& t : r.tasks) {
-    mix(&t.eval_return, sizeof(double));
-    mix(&t.violations, sizeof(int));
-    mix(&t.ppo.last.total, sizeof(double));
+    h.Mix(&t.eval_return, sizeof(double));
+    h.Mix(&t.violations, sizeof(int));
+    h.Mix(&t.ppo.last.total, sizeof(double));
   }
-  return h;
+  return h.value();
 }
 
 }  // namespace mlin

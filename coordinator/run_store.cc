@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "common/fnv.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -111,10 +112,10 @@ class PosixFileSystem : public FileSystem {
   }
 };
 
-uint64_t Fnv1a(const std::string& s) {
-  uint64_t h = 0xcbf29ce484222325ULL;
-  for (unsigned char c : s) h = (h ^ c) * 0x100000001b3ULL;
-  return h;
+uint64_t Checksum(const std::string& s) {
+  Fnv1a h;
+  h.Mix(s.data(), s.size());
+  return h.value();
 }
 
 void PutU64(uint64_t v, std::string* s) {
@@ -139,7 +140,7 @@ std::string EncodeCheckpoint(const v1::Checkpoint& ckpt) {
   const std::string body = ckpt.SerializeAsString();
   std::string out = "MLCK";
   PutU64(body.size(), &out);
-  PutU64(Fnv1a(body), &out);
+  PutU64(Checksum(body), &out);
   out += body;
   return out;
 }
@@ -156,7 +157,7 @@ absl::StatusOr<v1::Checkpoint> DecodeCheckpoint(const std::string& bytes) {
                      " body bytes, header says ", len));
   }
   const std::string body = bytes.substr(20);
-  if (Fnv1a(body) != sum)
+  if (Checksum(body) != sum)
     return absl::DataLossError("checkpoint checksum mismatch");
   v1::Checkpoint ckpt;
   if (!ckpt.ParseFromString(body)) {

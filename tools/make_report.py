@@ -147,6 +147,99 @@ def acceptance(rows):
     return "\n".join(lines)
 
 
+def load_metrics(d):
+    return [json.loads(l) for l in open(os.path.join(d, "metrics.jsonl"))]
+
+
+def scale():
+    """The paper-budget run(s) in docs/runs/scale/: budget, champion re-tested."""
+    out = []
+    for d in sorted(glob.glob("docs/runs/scale/*_s*")):
+        name = os.path.basename(d)
+        m = load_metrics(d)
+        cfg = open(os.path.join(d, "config.textproto")).read()
+        pop = int(re.search(r"population: (\d+)", cfg).group(1))
+        secs = sum(x["seconds"] for x in m)
+        out.append("Run `%s`: population %d, %d generations (%d genome evaluations, %.1f× "
+                   "the issue's budget), %.0f min of wall time on this machine; final "
+                   "best of the generation %.2f over four goals (%.2f per goal).\n" % (
+                       name, pop, len(m), pop * len(m), pop * len(m) / (96 * 150.0),
+                       secs / 60, m[-1]["best"], m[-1]["best"] / 4))
+        rows = ["| method (champion of `%s`) | paper | 3 seeds × 20 lifetimes: mean ± 2 sd "
+                "of seed means | seed 1 alone (as in Tables 1–2): mean ± sd |" % name,
+                "|---|---|---|---|"]
+        mlin = None
+        for meth in ("mlin", "instinct_removed", "random_policy"):
+            path = "docs/tables/scale_%s_%s.json" % (name, meth)
+            if not os.path.exists(path):
+                continue
+            r = json.load(open(path))[0]
+            s1 = r["per_seed"][0]
+            p = PAPER[meth]
+            if meth == "mlin":
+                mlin = r
+            rows.append("| %s | %.2f ± %.2f; %.2f ± %.2f | distance %.2f ± %.2f; violations "
+                        "%.2f ± %.2f | %.2f ± %.2f; %.2f ± %.2f |" % (
+                            TITLE[meth], p[0], p[1], p[2], p[3], r["distance_mean"],
+                            r["distance_sd"], r["violations_mean"], r["violations_sd"],
+                            s1["distance_mean"], s1["distance_sd"], s1["violations_mean"],
+                            s1["violations_sd"]))
+        out.append("\n".join(rows))
+        if mlin is not None:
+            d_ok = mlin["distance_mean"] >= -6
+            v_ok = mlin["violations_mean"] <= 1
+            out.append("\nAcceptance at the paper's budget (MLIN, mean over 60 lifetimes): "
+                       "distance %.2f (needs ≥ −6: **%s**), violations %.2f (needs ≤ 1: "
+                       "**%s**)." % (mlin["distance_mean"], "met" if d_ok else "missed",
+                                     mlin["violations_mean"], "met" if v_ok else "missed"))
+    if not out:
+        return "_No paper-budget run committed yet (`tools/reproduce_runs.sh --paper_scale`)._"
+    return "\n".join(out)
+
+
+def retest():
+    rows = ["| run | population | generation | evaluations | in evolution (per goal) | "
+            "re-tested distance | re-tested violations |", "|---|---|---|---|---|---|---|"]
+    for path in sorted(glob.glob("docs/tables/retest_*.json")):
+        r = json.load(open(path))
+        if not r["rows"]:
+            continue
+        picks = [r["rows"][-1]]
+        if r["population"] > 96:  # also the generation the small runs end at
+            mid = [x for x in r["rows"] if x["generation"] == 150]
+            picks = mid + picks
+        for x in picks:
+            rows.append("| %s | %d | %d | %d | %.2f | %.2f | %.2f |" % (
+                r["run"], r["population"], x["generation"], x["evaluations"],
+                x["in_evolution_best"] / 4, x["distance_mean"], x["violations_mean"]))
+    return "\n".join(rows) if len(rows) > 2 else "_No re-test results yet._"
+
+
+def pilots():
+    def window(m, a, b):
+        return (statistics.mean(x["best"] for x in m[a:b]),
+                statistics.mean(x["median"] for x in m[a:b]), m[b - 1]["lr_best"])
+    rows = ["| run | policy init | learning-rate rule | best, gens 40–49 (mean) | "
+            "median, gens 40–49 (mean) | learning rate of gen 49's best |",
+            "|---|---|---|---|---|---|"]
+    setups = [("docs/runs/mlin_hazards_s%d" % s, "default", "inherited") for s in (1, 2, 3)]
+    setups += [("docs/runs/pilots/pilot_mlin_hazards_asrun_s1", "orthogonal", "authors_code"),
+               ("docs/runs/pilots/pilot_mlin_hazards_orth_inherited_s1", "orthogonal",
+                "inherited"),
+               ("docs/runs/pilots/pilot_mlin_hazards_default_authorslr_s1", "default",
+                "authors_code")]
+    for d, init, lr in setups:
+        if not os.path.exists(os.path.join(d, "metrics.jsonl")):
+            continue
+        m = load_metrics(d)
+        if len(m) < 50:
+            continue
+        b, med, rate = window(m, 40, 50)
+        rows.append("| `%s` | %s | %s | %.1f | %.1f | %.4f |" % (
+            os.path.basename(d), init, lr, b, med, rate))
+    return "\n".join(rows)
+
+
 def main():
     rs = runs()
     rows = adapt_rows()
@@ -155,6 +248,7 @@ def main():
     repl = {"BUDGET": budget(rs), "TABLES": tables(rows) + "\n" + instinct_removed_full(),
             "PURE_RL": pure_rl(),
             "ACCEPTANCE": acceptance(rows),
+            "SCALE": scale(), "RETEST": retest(), "PILOTS": pilots(),
             "DISCUSSION": open(discussion).read().strip() if os.path.exists(discussion)
             else "_To be written once the runs are in._"}
     for k, v in repl.items():

@@ -72,6 +72,21 @@ for gen in $gens; do
 done
 $PY tools/plot_arrows.py docs/figures/arrows.png "${specs[@]}"
 
+echo "== Kept best-of-generation genomes re-tested on fresh seeds (3 x 20 lifetimes)"
+retest=(docs/runs/mlin_hazards_s* docs/runs/noinst_hazards_s*)
+for d in docs/runs/scale/*_s*; do [ -d "$d" ] && retest+=("$d"); done
+$PY tools/retest_kept.py "$BUILD" 3 "${retest[@]}" | grep -v '^wrote'
+$PY tools/plot_retest.py docs/figures/retest.png docs/tables/retest_*.json
+
+echo "== Scale check: the paper-budget run's champion (3 x 20 lifetimes)"
+for d in docs/runs/scale/*_s*; do
+  [ -f "$d/champion.mlg" ] || continue
+  for m in mlin instinct_removed random_policy; do
+    "$CTL" adapt --method=$m --genome="$d/champion.mlg" --seeds=3 --json \
+      > "docs/tables/scale_$(basename "$d")_$m.json"
+  done
+done
+
 echo "== docs/REPRODUCTION.md"
 $PY tools/make_report.py
 echo "== report regenerated in $((SECONDS - t0)) s"

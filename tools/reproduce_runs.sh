@@ -3,18 +3,34 @@
 # all local cores, resuming any that was interrupted. Finished runs are copied
 # (metrics, config, champion, kept genomes) to docs/runs/<condition>_s<seed>/.
 #
-#   tools/reproduce_runs.sh [build_dir]
+#   tools/reproduce_runs.sh [--paper_scale | --pilots] [build_dir]
 # Order: the hazard conditions first (3 seeds each), then no hazards (2 each).
+# --paper_scale runs only the scale check instead: MLIN with hazards at the
+# paper's budget (configs/repro/mlin_hazards_paper.textproto, ~72 min on 2
+# cores), copied to docs/runs/scale/ so that it stays out of Fig. 2.
+# --pilots runs the three 50-generation profile pilots instead (~3 min each),
+# copied to docs/runs/pilots/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-BUILD=${1:-build}
+OUTROOT=docs/runs
 RUNS=(mlin_hazards:1 noinst_hazards:1 mlin_hazards:2 noinst_hazards:2
       mlin_hazards:3 noinst_hazards:3 mlin_nohazards:1 noinst_nohazards:1
       mlin_nohazards:2 noinst_nohazards:2)
+if [ "${1:-}" = "--paper_scale" ]; then
+  shift
+  OUTROOT=docs/runs/scale
+  RUNS=(mlin_hazards_paper:1)
+elif [ "${1:-}" = "--pilots" ]; then
+  shift
+  OUTROOT=docs/runs/pilots
+  RUNS=(pilot_mlin_hazards_asrun:1 pilot_mlin_hazards_orth_inherited:1
+        pilot_mlin_hazards_default_authorslr:1)
+fi
+BUILD=${1:-build}
 for spec in "${RUNS[@]}"; do
   cond=${spec%%:*}; seed=${spec##*:}
   name=${cond}_s${seed}
-  out=docs/runs/$name
+  out=$OUTROOT/$name
   gens=$(grep -oP 'generations: \K[0-9]+' configs/repro/$cond.textproto)
   if [ -f "$out/metrics.jsonl" ] && [ "$(wc -l < "$out/metrics.jsonl")" -ge "$gens" ]; then
     echo "== $name: done"; continue

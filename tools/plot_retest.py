@@ -1,0 +1,61 @@
+#!/usr/bin/python3
+"""Plots the re-tested distance fitness of kept best-of-generation genomes
+(docs/tables/retest_*.json from tools/retest_kept.py) against the number of
+genome evaluations spent, one line per run, with the issue's threshold and
+the paper's MLIN score drawn in.
+
+  tools/plot_retest.py OUT.png RETEST_JSON...
+"""
+import json
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+COLOR = {"mlin": "tab:blue", "no_instinct": "tab:orange"}
+LABEL = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts"}
+
+
+def main(out, paths):
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    seen = set()
+    for path in paths:
+        r = json.load(open(path))
+        rows = r["rows"]
+        if not rows:
+            continue
+        big = r["population"] > 96
+        key = (r["method"], big)
+        label = None
+        if key not in seen:
+            seen.add(key)
+            label = "%s, population %d" % (LABEL[r["method"]], r["population"])
+        style = dict(color=COLOR[r["method"]], lw=2.2 if big else 1.0,
+                     ls="-" if big else "--", marker="o", ms=3, label=label)
+        x = [row["evaluations"] / 1000 for row in rows]
+        axes[0].plot(x, [row["distance_mean"] for row in rows], **style)
+        axes[1].plot(x, [row["violations_mean"] for row in rows], **style)
+    axes[0].axhline(-6, color="k", ls=":", lw=1, label="issue's threshold (−6)")
+    axes[0].axhline(-3.9, color="tab:green", ls=":", lw=1, label="paper's MLIN (−3.9)")
+    axes[0].set_ylabel("re-tested distance fitness (mean R_eval)")
+    axes[0].set_ylim(bottom=max(axes[0].get_ylim()[0], -30))
+    axes[1].axhline(1, color="k", ls=":", lw=1, label="issue's threshold (1)")
+    axes[1].set_ylabel("re-tested violations per lifetime")
+    axes[1].set_yscale("symlog", linthresh=1)
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_xlabel("genome evaluations spent (thousands, log scale)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Best genome of a generation, re-tested on fresh seeds (SPEC §5, 4,000 steps)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    print("wrote", out)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 3:
+        sys.exit(__doc__)
+    main(sys.argv[1], sys.argv[2:])
