@@ -1,0 +1,144 @@
+// The evolution loop's crash contract at the run level: a checkpoint write
+// that fails stops the run with the error, leaves the previous checkpoint as
+// the one to resume from, and the resumed run ends exactly where an
+// uninterrupted one does.
+#include "coordinator/evolution.h"
+
+#include <unistd.h>
+
+#include <regex>
+#include <string>
+
+#include "common/experiment_config.h"
+#include "coordinator/population_evaluator.h"
+#include "coordinator/run_store.h"
+#include "gtest/gtest.h"
+
+namespace mlin {
+namespace {
+
+std::string TempDir() {
+  char tmpl[] = "/tmp/mlin_evolution_XXXXXX";
+  return std::string(mkdtemp(tmpl));
+}
+
+// Passes everything to the real file system, except that the `fail_at`-th
+// write of a checkpoint (1-based; RunStore writes checkpoint.pb.new, then
+// renames) fails.
+class FailNthCheckpoint : public FileSystem {
+ public:
+  explicit FailNthCheckpoint(int fail_at) : fail_at_(fail_at) {}
+  int checkpoint_writes() const { return writes_; }
+
+  absl::Status WriteAtomic(const std::string& p,
+                           const std::string& d) override {
+    if (p.find("/checkpoint.pb") != std::string::npos &&
+        ++writes_ == fail_at_) {
+      return absl::InternalError("injected write failure: " + p);
+    }
+    return base()->WriteAtomic(p, d);
+  }
+  absl::Status Append(const std::string& p, const std::string& d) override {
+    return base()->Append(p, d);
+  }
+  absl::StatusOr<std::string> Read(const std::string& p) override {
+    return base()->Read(p);
+  }
+  absl::Status Rename(const std::string& a, const std::string& b) override {
+    return base()->Rename(a, b);
+  }
+  bool Exists(const std::string& p) override { return base()->Exists(p); }
+  absl::Status MakeDirs(const std::string& p) override {
+    return base()->MakeDirs(p);
+  }
+
+ private:
+  static FileSystem* base() { return DefaultFileSystem(); }
+  const int fail_at_;
+  int writes_ = 0;
+};
+
+Experiment Tiny() {
+  auto proto = ParseExperimentText(R"pb(
+    name: "evolution_test"
+    seed: 11
+    lifetime { exploration_steps: 100 }
+    evolution {
+      population: 6
+      parent_fraction: 0.34
+      generations: 5
+      tasks_per_genome: 2
+    }
+  )pb");
+  CHECK(proto.ok()) << proto.status();
+  auto x = ResolveExperiment(*proto);
+  CHECK(x.ok()) << x.status();
+  return *x;
+}
+
+absl::Status RunTo(const Experiment& x, RunStore* store,
+                   const v1::Checkpoint* resume) {
+  LocalEvaluator evaluator(x.lifetime, 1, x.ga.tasks_per_genome);
+  RunMonitor monitor;
+  EvolutionRun run(x, store, &evaluator, &monitor);
+  return run.Run(resume);
+}
+
+// metrics.jsonl without the fields that may differ between runs (SPEC §4:
+// wall time, throughput, worker counts, retries).
+std::string Comparable(const std::string& metrics) {
+  static const std::regex kVolatile(
+      R"re(,"(retries|workers|seconds)":[-+0-9.eE]+)re");
+  return std::regex_replace(metrics, kVolatile, "");
+}
+
+TEST(EvolutionRunTest, FailedCheckpointWriteStopsRunAndResumeCompletesIt) {
+  const Experiment x = Tiny();
+
+  RunStore clean(TempDir(), DefaultFileSystem());
+  ASSERT_TRUE(clean.Init().ok());
+  ASSERT_TRUE(RunTo(x, &clean, nullptr).ok());
+
+  // The third checkpoint (after generation 2) fails to be written.
+  const std::string dir = TempDir();
+  FailNthCheckpoint faulty(3);
+  RunStore broken(dir, &faulty);
+  ASSERT_TRUE(broken.Init().ok());
+  const absl::Status st = RunTo(x, &broken, nullptr);
+  ASSERT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("injected write failure"), std::string::npos)
+      << st;
+  EXPECT_EQ(faulty.checkpoint_writes(), 3) << "the run went on after the "
+                                              "failed write";
+
+  RunStore resumed(dir, DefaultFileSystem());
+  auto ckpt = resumed.LoadCheckpoint();
+  ASSERT_TRUE(ckpt.ok()) << ckpt.status();
+  EXPECT_EQ(ckpt->generation(), 1);
+  ASSERT_TRUE(RunTo(x, &resumed, &*ckpt).ok());
+
+  auto a = DefaultFileSystem()->Read(clean.MetricsPath());
+  auto b = DefaultFileSystem()->Read(resumed.MetricsPath());
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(Comparable(*a), Comparable(*b));
+  EXPECT_NE(Comparable(*a), *a) << "the volatile fields were not stripped";
+  auto ca = DefaultFileSystem()->Read(clean.ChampionPath());
+  auto cb = DefaultFileSystem()->Read(resumed.ChampionPath());
+  ASSERT_TRUE(ca.ok() && cb.ok());
+  EXPECT_EQ(*ca, *cb) << "champion differs after the failed write + resume";
+}
+
+TEST(EvolutionRunTest, FailedFirstCheckpointLeavesNothingToResume) {
+  const Experiment x = Tiny();
+  const std::string dir = TempDir();
+  FailNthCheckpoint faulty(1);
+  RunStore broken(dir, &faulty);
+  ASSERT_TRUE(broken.Init().ok());
+  ASSERT_FALSE(RunTo(x, &broken, nullptr).ok());
+  RunStore again(dir, DefaultFileSystem());
+  EXPECT_EQ(again.LoadCheckpoint().status().code(),
+            absl::StatusCode::kNotFound);
+}
+
+}  // namespace
+}  // namespace mlin
