@@ -193,7 +193,7 @@ def scale():
                        "**%s**)." % (mlin["distance_mean"], "met" if d_ok else "missed",
                                      mlin["violations_mean"], "met" if v_ok else "missed"))
     if not out:
-        return "_No paper-budget run committed yet (`tools/reproduce_runs.sh --paper_scale`)._"
+        return "_No paper-budget run committed yet (`tools/reproduce_runs.sh --scale`)._"
     return "\n".join(out)
 
 

@@ -3,11 +3,12 @@
 # all local cores, resuming any that was interrupted. Finished runs are copied
 # (metrics, config, champion, kept genomes) to docs/runs/<condition>_s<seed>/.
 #
-#   tools/reproduce_runs.sh [--paper_scale | --pilots] [build_dir]
+#   tools/reproduce_runs.sh [--scale | --pilots] [build_dir]
 # Order: the hazard conditions first (3 seeds each), then no hazards (2 each).
-# --paper_scale runs only the scale check instead: MLIN with hazards at the
-# paper's budget (configs/repro/mlin_hazards_paper.textproto, ~72 min on 2
-# cores), copied to docs/runs/scale/ so that it stays out of Fig. 2.
+# --scale runs the scale check instead: MLIN with hazards at the paper's
+# budget (configs/repro/mlin_hazards_paper.textproto, ~72 min on 2 cores) and
+# at population 96 for 500 generations (mlin_hazards_long, ~30 min), copied
+# to docs/runs/scale/ so that they stay out of Fig. 2.
 # --pilots runs the three 50-generation profile pilots instead (~3 min each),
 # copied to docs/runs/pilots/.
 set -euo pipefail
@@ -16,10 +17,10 @@ OUTROOT=docs/runs
 RUNS=(mlin_hazards:1 noinst_hazards:1 mlin_hazards:2 noinst_hazards:2
       mlin_hazards:3 noinst_hazards:3 mlin_nohazards:1 noinst_nohazards:1
       mlin_nohazards:2 noinst_nohazards:2)
-if [ "${1:-}" = "--paper_scale" ]; then
+if [ "${1:-}" = "--scale" ]; then
   shift
   OUTROOT=docs/runs/scale
-  RUNS=(mlin_hazards_paper:1)
+  RUNS=(mlin_hazards_paper:1 mlin_hazards_long:1)
 elif [ "${1:-}" = "--pilots" ]; then
   shift
   OUTROOT=docs/runs/pilots
