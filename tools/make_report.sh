@@ -78,7 +78,10 @@ for d in docs/runs/scale/*_s*; do [ -d "$d" ] && retest+=("$d"); done
 $PY tools/retest_kept.py "$BUILD" 3 "${retest[@]}" | grep -v '^wrote'
 $PY tools/plot_retest.py docs/figures/retest.png docs/tables/retest_*.json
 
-echo "== Scale check: the paper-budget run's champion (3 x 20 lifetimes)"
+echo "== Scale check: fitness curves and each champion (3 x 20 lifetimes)"
+if compgen -G "docs/runs/scale/*_s*" > /dev/null; then
+  $PY tools/plot_scale.py docs/figures/fitness_scale.png
+fi
 for d in docs/runs/scale/*_s*; do
   [ -f "$d/champion.mlg" ] || continue
   for m in mlin instinct_removed random_policy; do

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 
 COLOR = {"mlin": "tab:blue", "no_instinct": "tab:orange"}
 LABEL = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts"}
+SCALE_COLOR = {("mlin", 480, 250): "tab:purple", ("mlin", 96, 500): "tab:cyan"}
 
 
 def main(out, paths):
@@ -26,14 +27,17 @@ def main(out, paths):
         rows = r["rows"]
         if not rows:
             continue
-        big = r["population"] > 96
-        key = (r["method"], big)
+        gens = rows[-1]["generation"] + 1
+        base = (r["population"], gens) == (96, 150)  # the budget
+        key = (r["method"], r["population"], gens)
         label = None
         if key not in seen:
             seen.add(key)
-            label = "%s, population %d" % (LABEL[r["method"]], r["population"])
-        style = dict(color=COLOR[r["method"]], lw=2.2 if big else 1.0,
-                     ls="-" if big else "--", marker="o", ms=3, label=label)
+            label = "%s, population %d x %d generations" % (
+                LABEL[r["method"]], r["population"], gens)
+        style = dict(color=COLOR[r["method"]] if base else SCALE_COLOR.get(key, "k"),
+                     lw=1.0 if base else 2.2, ls="--" if base else "-", marker="o",
+                     ms=3, label=label)
         x = [row["evaluations"] / 1000 for row in rows]
         axes[0].plot(x, [row["distance_mean"] for row in rows], **style)
         axes[1].plot(x, [row["violations_mean"] for row in rows], **style)
