@@ -43,3 +43,9 @@ gtest_discover_tests(rpc_robustness_test DISCOVERY_TIMEOUT 60)
 add_executable(remote_evaluator_test remote_evaluator_test.cc)
 target_link_libraries(remote_evaluator_test PRIVATE mlin_coordinator_rpc GTest::gtest_main)
 gtest_discover_tests(remote_evaluator_test DISCOVERY_TIMEOUT 60)
+
+# The committed runs replay bit for bit (skipped on another ISA/compiler).
+add_test(NAME golden_runs
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/golden_runs_test.py
+    --build_dir=${CMAKE_BINARY_DIR})
+set_tests_properties(golden_runs PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)

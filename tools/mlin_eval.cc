@@ -3,6 +3,7 @@
 // without any service around it.
 //
 //   mlin_eval [--genome=FILE] [--seed=N] [--steps=2000] [--no_hazards]
+//   mlin_eval --numerics     # print this build's numerics fingerprint
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -20,11 +21,19 @@ ABSL_FLAG(uint64_t, seed, 1, "seed of the genome and of the lifetimes");
 ABSL_FLAG(int, steps, 2000, "exploration steps per task (1..100000)");
 ABSL_FLAG(int, tasks, 4, "number of tasks; task k uses goal k % 4 (1..16)");
 ABSL_FLAG(bool, no_hazards, false, "run without hazard zones");
+ABSL_FLAG(bool, numerics, false,
+          "print this build's numerics fingerprint (the hash workers report; "
+          "equal fingerprints give bit-identical results) and exit");
 
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
       "Evaluate one MLIN genome and print its lifetimes.");
   absl::ParseCommandLine(argc, argv);
+  if (absl::GetFlag(FLAGS_numerics)) {
+    std::printf("%016llx\n", static_cast<unsigned long long>(
+                                  mlin::ReferenceEvaluationHash()));
+    return 0;
+  }
   const int steps = absl::GetFlag(FLAGS_steps);
   const int tasks = absl::GetFlag(FLAGS_tasks);
   if (steps < 2 || steps > 100000) {
