@@ -86,11 +86,16 @@ class TanhMlp {
     auto h1 = h1_.leftCols(n);
     auto h2 = h2_.leftCols(n);
     auto y = y_.leftCols(n);
-    h1.noalias() = W(params, l_.l1) * x.leftCols(n);
-    h1.colwise() += B(params, l_.l1);
+    // Hidden layers start from the bias and let the GEMM add W x to it:
+    // that saves Eigen's zero-fill of the product and a bias pass, with the
+    // same bits (the GEMM adds its finished dot products once, and
+    // b + Wx == Wx + b). Not for the output layer: with one output row Eigen
+    // takes a GEMV path that would add partial sums to the bias.
+    h1.colwise() = B(params, l_.l1);
+    h1.noalias() += W(params, l_.l1) * x.leftCols(n);
     h1 = h1.array().tanh();
-    h2.noalias() = W(params, l_.l2) * h1;
-    h2.colwise() += B(params, l_.l2);
+    h2.colwise() = B(params, l_.l2);
+    h2.noalias() += W(params, l_.l2) * h1;
     h2 = h2.array().tanh();
     y.noalias() = W(params, l_.l3) * h2;
     y.colwise() += B(params, l_.l3);
