@@ -31,7 +31,7 @@ int main(int argc, char** argv) {
   absl::ParseCommandLine(argc, argv);
   if (absl::GetFlag(FLAGS_numerics)) {
     std::printf("%016llx\n", static_cast<unsigned long long>(
-                                  mlin::ReferenceEvaluationHash()));
+                                 mlin::ReferenceEvaluationHash()));
     return 0;
   }
   const int steps = absl::GetFlag(FLAGS_steps);
