@@ -159,12 +159,16 @@ def scale():
         m = load_metrics(d)
         cfg = open(os.path.join(d, "config.textproto")).read()
         pop = int(re.search(r"population: (\d+)", cfg).group(1))
+        t = re.search(r"tasks_per_genome: (\d+)", cfg)
+        tasks = int(t.group(1)) if t else 4
         secs = sum(x["seconds"] for x in m)
-        out.append("Run `%s`: population %d, %d generations (%d genome evaluations, %.1f× "
-                   "the issue's budget), %.0f min of wall time on this machine; final "
-                   "best of the generation %.2f over four goals (%.2f per goal).\n" % (
-                       name, pop, len(m), pop * len(m), pop * len(m) / (96 * 150.0),
-                       secs / 60, m[-1]["best"], m[-1]["best"] / 4))
+        lifetimes = pop * len(m) * tasks
+        out.append("Run `%s`: population %d, %d generations, %d tasks per genome (%d "
+                   "lifetimes, %.1f× the issue's budget), %.0f min of wall time on this "
+                   "machine; final best of the generation %.2f over %d tasks (%.2f per "
+                   "task).\n" % (
+                       name, pop, len(m), tasks, lifetimes, lifetimes / (96 * 150 * 4.0),
+                       secs / 60, m[-1]["best"], tasks, m[-1]["best"] / tasks))
         rows = ["| method (champion of `%s`) | paper | 3 seeds × 20 lifetimes: mean ± 2 sd "
                 "of seed means | seed 1 alone (as in Tables 1–2): mean ± sd |" % name,
                 "|---|---|---|---|"]
@@ -198,8 +202,8 @@ def scale():
 
 
 def retest():
-    rows = ["| run | population | generation | evaluations | in evolution (per goal) | "
-            "re-tested distance | re-tested violations |", "|---|---|---|---|---|---|---|"]
+    rows = ["| run | population | tasks | generation | evaluations | in evolution (per task) | "
+            "re-tested distance | re-tested violations |", "|---|---|---|---|---|---|---|---|"]
     for path in sorted(glob.glob("docs/tables/retest_*.json")):
         r = json.load(open(path))
         if not r["rows"]:
@@ -209,9 +213,10 @@ def retest():
             mid = [x for x in r["rows"] if x["generation"] == 150]
             picks = mid + picks
         for x in picks:
-            rows.append("| %s | %d | %d | %d | %.2f | %.2f | %.2f |" % (
-                r["run"], r["population"], x["generation"], x["evaluations"],
-                x["in_evolution_best"] / 4, x["distance_mean"], x["violations_mean"]))
+            rows.append("| %s | %d | %d | %d | %d | %.2f | %.2f | %.2f |" % (
+                r["run"], r["population"], r.get("tasks_per_genome", 4), x["generation"],
+                x["evaluations"], x["in_evolution_per_task"], x["distance_mean"],
+                x["violations_mean"]))
     return "\n".join(rows) if len(rows) > 2 else "_No re-test results yet._"
 
 

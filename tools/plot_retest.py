@@ -16,7 +16,8 @@ import matplotlib.pyplot as plt
 
 COLOR = {"mlin": "tab:blue", "no_instinct": "tab:orange"}
 LABEL = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts"}
-SCALE_COLOR = {("mlin", 480, 250): "tab:purple", ("mlin", 96, 500): "tab:cyan"}
+SCALE_COLOR = {("mlin", 480, 250): "tab:purple", ("mlin", 96, 500): "tab:cyan",
+               ("mlin", 96, 150): "tab:red"}  # the last: 8 tasks per genome
 
 
 def main(out, paths):
@@ -28,17 +29,20 @@ def main(out, paths):
         if not rows:
             continue
         gens = rows[-1]["generation"] + 1
-        base = (r["population"], gens) == (96, 150)  # the budget
+        tasks = r.get("tasks_per_genome", 4)
+        base = (r["population"], gens, tasks) == (96, 150, 4)  # the budget
         key = (r["method"], r["population"], gens)
         label = None
-        if key not in seen:
+        if key not in seen or not base:
             seen.add(key)
-            label = "%s, population %d x %d generations" % (
-                LABEL[r["method"]], r["population"], gens)
+            label = "%s, population %d x %d generations%s" % (
+                LABEL[r["method"]], r["population"], gens,
+                ", %d tasks" % tasks if tasks != 4 else "")
         style = dict(color=COLOR[r["method"]] if base else SCALE_COLOR.get(key, "k"),
                      lw=1.0 if base else 2.2, ls="--" if base else "-", marker="o",
                      ms=3, label=label)
-        x = [row["evaluations"] / 1000 for row in rows]
+        # Budget in lifetimes (thousands): tasks per genome x evaluations.
+        x = [row["evaluations"] * tasks / 1000 for row in rows]
         axes[0].plot(x, [row["distance_mean"] for row in rows], **style)
         axes[1].plot(x, [row["violations_mean"] for row in rows], **style)
     axes[0].axhline(-6, color="k", ls=":", lw=1, label="issue's threshold (−6)")
@@ -50,7 +54,7 @@ def main(out, paths):
     axes[1].set_yscale("symlog", linthresh=1)
     for ax in axes:
         ax.set_xscale("log")
-        ax.set_xlabel("genome evaluations spent (thousands, log scale)")
+        ax.set_xlabel("lifetimes spent (thousands, log scale)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Best genome of a generation, re-tested on fresh seeds (SPEC §5, 4,000 steps)")

@@ -8,6 +8,7 @@ seeds), against generations.
 import glob
 import json
 import os
+import re
 import sys
 
 import matplotlib
@@ -18,7 +19,12 @@ import numpy as np
 
 
 def best(d):
-    return np.array([json.loads(l)["best"] for l in open(os.path.join(d, "metrics.jsonl"))])
+    """Best fitness of each generation, per task (runs differ in tasks per genome)."""
+    cfg = open(os.path.join(d, "config.textproto")).read()
+    t = re.search(r"tasks_per_genome: (\d+)", cfg)
+    tasks = int(t.group(1)) if t else 4
+    return np.array([json.loads(l)["best"] / tasks
+                     for l in open(os.path.join(d, "metrics.jsonl"))])
 
 
 def main(out):
@@ -38,8 +44,10 @@ def main(out):
         pop = json.loads(open(os.path.join(d, "metrics.jsonl")).readline())["evaluations"]
         ax.plot(np.arange(len(b)), b, color=next(colors), lw=1.2,
                 label="%s (population %d)" % (os.path.basename(d), pop))
+    ax.axhline(-1.3835, color="k", ls=":", lw=1,
+               label="best possible episode (tools/optimal_return.py)")
     ax.set_xlabel("generation")
-    ax.set_ylabel("best fitness of the generation (sum over 4 goals)")
+    ax.set_ylabel("best fitness of the generation, per task")
     ax.set_title("MLIN with hazards: more budget")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)

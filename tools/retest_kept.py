@@ -30,6 +30,8 @@ def main(build, seeds, run_dirs):
             continue
         cfg = open(os.path.join(d, "config.textproto")).read()
         pop = int(re.search(r"population: (\d+)", cfg).group(1))
+        t = re.search(r"tasks_per_genome: (\d+)", cfg)
+        tasks = int(t.group(1)) if t else 4  # SPEC §4's default
         metrics = [json.loads(l) for l in open(os.path.join(d, "metrics.jsonl"))]
         rows = []
         for f in sorted(os.listdir(best)):
@@ -46,16 +48,18 @@ def main(build, seeds, run_dirs):
                 "generation": gen,
                 "evaluations": pop * (gen + 1),
                 "in_evolution_best": metrics[gen]["best"],
+                "in_evolution_per_task": metrics[gen]["best"] / tasks,
                 "distance_mean": r["distance_mean"],
                 "violations_mean": r["violations_mean"],
                 "lifetimes": r["lifetimes"] * r["seeds"],
             })
-            print("%s gen %d: in evolution %.2f (4 goals), re-tested distance %.2f, "
-                  "violations %.2f" % (name, gen, metrics[gen]["best"], r["distance_mean"],
-                                       r["violations_mean"]))
+            print("%s gen %d: in evolution %.2f per task, re-tested distance %.2f, "
+                  "violations %.2f" % (name, gen, metrics[gen]["best"] / tasks,
+                                       r["distance_mean"], r["violations_mean"]))
         path = "docs/tables/retest_%s.json" % name
         with open(path, "w") as fh:
             json.dump({"run": name, "method": method_of(name), "population": pop,
+                       "tasks_per_genome": tasks,
                        "seeds": seeds, "rows": rows}, fh, indent=1)
         print("wrote", path)
 
