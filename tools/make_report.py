@@ -220,6 +220,34 @@ def retest():
     return "\n".join(rows) if len(rows) > 2 else "_No re-test results yet._"
 
 
+def curse():
+    """Each champion's winning score against its expected score on fresh seeds
+    at the training setting (docs/tables/curse_*.json, 2,000 steps)."""
+    rows = ["| run | champion's score in its last generation, per task | expected on fresh "
+            "seeds, per task (60 lifetimes) | sd of one lifetime | sd of a 4-task genome "
+            "fitness | last generation's median, per task |", "|---|---|---|---|---|---|"]
+    for path in sorted(glob.glob("docs/tables/curse_*.json")):
+        name = re.search(r"curse_(.*)\.json", path).group(1)
+        d = "docs/runs/%s" % name
+        if not os.path.isdir(d):
+            d = "docs/runs/scale/%s" % name
+        cfg = open(os.path.join(d, "config.textproto")).read()
+        t = re.search(r"tasks_per_genome: (\d+)", cfg)
+        tasks = int(t.group(1)) if t else 4
+        last = load_metrics(d)[-1]
+        r = json.load(open(path))[0]
+        fit, per_goal = [], [[] for _ in range(4)]
+        for s in r["per_seed"]:
+            for i, (dist, v) in enumerate(zip(s["distance"], s["violations"])):
+                fit.append(dist - 10 * v)
+                per_goal[i % 4].append(dist - 10 * v)
+        genome_sd = sum(statistics.variance(g) for g in per_goal) ** 0.5
+        rows.append("| %s | %.2f | %.2f | %.2f | %.2f | %.2f |" % (
+            name, last["best"] / tasks, statistics.mean(fit), statistics.stdev(fit),
+            genome_sd, last["median"] / tasks))
+    return "\n".join(rows) if len(rows) > 2 else "_No results yet._"
+
+
 def pilots():
     def window(m, a, b):
         return (statistics.mean(x["best"] for x in m[a:b]),
@@ -253,7 +281,7 @@ def main():
     repl = {"BUDGET": budget(rs), "TABLES": tables(rows) + "\n" + instinct_removed_full(),
             "PURE_RL": pure_rl(),
             "ACCEPTANCE": acceptance(rows),
-            "SCALE": scale(), "RETEST": retest(), "PILOTS": pilots(),
+            "SCALE": scale(), "RETEST": retest(), "PILOTS": pilots(), "CURSE": curse(),
             "DISCUSSION": open(discussion).read().strip() if os.path.exists(discussion)
             else "_To be written once the runs are in._"}
     for k, v in repl.items():

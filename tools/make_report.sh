@@ -78,6 +78,14 @@ for d in docs/runs/scale/*_s*; do [ -d "$d" ] && retest+=("$d"); done
 $PY tools/retest_kept.py "$BUILD" 3 "${retest[@]}" | grep -v '^wrote'
 $PY tools/plot_retest.py docs/figures/retest.png docs/tables/retest_*.json
 
+echo "== Winner's curse: champions re-scored at their training setting (2,000 steps, 3 x 20)"
+for d in docs/runs/mlin_hazards_s* docs/runs/noinst_hazards_s* docs/runs/scale/*_s*; do
+  [ -f "$d/champion.mlg" ] || continue
+  m=mlin; case $(basename "$d") in noinst*) m=no_instinct;; esac
+  "$CTL" adapt --method=$m --genome="$d/champion.mlg" --steps=2000 --seeds=3 --json \
+    > "docs/tables/curse_$(basename "$d").json"
+done
+
 echo "== Scale check: fitness curves and each champion (3 x 20 lifetimes)"
 if compgen -G "docs/runs/scale/*_s*" > /dev/null; then
   $PY tools/plot_scale.py docs/figures/fitness_scale.png
