@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 
 COLOR = {"mlin": "tab:blue", "no_instinct": "tab:orange"}
 LABEL = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts"}
-SCALE_COLOR = {("mlin", 480, 250): "tab:purple", ("mlin", 96, 500): "tab:cyan",
+SCALE_COLOR = {("mlin", 480, 250): "tab:purple",
                ("mlin", 96, 150): "tab:red"}  # the last: 8 tasks per genome
 
 

@@ -7,9 +7,8 @@
 # Order: the hazard conditions first (3 seeds each), then no hazards (2 each).
 # --scale runs the scale check instead: MLIN with hazards at the paper's
 # budget (configs/repro/mlin_hazards_paper.textproto, ~72 min on 2 cores) and
-# two runs at population 96: 8 tasks per genome for 150 generations
-# (mlin_hazards_8tasks, ~18 min) and 4 tasks for 500 generations
-# (mlin_hazards_long, ~30 min); copied to docs/runs/scale/, out of Fig. 2.
+# at the budget with 8 tasks per genome (mlin_hazards_8tasks, ~18
+# min); copied to docs/runs/scale/, out of Fig. 2.
 # --pilots runs the three 50-generation profile pilots instead (~3 min each),
 # copied to docs/runs/pilots/.
 set -euo pipefail
@@ -21,7 +20,7 @@ RUNS=(mlin_hazards:1 noinst_hazards:1 mlin_hazards:2 noinst_hazards:2
 if [ "${1:-}" = "--scale" ]; then
   shift
   OUTROOT=docs/runs/scale
-  RUNS=(mlin_hazards_paper:1 mlin_hazards_8tasks:1 mlin_hazards_long:1)
+  RUNS=(mlin_hazards_paper:1 mlin_hazards_8tasks:1)
 elif [ "${1:-}" = "--pilots" ]; then
   shift
   OUTROOT=docs/runs/pilots
