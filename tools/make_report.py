@@ -192,7 +192,7 @@ def scale():
         if mlin is not None:
             d_ok = mlin["distance_mean"] >= -6
             v_ok = mlin["violations_mean"] <= 1
-            out.append("\nAcceptance at the paper's budget (MLIN, mean over 60 lifetimes): "
+            out.append("\nThe issue's acceptance for this champion (MLIN, mean over 60 lifetimes): "
                        "distance %.2f (needs ≥ −6: **%s**), violations %.2f (needs ≤ 1: "
                        "**%s**)." % (mlin["distance_mean"], "met" if d_ok else "missed",
                                      mlin["violations_mean"], "met" if v_ok else "missed"))

@@ -16,8 +16,7 @@ import matplotlib.pyplot as plt
 
 COLOR = {"mlin": "tab:blue", "no_instinct": "tab:orange"}
 LABEL = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts"}
-SCALE_COLOR = {("mlin", 480, 250): "tab:purple",
-               ("mlin", 96, 150): "tab:red"}  # the last: 8 tasks per genome
+SCALE_COLOR = {("mlin", 480, 250, 4): "tab:purple", ("mlin", 96, 150, 8): "tab:red"}
 
 
 def main(out, paths):
@@ -31,9 +30,9 @@ def main(out, paths):
         gens = rows[-1]["generation"] + 1
         tasks = r.get("tasks_per_genome", 4)
         base = (r["population"], gens, tasks) == (96, 150, 4)  # the budget
-        key = (r["method"], r["population"], gens)
+        key = (r["method"], r["population"], gens, tasks)
         label = None
-        if key not in seen or not base:
+        if key not in seen:
             seen.add(key)
             label = "%s, population %d x %d generations%s" % (
                 LABEL[r["method"]], r["population"], gens,

@@ -18,12 +18,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 
+def tasks_of(d):
+    t = re.search(r"tasks_per_genome: (\d+)", open(os.path.join(d, "config.textproto")).read())
+    return int(t.group(1)) if t else 4  # SPEC §4's default
+
+
 def best(d):
     """Best fitness of each generation, per task (runs differ in tasks per genome)."""
-    cfg = open(os.path.join(d, "config.textproto")).read()
-    t = re.search(r"tasks_per_genome: (\d+)", cfg)
-    tasks = int(t.group(1)) if t else 4
-    return np.array([json.loads(l)["best"] / tasks
+    return np.array([json.loads(l)["best"] / tasks_of(d)
                      for l in open(os.path.join(d, "metrics.jsonl"))])
 
 
@@ -43,7 +45,7 @@ def main(out):
         b = best(d)
         pop = json.loads(open(os.path.join(d, "metrics.jsonl")).readline())["evaluations"]
         ax.plot(np.arange(len(b)), b, color=next(colors), lw=1.2,
-                label="%s (population %d)" % (os.path.basename(d), pop))
+                label="%s (population %d, %d tasks)" % (os.path.basename(d), pop, tasks_of(d)))
     ax.axhline(-1.3835, color="k", ls=":", lw=1,
                label="best possible episode (tools/optimal_return.py)")
     ax.set_xlabel("generation")
