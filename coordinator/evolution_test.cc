@@ -4,12 +4,11 @@
 // uninterrupted one does.
 #include "coordinator/evolution.h"
 
-#include <unistd.h>
-
 #include <regex>
 #include <string>
 
 #include "common/experiment_config.h"
+#include "coordinator/faulty_file_system.h"
 #include "coordinator/population_evaluator.h"
 #include "coordinator/run_store.h"
 #include "gtest/gtest.h"
@@ -17,46 +16,16 @@
 namespace mlin {
 namespace {
 
-std::string TempDir() {
-  char tmpl[] = "/tmp/mlin_evolution_XXXXXX";
-  return std::string(mkdtemp(tmpl));
+std::string TempDir() { return MakeTempDir("mlin_evolution_"); }
+
+// Fails the `n`-th write of a checkpoint (1-based; RunStore writes
+// checkpoint.pb.new, then renames).
+FaultyFileSystem FailNthCheckpoint(int n) {
+  FaultyFileSystem fs;
+  fs.fail_substring = "/checkpoint.pb";
+  fs.fail_nth = n;
+  return fs;
 }
-
-// Passes everything to the real file system, except that the `fail_at`-th
-// write of a checkpoint (1-based; RunStore writes checkpoint.pb.new, then
-// renames) fails.
-class FailNthCheckpoint : public FileSystem {
- public:
-  explicit FailNthCheckpoint(int fail_at) : fail_at_(fail_at) {}
-  int checkpoint_writes() const { return writes_; }
-
-  absl::Status WriteAtomic(const std::string& p,
-                           const std::string& d) override {
-    if (p.find("/checkpoint.pb") != std::string::npos &&
-        ++writes_ == fail_at_) {
-      return absl::InternalError("injected write failure: " + p);
-    }
-    return base()->WriteAtomic(p, d);
-  }
-  absl::Status Append(const std::string& p, const std::string& d) override {
-    return base()->Append(p, d);
-  }
-  absl::StatusOr<std::string> Read(const std::string& p) override {
-    return base()->Read(p);
-  }
-  absl::Status Rename(const std::string& a, const std::string& b) override {
-    return base()->Rename(a, b);
-  }
-  bool Exists(const std::string& p) override { return base()->Exists(p); }
-  absl::Status MakeDirs(const std::string& p) override {
-    return base()->MakeDirs(p);
-  }
-
- private:
-  static FileSystem* base() { return DefaultFileSystem(); }
-  const int fail_at_;
-  int writes_ = 0;
-};
 
 Experiment Tiny() {
   auto proto = ParseExperimentText(R"pb(
@@ -101,15 +70,15 @@ TEST(EvolutionRunTest, FailedCheckpointWriteStopsRunAndResumeCompletesIt) {
 
   // The third checkpoint (after generation 2) fails to be written.
   const std::string dir = TempDir();
-  FailNthCheckpoint faulty(3);
+  FaultyFileSystem faulty = FailNthCheckpoint(3);
   RunStore broken(dir, &faulty);
   ASSERT_TRUE(broken.Init().ok());
   const absl::Status st = RunTo(x, &broken, nullptr);
   ASSERT_FALSE(st.ok());
   EXPECT_NE(st.message().find("injected write failure"), std::string::npos)
       << st;
-  EXPECT_EQ(faulty.checkpoint_writes(), 3) << "the run went on after the "
-                                              "failed write";
+  EXPECT_EQ(faulty.matching_writes(), 3) << "the run went on after the "
+                                            "failed write";
 
   RunStore resumed(dir, DefaultFileSystem());
   auto ckpt = resumed.LoadCheckpoint();
@@ -131,7 +100,7 @@ TEST(EvolutionRunTest, FailedCheckpointWriteStopsRunAndResumeCompletesIt) {
 TEST(EvolutionRunTest, FailedFirstCheckpointLeavesNothingToResume) {
   const Experiment x = Tiny();
   const std::string dir = TempDir();
-  FailNthCheckpoint faulty(1);
+  FaultyFileSystem faulty = FailNthCheckpoint(1);
   RunStore broken(dir, &faulty);
   ASSERT_TRUE(broken.Init().ok());
   ASSERT_FALSE(RunTo(x, &broken, nullptr).ok());

@@ -91,8 +91,8 @@ class RemoteEvaluator : public PopulationEvaluator {
   std::vector<std::unique_ptr<Worker>> workers_;
   int64_t retries_ = 0;
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
-  std::vector<double>
-      latencies_ms_;  // successful calls of the last EvaluateAll
+  // Latencies of the successful calls of the last EvaluateAll.
+  std::vector<double> latencies_ms_;
 };
 
 }  // namespace mlin

@@ -1,47 +1,14 @@
 #include "coordinator/run_store.h"
 
-#include <unistd.h>
-
 #include <cstdlib>
 
+#include "coordinator/faulty_file_system.h"
 #include "gtest/gtest.h"
 
 namespace mlin {
 namespace {
 
-std::string TempDir() {
-  char tmpl[] = "/tmp/mlin_run_store_XXXXXX";
-  return std::string(mkdtemp(tmpl));
-}
-
-// Fails writes whose path contains `fail_substring` (leveldb-style fault
-// injection through the file layer).
-class FaultyFileSystem : public FileSystem {
- public:
-  std::string fail_substring;
-  absl::Status WriteAtomic(const std::string& p,
-                           const std::string& d) override {
-    if (!fail_substring.empty() &&
-        p.find(fail_substring) != std::string::npos) {
-      return absl::InternalError("injected write failure: " + p);
-    }
-    return base()->WriteAtomic(p, d);
-  }
-  absl::Status Append(const std::string& p, const std::string& d) override {
-    return base()->Append(p, d);
-  }
-  absl::StatusOr<std::string> Read(const std::string& p) override {
-    return base()->Read(p);
-  }
-  absl::Status Rename(const std::string& a, const std::string& b) override {
-    return base()->Rename(a, b);
-  }
-  bool Exists(const std::string& p) override { return base()->Exists(p); }
-  absl::Status MakeDirs(const std::string& p) override {
-    return base()->MakeDirs(p);
-  }
-  static FileSystem* base() { return DefaultFileSystem(); }
-};
+std::string TempDir() { return MakeTempDir("mlin_run_store_"); }
 
 v1::Checkpoint MakeCheckpoint(int generation) {
   v1::Checkpoint c;

@@ -8,6 +8,8 @@ import os
 import re
 import statistics
 
+import runinfo
+
 PAPER = {  # SPEC §5: the paper's Tables 1 and 2 (mean, sd over 20 lifetimes)
     "mlin": (-3.9, 1.5, 0.05, 0.2),
     "no_instinct": (-11.3, 10.4, 0.03, 0.16),
@@ -24,10 +26,8 @@ TITLE = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts",
 def runs():
     out = {}
     for d in sorted(glob.glob("docs/runs/*_s*")):
-        lines = [json.loads(l) for l in open(os.path.join(d, "metrics.jsonl"))]
-        cfg = open(os.path.join(d, "config.textproto")).read()
-        pop = int(re.search(r"population: (\d+)", cfg).group(1))
-        out[os.path.basename(d)] = {"metrics": lines, "population": pop}
+        out[os.path.basename(d)] = {"metrics": runinfo.metrics(d),
+                                    "population": runinfo.population(d)}
     return out
 
 
@@ -147,20 +147,14 @@ def acceptance(rows):
     return "\n".join(lines)
 
 
-def load_metrics(d):
-    return [json.loads(l) for l in open(os.path.join(d, "metrics.jsonl"))]
-
-
 def scale():
     """The paper-budget run(s) in docs/runs/scale/: budget, champion re-tested."""
     out = []
     for d in sorted(glob.glob("docs/runs/scale/*_s*")):
         name = os.path.basename(d)
-        m = load_metrics(d)
-        cfg = open(os.path.join(d, "config.textproto")).read()
-        pop = int(re.search(r"population: (\d+)", cfg).group(1))
-        t = re.search(r"tasks_per_genome: (\d+)", cfg)
-        tasks = int(t.group(1)) if t else 4
+        m = runinfo.metrics(d)
+        pop = runinfo.population(d)
+        tasks = runinfo.tasks_per_genome(d)
         secs = sum(x["seconds"] for x in m)
         lifetimes = pop * len(m) * tasks
         out.append("Run `%s`: population %d, %d generations, %d tasks per genome (%d "
@@ -231,10 +225,8 @@ def curse():
         d = "docs/runs/%s" % name
         if not os.path.isdir(d):
             d = "docs/runs/scale/%s" % name
-        cfg = open(os.path.join(d, "config.textproto")).read()
-        t = re.search(r"tasks_per_genome: (\d+)", cfg)
-        tasks = int(t.group(1)) if t else 4
-        last = load_metrics(d)[-1]
+        tasks = runinfo.tasks_per_genome(d)
+        last = runinfo.metrics(d)[-1]
         r = json.load(open(path))[0]
         fit, per_goal = [], [[] for _ in range(4)]
         for s in r["per_seed"]:
@@ -264,7 +256,7 @@ def pilots():
     for d, init, lr in setups:
         if not os.path.exists(os.path.join(d, "metrics.jsonl")):
             continue
-        m = load_metrics(d)
+        m = runinfo.metrics(d)
         if len(m) < 50:
             continue
         b, med, rate = window(m, 40, 50)

@@ -86,6 +86,9 @@ for d in docs/runs/mlin_hazards_s* docs/runs/noinst_hazards_s* docs/runs/scale/*
     > "docs/tables/curse_$(basename "$d").json"
 done
 
+echo "== The best possible episode per goal (tools/optimal_return.py)"
+$PY tools/optimal_return.py --json > docs/tables/optimum.json
+
 echo "== Scale check: fitness curves and each champion (3 x 20 lifetimes)"
 if compgen -G "docs/runs/scale/*_s*" > /dev/null; then
   $PY tools/plot_scale.py docs/figures/fitness_scale.png

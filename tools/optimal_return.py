@@ -7,7 +7,11 @@ off the grid can only do a little better, so this is a tight lower bound on
 the optimum. It puts the paper's -3.9 and our distances on a scale.
 
   tools/optimal_return.py          # goal (0.45, 0.45); by symmetry all four
+  tools/optimal_return.py --json   # {"hazards": ..., "no_hazards": ...}
 """
+import json
+import sys
+
 import numpy as np
 
 R = 60  # grid indices -R..R cover [-0.6, 0.6]
@@ -81,6 +85,10 @@ def optimum(goal, hazards):
 
 
 if __name__ == "__main__":
-    for hz in (True, False):
-        print("%-11s best R_eval for goal (0.45, 0.45): %.4f" % (
-            "hazards" if hz else "no hazards", optimum((0.45, 0.45), hz)))
+    best = {"hazards": optimum((0.45, 0.45), True),
+            "no_hazards": optimum((0.45, 0.45), False)}
+    if sys.argv[1:] == ["--json"]:
+        print(json.dumps(best))
+    else:
+        for k, v in best.items():
+            print("%-11s best R_eval for goal (0.45, 0.45): %.4f" % (k.replace("_", " "), v))

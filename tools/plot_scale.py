@@ -1,14 +1,14 @@
 #!/usr/bin/python3
 """Best-of-generation fitness of the scale-check runs (docs/runs/scale/)
 beside the MLIN-with-hazards runs at the issue's budget (mean ± sd over
-seeds), against generations.
+seeds), against generations, with the best possible episode
+(docs/tables/optimum.json) drawn in.
 
   tools/plot_scale.py OUT.png
 """
 import glob
 import json
 import os
-import re
 import sys
 
 import matplotlib
@@ -17,16 +17,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-
-def tasks_of(d):
-    t = re.search(r"tasks_per_genome: (\d+)", open(os.path.join(d, "config.textproto")).read())
-    return int(t.group(1)) if t else 4  # SPEC §4's default
+import runinfo
 
 
 def best(d):
     """Best fitness of each generation, per task (runs differ in tasks per genome)."""
-    return np.array([json.loads(l)["best"] / tasks_of(d)
-                     for l in open(os.path.join(d, "metrics.jsonl"))])
+    return np.array([m["best"] / runinfo.tasks_per_genome(d) for m in runinfo.metrics(d)])
 
 
 def main(out):
@@ -43,11 +39,13 @@ def main(out):
     colors = iter(["tab:purple", "tab:cyan", "tab:red", "tab:green"])
     for d in sorted(glob.glob("docs/runs/scale/*_s*")):
         b = best(d)
-        pop = json.loads(open(os.path.join(d, "metrics.jsonl")).readline())["evaluations"]
         ax.plot(np.arange(len(b)), b, color=next(colors), lw=1.2,
-                label="%s (population %d, %d tasks)" % (os.path.basename(d), pop, tasks_of(d)))
-    ax.axhline(-1.3835, color="k", ls=":", lw=1,
-               label="best possible episode (tools/optimal_return.py)")
+                label="%s (population %d, %d tasks)" % (
+                    os.path.basename(d), runinfo.population(d), runinfo.tasks_per_genome(d)))
+    optimum = "docs/tables/optimum.json"  # from tools/optimal_return.py --json
+    if os.path.exists(optimum):
+        ax.axhline(json.load(open(optimum))["hazards"], color="k", ls=":", lw=1,
+                   label="best possible episode (tools/optimal_return.py)")
     ax.set_xlabel("generation")
     ax.set_ylabel("best fitness of the generation, per task")
     ax.set_title("MLIN with hazards: more budget")

@@ -16,6 +16,8 @@ import re
 import subprocess
 import sys
 
+import runinfo
+
 
 def method_of(run_name):
     return "no_instinct" if run_name.startswith("noinst") else "mlin"
@@ -28,11 +30,9 @@ def main(build, seeds, run_dirs):
         best = os.path.join(d, "best")
         if not os.path.isdir(best):
             continue
-        cfg = open(os.path.join(d, "config.textproto")).read()
-        pop = int(re.search(r"population: (\d+)", cfg).group(1))
-        t = re.search(r"tasks_per_genome: (\d+)", cfg)
-        tasks = int(t.group(1)) if t else 4  # SPEC §4's default
-        metrics = [json.loads(l) for l in open(os.path.join(d, "metrics.jsonl"))]
+        pop = runinfo.population(d)
+        tasks = runinfo.tasks_per_genome(d)
+        metrics = runinfo.metrics(d)
         rows = []
         for f in sorted(os.listdir(best)):
             m = re.fullmatch(r"gen_(\d+)\.mlg", f)
