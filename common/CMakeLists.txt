@@ -36,3 +36,9 @@ if(MLIN_BUILD_SERVICE)
     gtest_discover_tests(experiment_config_test DISCOVERY_TIMEOUT 60)
   endif()
 endif()
+
+# Command-line parsing shared by the binaries (--help exits 0).
+add_library(mlin_cli cli.cc)
+target_include_directories(mlin_cli PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mlin_cli PUBLIC absl::flags absl::flags_parse
+  absl::flags_usage)

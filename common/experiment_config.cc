@@ -6,6 +6,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "google/protobuf/io/tokenizer.h"
 #include "google/protobuf/text_format.h"
@@ -208,6 +209,16 @@ absl::StatusOr<LifetimeConfig> ResolveLifetime(const v1::LifetimeConfig& p) {
   MLIN_TAKE_POSITIVE(q, max_grad_norm, c.ppo.max_grad_norm,
                      "lifetime.ppo.max_grad_norm", 1e9);
   MLIN_TAKE_POSITIVE(q, adam_eps, c.ppo.adam_eps, "lifetime.ppo.adam_eps", 1);
+  MLIN_TAKE(q, adam_beta1, c.ppo.adam_beta1, "lifetime.ppo.adam_beta1", 0, 1);
+  MLIN_TAKE(q, adam_beta2, c.ppo.adam_beta2, "lifetime.ppo.adam_beta2", 0, 1);
+  if (!(c.ppo.adam_beta1 < 1) || !(c.ppo.adam_beta2 < 1)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "lifetime.ppo.adam_beta", c.ppo.adam_beta1 < 1 ? "2" : "1", " = ",
+        c.ppo.adam_beta1 < 1 ? c.ppo.adam_beta2 : c.ppo.adam_beta1,
+        " is out of range [0, 1)"));
+  }
+  MLIN_TAKE_POSITIVE(q, advantage_eps, c.ppo.advantage_eps,
+                     "lifetime.ppo.advantage_eps", 1);
   if (q.has_clipped_value_loss())
     c.ppo.clipped_value_loss = q.clipped_value_loss();
 
@@ -256,6 +267,9 @@ v1::LifetimeConfig ExportLifetime(const LifetimeConfig& c) {
   q->set_entropy_coef(c.ppo.entropy_coef);
   q->set_max_grad_norm(c.ppo.max_grad_norm);
   q->set_adam_eps(c.ppo.adam_eps);
+  q->set_adam_beta1(c.ppo.adam_beta1);
+  q->set_adam_beta2(c.ppo.adam_beta2);
+  q->set_advantage_eps(c.ppo.advantage_eps);
   q->set_clipped_value_loss(c.ppo.clipped_value_loss);
   p.set_exploration_steps(c.exploration_steps);
   p.set_explore_action(FromActionMode(c.explore_action));
@@ -297,7 +311,17 @@ absl::StatusOr<Experiment> ResolveExperiment(const v1::ExperimentConfig& p) {
     g.init.policy_init = PolicyInit::kOrthogonal;
     g.lr_rule = LearningRateRule::kAuthorsCode;
   }
-  MLIN_TAKE(e, population, g.population, "evolution.population", 2, 100000);
+  if (e.has_population()) g.population = e.population();
+  if (g.population < 2 || g.population > kMaxPopulation) {
+    // The coordinator holds about three generations of genomes at once (the
+    // population, its successor being built, the parents): beyond the cap
+    // that is more memory than a coordinator should be asked for.
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "evolution.population = %d is out of range [2, %d]: the coordinator "
+        "keeps ~3 x population genomes of %d KB in memory (%.1f GB at %d)",
+        g.population, kMaxPopulation, layout::kGenomeSize * 4 / 1000,
+        3.0 * kMaxPopulation * layout::kGenomeSize * 4 / 1e9, kMaxPopulation));
+  }
   MLIN_TAKE_POSITIVE(e, parent_fraction, g.parent_fraction,
                      "evolution.parent_fraction", 1);
   MLIN_TAKE(e, generations, g.generations, "evolution.generations", 1, 1000000);
@@ -309,7 +333,7 @@ absl::StatusOr<Experiment> ResolveExperiment(const v1::ExperimentConfig& p) {
   MLIN_TAKE(e, mutation_sd_min, g.mutation_sd_min, "evolution.mutation_sd_min",
             0, 10);
   MLIN_TAKE(e, initial_learning_rate, g.init.initial_learning_rate,
-            "evolution.initial_learning_rate", 0, 10);
+            "evolution.initial_learning_rate", 0, kMaxLearningRate);
   MLIN_TAKE(e, lr_mutation_sd, g.lr_mutation_sd, "evolution.lr_mutation_sd", 0,
             10);
   MLIN_TAKE_POSITIVE(e, initial_sigma, g.init.initial_sigma,

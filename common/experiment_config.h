@@ -17,6 +17,10 @@
 
 namespace mlin {
 
+// The largest population a config may ask for (memory; see
+// ResolveExperiment's message).
+inline constexpr int kMaxPopulation = 20000;
+
 struct Experiment {
   std::string name;
   uint64_t seed = 1;

@@ -73,7 +73,7 @@ TEST(ExperimentConfigTest, OutOfRangeNamesFieldAndRange) {
   EXPECT_EQ(x.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(x.status().message().find("evolution.population"),
             std::string::npos);
-  EXPECT_NE(x.status().message().find("[2, 100000]"), std::string::npos);
+  EXPECT_NE(x.status().message().find("[2, 20000]"), std::string::npos);
 
   for (const char* bad :
        {"lifetime { exploration_steps: 1 }", "lifetime { ppo { gamma: 1.5 } }",
@@ -81,6 +81,76 @@ TEST(ExperimentConfigTest, OutOfRangeNamesFieldAndRange) {
         "evolution { tasks_per_genome: 17 }",
         "evolution { parent_fraction: 0 }",
         "lifetime { normalizer { epsilon: 0 } }", "keep_best_every: 0"}) {
+    auto q = ParseExperimentText(bad);
+    ASSERT_TRUE(q.ok()) << bad;
+    auto r = ResolveExperiment(*q);
+    EXPECT_FALSE(r.ok()) << bad;
+    RecordCase("config file", std::string("`") + bad + "`", r.status());
+  }
+}
+
+TEST(ExperimentConfigTest, PopulationIsCappedByMemoryWithAClearMessage) {
+  auto p = ParseExperimentText("evolution { population: 100000 }");
+  ASSERT_TRUE(p.ok());
+  auto x = ResolveExperiment(*p);
+  ASSERT_FALSE(x.ok());
+  RecordCase("config file", "`evolution { population: 100000 }`", x.status());
+  EXPECT_NE(x.status().message().find("evolution.population = 100000"),
+            std::string::npos)
+      << x.status();
+  EXPECT_NE(x.status().message().find("GB"), std::string::npos);
+  // Population 10,000 stays allowed.
+  auto q = ParseExperimentText("evolution { population: 10000 }");
+  ASSERT_TRUE(q.ok());
+  auto y = ResolveExperiment(*q);
+  ASSERT_TRUE(y.ok()) << y.status();
+  EXPECT_EQ(y->ga.population, 10000);
+}
+
+TEST(ExperimentConfigTest, InitialLearningRateSharesTheWorkersRange) {
+  auto p = ParseExperimentText("evolution { initial_learning_rate: 10.5 }");
+  ASSERT_TRUE(p.ok());
+  auto x = ResolveExperiment(*p);
+  ASSERT_FALSE(x.ok());
+  EXPECT_NE(x.status().message().find("[0, 10]"), std::string::npos)
+      << x.status();
+}
+
+// The Adam and advantage settings reach the worker: a text config sets them,
+// the wire form carries them, and a worker-side resolve gets them back. The
+// expected values are typed here, not taken from the exporter.
+TEST(ExperimentConfigTest, AdamAndAdvantageSettingsTravelOnTheWire) {
+  auto p = ParseExperimentText(
+      "lifetime { ppo { adam_beta1: 0.8 adam_beta2: 0.95 advantage_eps: "
+      "0.001 } }");
+  ASSERT_TRUE(p.ok()) << p.status();
+  auto x = ResolveExperiment(*p);
+  ASSERT_TRUE(x.ok()) << x.status();
+  EXPECT_EQ(x->lifetime.ppo.adam_beta1, 0.8);
+  EXPECT_EQ(x->lifetime.ppo.adam_beta2, 0.95);
+  EXPECT_EQ(x->lifetime.ppo.advantage_eps, 0.001);
+  const v1::LifetimeConfig wire = ExportLifetime(x->lifetime);
+  EXPECT_TRUE(wire.ppo().has_adam_beta1());
+  EXPECT_EQ(wire.ppo().adam_beta1(), 0.8);
+  EXPECT_EQ(wire.ppo().adam_beta2(), 0.95);
+  EXPECT_EQ(wire.ppo().advantage_eps(), 0.001);
+  // Through bytes, as a worker receives them.
+  v1::LifetimeConfig received;
+  ASSERT_TRUE(received.ParseFromString(wire.SerializeAsString()));
+  auto back = ResolveLifetime(received);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->ppo.adam_beta1, 0.8);
+  EXPECT_EQ(back->ppo.adam_beta2, 0.95);
+  EXPECT_EQ(back->ppo.advantage_eps, 0.001);
+  // Unset: the documented defaults (torch Adam, ikostrikov's 1e-5).
+  auto d = ResolveLifetime(v1::LifetimeConfig());
+  ASSERT_TRUE(d.ok());
+  EXPECT_EQ(d->ppo.adam_beta1, 0.9);
+  EXPECT_EQ(d->ppo.adam_beta2, 0.999);
+  EXPECT_EQ(d->ppo.advantage_eps, 1e-5);
+  for (const char* bad : {"lifetime { ppo { adam_beta1: 1 } }",
+                          "lifetime { ppo { adam_beta2: -0.1 } }",
+                          "lifetime { ppo { advantage_eps: 0 } }"}) {
     auto q = ParseExperimentText(bad);
     ASSERT_TRUE(q.ok()) << bad;
     auto r = ResolveExperiment(*q);

@@ -62,6 +62,9 @@ Genome MakeChild(const GaConfig& config, uint64_t run_seed, int generation,
       child.learning_rate = std::abs(parent.learning_rate + sd * z);
       break;
   }
+  // One range for every path (common/genome.h): a rate the workers would
+  // refuse is never made.
+  child.learning_rate = std::min(child.learning_rate, kMaxLearningRate);
   return child;
 }
 
@@ -75,6 +78,24 @@ std::vector<Genome> NextPopulation(const GaConfig& config, uint64_t run_seed,
     next.push_back(MakeChild(config, run_seed, generation, slot, parents));
   }
   return next;
+}
+
+std::vector<bool> SlotsToVerify(double fraction, uint64_t run_seed,
+                                int generation, int population) {
+  std::vector<bool> verify(population, false);
+  if (!(fraction > 0)) return verify;
+  const int k = std::clamp(
+      static_cast<int>(std::ceil(fraction * population - 1e-9)), 1, population);
+  // A partial Fisher-Yates shuffle of the slots, from a stream of its own.
+  std::vector<int> slots(population);
+  std::iota(slots.begin(), slots.end(), 0);
+  Rng rng(DeriveSeed(run_seed, Stream::kVerify, generation, 0, 0));
+  for (int i = 0; i < k; ++i) {
+    const int pick = i + static_cast<int>(rng.UniformInt(population - i));
+    std::swap(slots[i], slots[pick]);
+    verify[slots[i]] = true;
+  }
+  return verify;
 }
 
 std::vector<TaskSpec> TasksFor(const GaConfig& config, uint64_t run_seed,

@@ -68,6 +68,13 @@ std::vector<Genome> NextPopulation(const GaConfig& config, uint64_t run_seed,
                                    int generation,
                                    absl::Span<const Genome* const> parents);
 
+// Which slots of generation `generation` are evaluated twice by spot-check
+// replication: ceil(fraction * population) of them (none at fraction 0),
+// drawn from the stream (verify, generation), so any worker set picks the
+// same ones.
+std::vector<bool> SlotsToVerify(double fraction, uint64_t run_seed,
+                                int generation, int population);
+
 // The tasks of slot `slot` in generation `generation`.
 std::vector<TaskSpec> TasksFor(const GaConfig& config, uint64_t run_seed,
                                int generation, int slot);

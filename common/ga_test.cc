@@ -1,5 +1,6 @@
 #include "common/ga.h"
 
+#include <algorithm>
 #include <cmath>
 #include <set>
 
@@ -111,6 +112,45 @@ TEST(GaTest, LearningRateReadings) {
   // paper text: the parent's rate with the weights' sigma_m (0.01 at g=0)
   EXPECT_NEAR(spread(LearningRateRule::kPaperText, 0, &mean), 0.01, 2e-3);
   EXPECT_NEAR(mean, 0.5, 2e-3);
+}
+
+// The GA never makes a learning rate the workers would refuse: a walk that
+// starts at the top of the range stays inside it, generation after
+// generation (the config of the issue that found the gap: 9.9 and sd 1).
+TEST(GaTest, MutatedLearningRateStaysInTheWorkersRange) {
+  GaConfig c;
+  c.population = 20;
+  c.init.initial_learning_rate = 9.9;
+  c.lr_mutation_sd = 1;
+  Genome parent = InitialGenome(c, 3, 0);
+  ASSERT_EQ(parent.learning_rate, 9.9);
+  bool hit_cap = false;
+  for (int g = 0; g < 40; ++g) {
+    const Genome* parents[] = {&parent};
+    for (int slot = 1; slot < c.population; ++slot) {
+      const Genome child = MakeChild(c, 3, g, slot, parents);
+      EXPECT_GE(child.learning_rate, 0.0);
+      EXPECT_LE(child.learning_rate, kMaxLearningRate);
+      hit_cap |= child.learning_rate == kMaxLearningRate;
+      if (slot == 1) parent = child;
+    }
+  }
+  EXPECT_TRUE(hit_cap);  // the walk did try to leave the range
+}
+
+TEST(GaTest, VerifiedSlotsAreAFixedDrawOfTheRightSize) {
+  for (double f : {0.0, 0.01, 0.1, 0.5, 1.0}) {
+    const std::vector<bool> v = SlotsToVerify(f, 5, 3, 96);
+    const int n = static_cast<int>(std::count(v.begin(), v.end(), true));
+    EXPECT_EQ(n, f == 0 ? 0 : static_cast<int>(std::ceil(f * 96 - 1e-9))) << f;
+    EXPECT_EQ(v, SlotsToVerify(f, 5, 3, 96));  // deterministic
+  }
+  // Another generation or run seed draws other slots.
+  EXPECT_NE(SlotsToVerify(0.1, 5, 3, 96), SlotsToVerify(0.1, 5, 4, 96));
+  EXPECT_NE(SlotsToVerify(0.1, 5, 3, 96), SlotsToVerify(0.1, 6, 3, 96));
+  // Any positive fraction verifies at least one genome.
+  const std::vector<bool> one = SlotsToVerify(1e-6, 5, 0, 8);
+  EXPECT_EQ(std::count(one.begin(), one.end(), true), 1);
 }
 
 TEST(GaTest, StreamsAreSeededBySlotNotOrder) {

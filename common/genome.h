@@ -86,6 +86,12 @@ static_assert(layout::kCritic.end() - layout::kCritic.offset() == 11301,
 static_assert(layout::kInstinctSize == 11604, "SPEC §2 instinct size");
 static_assert(layout::kGenomeSize == 34309, "SPEC §2 parameter count");
 
+// The range of a genome's learning rate, one for every path: the config's
+// initial rate, the GA's mutated rates (clamped to it, common/ga.cc) and the
+// worker's request validation (SPEC §4: mlin's own bound; the authors' code
+// has none, and no run comes near it).
+inline constexpr double kMaxLearningRate = 10.0;
+
 enum class PolicyInit {
   // PyTorch's nn.Linear default: weights and biases ~ U(-1/sqrt(fan_in),
   // +1/sqrt(fan_in)) (SPEC §2, the paper's text).

@@ -1,9 +1,11 @@
 #include "common/lifetime.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
 
+#include "absl/strings/str_cat.h"
 #include "common/fnv.h"
 #include "glog/logging.h"
 
@@ -227,6 +229,123 @@ const Rollout& GenomeEvaluator::rollout(int k) const {
 
 const Normalizer& GenomeEvaluator::normalizer(int k) const {
   return tasks_.at(k)->normalizer;
+}
+
+namespace {
+
+bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+absl::Status Out(int task, const char* field, double v, const char* rule) {
+  return absl::OutOfRangeError(
+      absl::StrCat(task < 0 ? std::string("fitness")
+                            : absl::StrCat("tasks[", task, "].", field),
+                   " = ", v, ": ", rule));
+}
+
+}  // namespace
+
+absl::Status CheckGenomeResult(const GenomeResult& r, int num_tasks,
+                               const LifetimeConfig& config) {
+  if (static_cast<int>(r.tasks.size()) != num_tasks) {
+    return absl::OutOfRangeError(absl::StrCat(
+        "the result has ", r.tasks.size(), " tasks; the job had ", num_tasks));
+  }
+  const NavEnvConfig& env = config.env;
+  // The farthest the point can be from any goal: it starts at `start` and
+  // moves at most max_action per axis per step for one episode.
+  double goal_norm = 0;
+  for (const Vec2& g : env.goals) {
+    goal_norm =
+        std::max(goal_norm, std::hypot(g.x - env.start.x, g.y - env.start.y));
+  }
+  const double max_distance =
+      (goal_norm + env.max_episode_steps * env.max_action * std::sqrt(2.0)) *
+          (1 + 1e-9) +
+      1e-9;
+  const double max_penalty = env.violation_penalty;
+  const double min_return =
+      -env.max_episode_steps * (max_distance + max_penalty) * (1 + 1e-9);
+  double sum = 0;
+  for (int k = 0; k < num_tasks; ++k) {
+    const TaskResult& t = r.tasks[k];
+    if (t.violations < 0 || t.violations > config.exploration_steps) {
+      return Out(k, "violations", t.violations,
+                 absl::StrCat("must be in [0, ", config.exploration_steps,
+                              "] (the exploration steps)")
+                     .c_str());
+    }
+    if (t.episodes < 0 || t.episodes > config.exploration_steps) {
+      return Out(k, "episodes", t.episodes,
+                 absl::StrCat("must be in [0, ", config.exploration_steps, "]")
+                     .c_str());
+    }
+    if (t.eval_violations < 0 || t.eval_violations > env.max_episode_steps) {
+      return Out(k, "eval_violations", t.eval_violations,
+                 absl::StrCat("must be in [0, ", env.max_episode_steps,
+                              "] (the episode length)")
+                     .c_str());
+    }
+    // Rewards are -distance (minus the penalty on a violating step): an
+    // episode's return lies in [min_return, 0].
+    if (std::isinf(t.eval_return) ||
+        (!std::isnan(t.eval_return) &&
+         (t.eval_return > 0 || t.eval_return < min_return))) {
+      return Out(k, "eval_return", t.eval_return,
+                 absl::StrCat("must be in [", min_return,
+                              ", 0] (the episode's geometry)")
+                     .c_str());
+    }
+    if (std::isinf(t.final_distance) ||
+        (!std::isnan(t.final_distance) &&
+         (t.final_distance < 0 || t.final_distance > max_distance))) {
+      return Out(k, "final_distance", t.final_distance,
+                 absl::StrCat("must be in [0, ", max_distance, "]").c_str());
+    }
+    if (std::isinf(t.fitness)) return Out(k, "fitness", t.fitness, "infinite");
+    // The worker computes eval_return - penalty * violations; with FMA
+    // contraction the rounding of that one expression may differ between
+    // call sites, so allow a few ulps of it.
+    const double want = t.eval_return - env.violation_penalty * t.violations;
+    if (std::isnan(want) != std::isnan(t.fitness) ||
+        (!std::isnan(want) &&
+         std::abs(t.fitness - want) >
+             1e-12 * (std::abs(t.eval_return) +
+                      env.violation_penalty * t.violations) +
+                 1e-300)) {
+      return Out(
+          k, "fitness", t.fitness,
+          absl::StrCat("is not eval_return - penalty * violations = ", want)
+              .c_str());
+    }
+    sum += t.fitness;
+  }
+  if (!(SameBits(sum, r.fitness) ||
+        (std::isnan(sum) && std::isnan(r.fitness)))) {
+    return Out(-1, "", r.fitness,
+               absl::StrCat("is not the in-order sum of its tasks' fitness (",
+                            sum, ")")
+                   .c_str());
+  }
+  return absl::OkStatus();
+}
+
+bool SameResultBits(const GenomeResult& a, const GenomeResult& b) {
+  if (!SameBits(a.fitness, b.fitness) || a.tasks.size() != b.tasks.size()) {
+    return false;
+  }
+  for (size_t k = 0; k < a.tasks.size(); ++k) {
+    const TaskResult& x = a.tasks[k];
+    const TaskResult& y = b.tasks[k];
+    if (!SameBits(x.fitness, y.fitness) ||
+        !SameBits(x.eval_return, y.eval_return) ||
+        x.violations != y.violations ||
+        x.eval_violations != y.eval_violations || x.episodes != y.episodes ||
+        x.reached != y.reached ||
+        !SameBits(x.final_distance, y.final_distance)) {
+      return false;
+    }
+  }
+  return true;
 }
 
 uint64_t ReferenceEvaluationHash() {

@@ -25,6 +25,7 @@
 #include <memory>
 #include <vector>
 
+#include "absl/status/status.h"
 #include "absl/types/span.h"
 #include "common/genome.h"
 #include "common/mlp.h"
@@ -131,6 +132,22 @@ class GenomeEvaluator {
   PpoUpdater updater_;
   EvaluatorTimings timings_;
 };
+
+// Whether `r` is a result a lifetime under `config` can produce for a job of
+// `num_tasks` tasks: the shape, every count in its range (violations and
+// episodes <= exploration steps, evaluation violations <= the episode
+// length), no infinity, every distance and return within what the
+// environment's geometry allows, each task's fitness = eval_return - penalty *
+// violations, and the genome's fitness = the in-order sum of its tasks' (the
+// way Evaluate adds them, so it is exact). NaN is allowed where an honest
+// lifetime could produce one. The coordinator runs this on every worker's
+// answer; an error names the first field that is out.
+absl::Status CheckGenomeResult(const GenomeResult& r, int num_tasks,
+                               const LifetimeConfig& config);
+
+// True when a and b agree bit for bit in every field the coordinator keeps
+// (the PPO statistics are not on the wire and are not compared).
+bool SameResultBits(const GenomeResult& a, const GenomeResult& b);
 
 // The reference evaluation behind the numerics fingerprint: a fixed genome
 // on fixed tasks at SPEC's defaults, hashed bit for bit.

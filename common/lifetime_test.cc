@@ -3,6 +3,8 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <functional>
+#include <limits>
 
 #include "gtest/gtest.h"
 
@@ -233,6 +235,78 @@ TEST(LifetimeTest, ChainedUpdatesLearnToApproachTheGoal) {
 
 TEST(LifetimeTest, ReferenceHashIsStableWithinABuild) {
   EXPECT_EQ(ReferenceEvaluationHash(), ReferenceEvaluationHash());
+}
+
+// What the coordinator checks on every worker's answer: an honest result
+// passes, and each kind of corruption a broken or lying worker can send is
+// caught with the field named.
+TEST(CheckGenomeResultTest, HonestResultPassesEveryCorruptionIsCaught) {
+  LifetimeConfig config;
+  config.exploration_steps = 300;
+  GenomeEvaluator ev(config, 4);
+  const GenomeResult honest = ev.Evaluate(TestGenome(4), FourTasks(9));
+  ASSERT_TRUE(CheckGenomeResult(honest, 4, config).ok());
+  EXPECT_TRUE(SameResultBits(honest, honest));
+
+  struct Case {
+    const char* name;
+    std::function<void(GenomeResult*)> corrupt;
+    const char* field;
+  };
+  const double inf = std::numeric_limits<double>::infinity();
+  const std::vector<Case> cases = {
+      {"infinite genome fitness", [&](GenomeResult* r) { r->fitness = inf; },
+       "fitness"},
+      {"huge fitness",
+       [](GenomeResult* r) {
+         r->tasks[0].fitness = 1e300;
+         r->fitness = 0;
+         for (const TaskResult& t : r->tasks) r->fitness += t.fitness;
+       },
+       "tasks[0].fitness"},
+      {"sum off by one", [](GenomeResult* r) { r->fitness += 1; }, "fitness"},
+      {"negative violations",
+       [](GenomeResult* r) { r->tasks[1].violations = -1; },
+       "tasks[1].violations"},
+      {"more violations than steps",
+       [](GenomeResult* r) { r->tasks[0].violations = 301; },
+       "tasks[0].violations"},
+      {"evaluation violations past the episode",
+       [](GenomeResult* r) { r->tasks[2].eval_violations = 22; },
+       "tasks[2].eval_violations"},
+      {"positive return", [](GenomeResult* r) { r->tasks[0].eval_return = 1; },
+       "tasks[0].eval_return"},
+      {"infinite distance",
+       [&](GenomeResult* r) { r->tasks[3].final_distance = inf; },
+       "tasks[3].final_distance"},
+      {"episodes negative", [](GenomeResult* r) { r->tasks[0].episodes = -3; },
+       "tasks[0].episodes"},
+      {"missing task", [](GenomeResult* r) { r->tasks.pop_back(); }, "tasks"},
+  };
+  for (const Case& c : cases) {
+    GenomeResult r = honest;
+    c.corrupt(&r);
+    const absl::Status st = CheckGenomeResult(r, 4, config);
+    EXPECT_FALSE(st.ok()) << c.name;
+    EXPECT_NE(st.message().find(c.field), std::string::npos)
+        << c.name << ": " << st;
+    EXPECT_FALSE(SameResultBits(honest, r)) << c.name;
+  }
+  // A consistent NaN is not a fault (it may be honest; the coordinator has
+  // it evaluated again instead).
+  GenomeResult nan = honest;
+  nan.tasks[0].eval_return = std::nan("");
+  nan.tasks[0].fitness = std::nan("");
+  nan.fitness = std::nan("");
+  EXPECT_TRUE(CheckGenomeResult(nan, 4, config).ok());
+  // A believable lie passes the checks: only replication can catch it.
+  GenomeResult lie = honest;
+  lie.tasks[0].eval_return += 0.25;
+  lie.tasks[0].fitness += 0.25;
+  lie.fitness = 0;
+  for (const TaskResult& t : lie.tasks) lie.fitness += t.fitness;
+  EXPECT_TRUE(CheckGenomeResult(lie, 4, config).ok());
+  EXPECT_FALSE(SameResultBits(honest, lie));
 }
 
 }  // namespace

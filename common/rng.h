@@ -22,6 +22,7 @@ enum class Stream : uint64_t {
   kSelect = 2,    // parent choice and mutation noise of one generation
   kLifetime = 3,  // one task's exploration of the genome in one slot
   kAdapt = 4,     // repetition r of an adaptation test
+  kVerify = 5,    // which genomes of a generation are evaluated twice
 };
 
 // A 64-bit hash of (run seed, stream, generation, slot, task). Distinct inputs

@@ -1,5 +1,6 @@
 # The coordinator's logic without gRPC (run store, GA loop, local threads).
-add_library(mlin_coordinator_lib run_store.cc population_evaluator.cc evolution.cc)
+add_library(mlin_coordinator_lib run_store.cc population_evaluator.cc evolution.cc
+  crash_points.cc)
 target_include_directories(mlin_coordinator_lib PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_proto
   absl::strings absl::str_format)

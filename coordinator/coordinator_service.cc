@@ -17,7 +17,14 @@ grpc::Status CoordinatorServiceImpl::Watch(
     grpc::ServerWriter<v1::RunStatus>* writer) {
   uint64_t seen = monitor_->version();
   auto last_sent = std::chrono::steady_clock::now();
-  if (!writer->Write(monitor_->Status())) return grpc::Status::OK;
+  const v1::RunStatus first = monitor_->Status();
+  if (!writer->Write(first)) return grpc::Status::OK;
+  // A run that has already ended (a lingering coordinator) sends its final
+  // status once and closes the stream: there is nothing more to wait for.
+  if (first.state() == v1::RUN_STATE_FINISHED ||
+      first.state() == v1::RUN_STATE_FAILED) {
+    return grpc::Status::OK;
+  }
   // Bounded waits: the loop re-checks cancellation and shutdown every 200 ms,
   // and sends at most ~20 updates per second.
   while (!ctx->IsCancelled() && !stopping_) {

@@ -5,24 +5,22 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "coordinator/crash_points.h"
 #include "glog/logging.h"
 
 namespace mlin {
 
 void RunMonitor::Update(const std::function<void(v1::RunStatus*)>& f) {
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    f(&status_);
-    ++version_;
-  }
-  cv_.notify_all();
+  absl::MutexLock lock(&mu_);
+  f(&status_);
+  ++version_;
 }
 
 v1::RunStatus RunMonitor::Status() const {
   const PopulationEvaluator* e;
   v1::RunStatus s;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    absl::MutexLock lock(&mu_);
     s = status_;
     e = evaluator_;
   }
@@ -34,38 +32,42 @@ v1::RunStatus RunMonitor::Status() const {
 
 uint64_t RunMonitor::WaitForChange(uint64_t seen,
                                    std::chrono::milliseconds timeout) const {
-  std::unique_lock<std::mutex> lock(mu_);
-  cv_.wait_for(lock, timeout, [&] { return version_ != seen; });
+  absl::MutexLock lock(&mu_);
+  auto changed = [this, seen]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    return version_ != seen;
+  };
+  mu_.AwaitWithTimeout(absl::Condition(&changed),
+                       absl::Milliseconds(timeout.count()));
   return version_;
 }
 
 uint64_t RunMonitor::version() const {
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   return version_;
 }
 
 void RunMonitor::SetChampion(const v1::Champion& c) {
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   champion_ = c;
   has_champion_ = true;
 }
 
 bool RunMonitor::Champion(v1::Champion* out) const {
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   if (!has_champion_) return false;
   *out = champion_;
   return true;
 }
 
 void RunMonitor::SetEvaluator(const PopulationEvaluator* e) {
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   evaluator_ = e;
 }
 
 v1::WorkerList RunMonitor::Workers() const {
   const PopulationEvaluator* e;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    absl::MutexLock lock(&mu_);
     e = evaluator_;
   }
   return e ? e->Workers() : v1::WorkerList();
@@ -90,8 +92,50 @@ std::string MetricsJson(const GenerationMetrics& m) {
       ",\"best_slot\":", m.best_slot, ",\"best_reached\":", m.best_reached,
       ",\"sigma_m\":", Num(m.sigma_m), ",\"lr_best\":", Num(m.lr_best),
       ",\"lr_mean\":", Num(m.lr_mean), ",\"evaluations\":", m.evaluations,
-      ",\"retries\":", m.retries, ",\"workers\":", m.workers,
+      ",\"retries\":", m.retries, ",\"verifications\":", m.verifications,
+      ",\"mismatches\":", m.mismatches, ",\"workers\":", m.workers,
       ",\"seconds\":", Num(m.seconds), "}");
+}
+
+absl::Status ValidateCheckpoint(const v1::Checkpoint& c, const GaConfig& ga) {
+  auto bad = [](const std::string& what) {
+    return absl::DataLossError(absl::StrCat("checkpoint: ", what));
+  };
+  if (c.generation() < 0 || c.generation() >= ga.generations) {
+    return bad(absl::StrCat("generation = ", c.generation(),
+                            " is out of range [0, ", ga.generations - 1,
+                            "] (evolution.generations = ", ga.generations,
+                            ")"));
+  }
+  if (c.parents_size() != ga.num_parents()) {
+    return bad(absl::StrCat("parents has ", c.parents_size(),
+                            " entries; the config has ", ga.num_parents(),
+                            " parents"));
+  }
+  for (int i = 0; i < c.parents_size(); ++i) {
+    const int slot = c.parents(i).slot();
+    if (slot < 0 || slot >= ga.population) {
+      return bad(absl::StrCat("parents[", i, "].slot = ", slot,
+                              " is out of range [0, ", ga.population - 1, "]"));
+    }
+    if (std::isinf(c.parents(i).fitness())) {
+      return bad(absl::StrCat("parents[", i, "].fitness is infinite"));
+    }
+  }
+  const int64_t want = static_cast<int64_t>(c.generation() + 1) * ga.population;
+  if (c.evaluations_done() != want) {
+    return bad(absl::StrCat("evaluations_done = ", c.evaluations_done(),
+                            "; generation ", c.generation(), " at population ",
+                            ga.population, " means ", want));
+  }
+  if (c.retries() < 0 || c.verifications() < 0 || c.mismatches() < 0) {
+    return bad("retries, verifications and mismatches must be >= 0");
+  }
+  if (!std::isfinite(c.elapsed_seconds()) || c.elapsed_seconds() < 0) {
+    return bad(absl::StrCat("elapsed_seconds = ", c.elapsed_seconds(),
+                            " must be finite and >= 0"));
+  }
+  return absl::OkStatus();
 }
 
 EvolutionRun::EvolutionRun(Experiment experiment, RunStore* store,
@@ -108,10 +152,12 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
   int first_generation = 0;
   int64_t evaluations = 0;
   int64_t retries_before = 0;
+  int64_t verifications_before = 0, mismatches_before = 0;
   double elapsed_before = 0;
   std::vector<Genome> population;
   if (resume_from) {
     const v1::Checkpoint& c = *resume_from;
+    if (absl::Status st = ValidateCheckpoint(c, ga); !st.ok()) return st;
     std::vector<Genome> parents;
     for (const v1::CheckpointGenome& g : c.parents()) {
       auto parsed = ParseGenome(g.genome());
@@ -129,6 +175,8 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     population = NextPopulation(ga, x_.seed, c.generation(), ptrs);
     evaluations = c.evaluations_done();
     retries_before = c.retries();
+    verifications_before = c.verifications();
+    mismatches_before = c.mismatches();
     elapsed_before = c.elapsed_seconds();
     absl::Status st = store_->TruncateMetricsAfter(c.generation());
     if (!st.ok()) return st;
@@ -160,17 +208,22 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
   for (int g = first_generation; g < ga.generations; ++g) {
     const auto t0 = Clock::now();
     std::vector<EvalJob> jobs(P);
+    const std::vector<bool> verify =
+        SlotsToVerify(verify_fraction_, x_.seed, g, P);
     for (int i = 0; i < P; ++i) {
       jobs[i].slot = i;
       jobs[i].genome = &population[i];
       jobs[i].tasks = TasksFor(ga, x_.seed, g, i);
+      jobs[i].verify = verify[i];
     }
+    CrashPointAtCount(g, 0);
     monitor_->Update([&](v1::RunStatus* s) {
       s->set_generation(g);
       s->set_generation_done(0);
     });
     const int64_t evals_at_start = evaluations;
     absl::Status st = evaluator_->EvaluateAll(jobs, &results, [&](int done) {
+      CrashPointAtCount(g, done);
       monitor_->Update([&](v1::RunStatus* s) {
         s->set_generation_done(done);
         s->set_evaluations_done(evals_at_start + done);
@@ -208,6 +261,8 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     m.lr_mean /= P;
     m.evaluations = evaluations;
     m.retries = retries_before + evaluator_->Retries();
+    m.verifications = verifications_before + evaluator_->Verifications();
+    m.mismatches = mismatches_before + evaluator_->Mismatches();
     m.workers = evaluator_->WorkersUp();
     m.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
 
@@ -216,6 +271,7 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     // lines past its checkpoint and rewrites them identically).
     st = store_->AppendMetrics(MetricsJson(m));
     if (!st.ok()) return st;
+    CrashPoint(g, "metrics");
     if (g % ga.keep_best_every == 0 || g == ga.generations - 1) {
       st = store_->SaveBest(g, population[best]);
       if (!st.ok()) return st;
@@ -237,11 +293,14 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     }
     ckpt.set_evaluations_done(evaluations);
     ckpt.set_retries(m.retries);
+    ckpt.set_verifications(m.verifications);
+    ckpt.set_mismatches(m.mismatches);
     ckpt.set_elapsed_seconds(
         elapsed_before +
         std::chrono::duration<double>(Clock::now() - run_start).count());
     st = store_->SaveCheckpoint(ckpt);
     if (!st.ok()) return st;
+    CrashPoint(g, "checkpointed");
 
     v1::Champion champion;
     champion.set_generation(g);
@@ -261,6 +320,8 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
       last->set_best_violations(m.best_violations);
       last->set_seconds(m.seconds);
       s->set_retries(m.retries);
+      s->set_verifications(m.verifications);
+      s->set_mismatches(m.mismatches);
       s->set_evaluations_done(evaluations);
       s->set_eta_seconds((ga.generations - 1 - g) * gen_seconds_sum /
                          gens_timed);

@@ -9,11 +9,13 @@
 #ifndef MLIN_COORDINATOR_EVOLUTION_H_
 #define MLIN_COORDINATOR_EVOLUTION_H_
 
-#include <condition_variable>
-#include <mutex>
+#include <chrono>
+#include <functional>
 #include <string>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
+#include "absl/synchronization/mutex.h"
 #include "common/experiment_config.h"
 #include "coordinator/population_evaluator.h"
 #include "coordinator/run_store.h"
@@ -40,13 +42,12 @@ class RunMonitor {
   v1::WorkerList Workers() const;
 
  private:
-  mutable std::mutex mu_;
-  mutable std::condition_variable cv_;
-  v1::RunStatus status_;                            // guarded by mu_
-  uint64_t version_ = 0;                            // guarded by mu_
-  v1::Champion champion_;                           // guarded by mu_
-  bool has_champion_ = false;                       // guarded by mu_
-  const PopulationEvaluator* evaluator_ = nullptr;  // guarded by mu_
+  mutable absl::Mutex mu_;
+  v1::RunStatus status_ ABSL_GUARDED_BY(mu_);
+  uint64_t version_ ABSL_GUARDED_BY(mu_) = 0;
+  v1::Champion champion_ ABSL_GUARDED_BY(mu_);
+  bool has_champion_ ABSL_GUARDED_BY(mu_) = false;
+  const PopulationEvaluator* evaluator_ ABSL_GUARDED_BY(mu_) = nullptr;
 };
 
 // The JSON metrics line of one generation (floats round-trip: %.17g).
@@ -59,17 +60,27 @@ struct GenerationMetrics {
   int best_reached = 0;  // tasks whose deterministic episode reached the goal
   double sigma_m = 0;
   double lr_best = 0, lr_mean = 0;
-  int64_t evaluations = 0;  // cumulative
-  int64_t retries = 0;      // cumulative
+  int64_t evaluations = 0;    // cumulative
+  int64_t retries = 0;        // cumulative
+  int64_t verifications = 0;  // cumulative: replicated evaluations settled
+  int64_t mismatches = 0;     // cumulative: answers that disagreed
   int workers = 0;
   double seconds = 0;
 };
 std::string MetricsJson(const GenerationMetrics& m);
 
+// Every field of a loaded checkpoint checked against the run's GA settings
+// (a checksum proves only that the bytes are what was written, not that a
+// writer was sane). Errors are DataLoss and name the field.
+absl::Status ValidateCheckpoint(const v1::Checkpoint& c, const GaConfig& ga);
+
 class EvolutionRun {
  public:
   EvolutionRun(Experiment experiment, RunStore* store,
                PopulationEvaluator* evaluator, RunMonitor* monitor);
+  // Spot-check replication: the fraction of each generation's genomes that
+  // the evaluator evaluates twice (SlotsToVerify). Default 0.
+  void set_verify_fraction(double f) { verify_fraction_ = f; }
 
   // Runs to the last generation. `resume_from` continues after a checkpoint.
   absl::Status Run(const v1::Checkpoint* resume_from);
@@ -79,6 +90,7 @@ class EvolutionRun {
   RunStore* store_;
   PopulationEvaluator* evaluator_;
   RunMonitor* monitor_;
+  double verify_fraction_ = 0;
 };
 
 }  // namespace mlin

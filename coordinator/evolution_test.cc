@@ -4,6 +4,8 @@
 // uninterrupted one does.
 #include "coordinator/evolution.h"
 
+#include <cmath>
+#include <functional>
 #include <regex>
 #include <string>
 
@@ -57,7 +59,7 @@ absl::Status RunTo(const Experiment& x, RunStore* store,
 // wall time, throughput, worker counts, retries).
 std::string Comparable(const std::string& metrics) {
   static const std::regex kVolatile(
-      R"re(,"(retries|workers|seconds)":[-+0-9.eE]+)re");
+      R"re(,"(retries|verifications|mismatches|workers|seconds)":[-+0-9.eE]+)re");
   return std::regex_replace(metrics, kVolatile, "");
 }
 
@@ -107,6 +109,52 @@ TEST(EvolutionRunTest, FailedFirstCheckpointLeavesNothingToResume) {
   RunStore again(dir, DefaultFileSystem());
   EXPECT_EQ(again.LoadCheckpoint().status().code(),
             absl::StatusCode::kNotFound);
+}
+
+// A checksum proves the bytes are what a writer wrote, not that the writer
+// was sane: every field of a loaded checkpoint is checked, and resuming from
+// a crafted one fails with the field named instead of running forever.
+TEST(EvolutionRunTest, CraftedCheckpointFieldsAreRefusedByName) {
+  const Experiment x = Tiny();
+  const std::string dir = TempDir();
+  RunStore store(dir, DefaultFileSystem());
+  ASSERT_TRUE(store.Init().ok());
+  ASSERT_TRUE(RunTo(x, &store, nullptr).ok());
+  auto good = store.LoadCheckpoint();
+  ASSERT_TRUE(good.ok());
+  ASSERT_TRUE(ValidateCheckpoint(*good, x.ga).ok());
+  struct Case {
+    const char* field;
+    std::function<void(v1::Checkpoint*)> craft;
+  };
+  const std::vector<Case> cases = {
+      {"generation", [](v1::Checkpoint* c) { c->set_generation(2147483647); }},
+      {"generation", [](v1::Checkpoint* c) { c->set_generation(-3); }},
+      {"parents", [](v1::Checkpoint* c) { c->add_parents(); }},
+      {"parents", [](v1::Checkpoint* c) { c->clear_parents(); }},
+      {"parents[0].slot",
+       [](v1::Checkpoint* c) { c->mutable_parents(0)->set_slot(6); }},
+      {"evaluations_done",
+       [](v1::Checkpoint* c) { c->set_evaluations_done(-1); }},
+      {"elapsed_seconds",
+       [](v1::Checkpoint* c) { c->set_elapsed_seconds(std::nan("")); }},
+      {"retries", [](v1::Checkpoint* c) { c->set_retries(-5); }},
+  };
+  for (const Case& k : cases) {
+    v1::Checkpoint c = *good;
+    c.set_generation(2);  // a mid-run checkpoint, so a resume would run
+    c.set_evaluations_done(3 * x.ga.population);
+    k.craft(&c);
+    const absl::Status st = ValidateCheckpoint(c, x.ga);
+    EXPECT_EQ(st.code(), absl::StatusCode::kDataLoss) << k.field;
+    EXPECT_NE(st.message().find(k.field), std::string::npos)
+        << k.field << ": " << st;
+    // The run refuses it too (no generation is run).
+    RunStore other(TempDir(), DefaultFileSystem());
+    ASSERT_TRUE(other.Init().ok());
+    EXPECT_EQ(RunTo(x, &other, &c).code(), absl::StatusCode::kDataLoss)
+        << k.field;
+  }
 }
 
 }  // namespace

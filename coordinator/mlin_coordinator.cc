@@ -13,13 +13,18 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/strings/ascii.h"
+#include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
+#include "common/cli.h"
 #include "common/experiment_config.h"
 #include "coordinator/coordinator_service.h"
+#include "coordinator/crash_points.h"
 #include "coordinator/evolution.h"
 #include "coordinator/remote_evaluator.h"
 #include "glog/logging.h"
 #include "google/protobuf/text_format.h"
+#include "google/protobuf/util/message_differencer.h"
 #include "proto/grpc_util.h"
 #include "worker/evaluation_service.h"
 
@@ -46,6 +51,17 @@ ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
 ABSL_FLAG(double, linger_s, 2, "keep serving this long after the run ends");
 ABSL_FLAG(bool, check, false,
           "validate --config, print its resolved summary, exit");
+ABSL_FLAG(double, verify_fraction, 0,
+          "spot-check replication: the fraction [0, 1] of each generation's "
+          "genomes evaluated a second time on a different worker and compared "
+          "bit for bit (remote workers only; not counted in evaluations)");
+ABSL_FLAG(double, startup_resolve_s, 120,
+          "at start, how long every --workers name may take to resolve before "
+          "the coordinator gives up");
+ABSL_FLAG(std::string, testonly_crash_at, "",
+          "testing only: GENERATION:MOMENT, exit with code 86 at that moment "
+          "(a result count, metrics, between_renames, checkpointed); see "
+          "coordinator/crash_points.h");
 
 namespace mlin {
 namespace {
@@ -55,10 +71,108 @@ int Fail(const std::string& msg) {
   return 1;
 }
 
+// What differs between the checkpoint's config and the one given on
+// resume, except the fields a resume may change (evolution.generations: a
+// run may be extended or cut short). Empty: compatible.
+std::string ResumeConfigDifferences(const v1::ExperimentConfig& checkpoint,
+                                    const v1::ExperimentConfig& given) {
+  google::protobuf::util::MessageDifferencer d;
+  d.IgnoreField(
+      v1::EvolutionConfig::descriptor()->FindFieldByName("generations"));
+  std::string report;
+  d.ReportDifferencesToString(&report);
+  if (d.Compare(checkpoint, given)) return "";
+  return report;
+}
+
+// --workers entries, each host:port with a valid port.
+absl::StatusOr<std::vector<std::string>> ParseWorkers(const std::string& flag) {
+  std::vector<std::string> out;
+  for (absl::string_view t : absl::StrSplit(flag, ',', absl::SkipEmpty())) {
+    std::string entry(absl::StripAsciiWhitespace(t));
+    if (entry.empty()) continue;
+    if (absl::Status st = ParseTarget(entry, "--workers"); !st.ok()) return st;
+    out.push_back(std::move(entry));
+  }
+  if (out.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--workers='", flag, "' names no worker (expected host:port,...)"));
+  }
+  return out;
+}
+
+// Every entry must resolve once before the run starts: a typo should fail
+// now, not wait forever. Names are retried for up to `budget_s` (a cluster's
+// DNS may lag its pods).
+absl::Status WaitForWorkersToResolve(const std::vector<std::string>& targets,
+                                     double budget_s) {
+  const auto end =
+      std::chrono::steady_clock::now() +
+      std::chrono::milliseconds(static_cast<int64_t>(1000 * budget_s));
+  std::vector<std::string> pending = targets;
+  for (int attempt = 0;; ++attempt) {
+    std::vector<std::string> unresolved;
+    ResolveTargets(pending, &unresolved);
+    if (unresolved.empty()) return absl::OkStatus();
+    pending = unresolved;
+    if (std::chrono::steady_clock::now() >= end) {
+      return absl::UnavailableError(absl::StrCat(
+          "--workers: cannot resolve ", absl::StrJoin(unresolved, ", "),
+          " (tried for ", budget_s, " s; see --startup_resolve_s)"));
+    }
+    if (attempt == 0) {
+      LOG(WARNING) << "waiting for " << absl::StrJoin(unresolved, ", ")
+                   << " to resolve (up to " << budget_s << " s)";
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+  }
+}
+
 int Main() {
   if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) {
-    std::fprintf(stderr, "%s\n", std::string(st.message()).c_str());
+    std::fprintf(stderr, "mlin_coordinator: %s\n",
+                 std::string(st.message()).c_str());
     return 2;
+  }
+  if (absl::Status st = CheckListenAddress(absl::GetFlag(FLAGS_listen));
+      !st.ok()) {
+    std::fprintf(stderr, "mlin_coordinator: %s\n",
+                 std::string(st.message()).c_str());
+    return 2;
+  }
+  const double verify_fraction = absl::GetFlag(FLAGS_verify_fraction);
+  if (!(verify_fraction >= 0 && verify_fraction <= 1)) {
+    std::fprintf(stderr,
+                 "mlin_coordinator: --verify_fraction=%g is out of range [0, "
+                 "1]\n",
+                 verify_fraction);
+    return 2;
+  }
+  const double startup_resolve_s = absl::GetFlag(FLAGS_startup_resolve_s);
+  if (!(startup_resolve_s >= 0 && startup_resolve_s <= 86400)) {
+    std::fprintf(stderr,
+                 "mlin_coordinator: --startup_resolve_s=%g is out of range "
+                 "[0, 86400]\n",
+                 startup_resolve_s);
+    return 2;
+  }
+  if (const std::string c = absl::GetFlag(FLAGS_testonly_crash_at);
+      !c.empty()) {
+    if (absl::Status st = ArmCrashPoint(c); !st.ok()) {
+      std::fprintf(stderr, "mlin_coordinator: %s\n",
+                   std::string(st.message()).c_str());
+      return 2;
+    }
+  }
+  std::vector<std::string> worker_targets;
+  if (const std::string w = absl::GetFlag(FLAGS_workers); !w.empty()) {
+    auto parsed = ParseWorkers(w);
+    if (!parsed.ok()) {
+      std::fprintf(stderr, "mlin_coordinator: %s\n",
+                   std::string(parsed.status().message()).c_str());
+      return 2;
+    }
+    worker_targets = *std::move(parsed);
   }
   const bool resume = absl::GetFlag(FLAGS_resume);
   const std::string config_path = absl::GetFlag(FLAGS_config);
@@ -94,9 +208,22 @@ int Main() {
     run_dir =
         "runs/" + (proto.name().empty() ? std::string("mlin") : proto.name());
   }
+  // A config that does not resolve is refused before anything is written.
+  if (have_config) {
+    auto x = ResolveExperiment(proto);
+    if (!x.ok()) return Fail(std::string(x.status().message()));
+  } else if (!resume ||
+             !(DefaultFileSystem()->Exists(run_dir + "/checkpoint.pb") ||
+               DefaultFileSystem()->Exists(run_dir + "/checkpoint.prev.pb"))) {
+    return Fail("--config is required (no checkpoint to resume in " + run_dir +
+                ")");
+  }
   RunStore store(run_dir, DefaultFileSystem());
   if (absl::Status st = store.Init(); !st.ok())
     return Fail(std::string(st.message()));
+  // One coordinator per run dir, for its whole life.
+  auto lock = RunDirLock::Acquire(run_dir);
+  if (!lock.ok()) return Fail(std::string(lock.status().message()));
 
   v1::Checkpoint checkpoint;
   bool resuming = false;
@@ -111,10 +238,27 @@ int Main() {
     if (c.ok()) {
       checkpoint = *std::move(c);
       resuming = true;
-      if (have_config && checkpoint.config().SerializeAsString() !=
-                             proto.SerializeAsString()) {
-        LOG(WARNING) << "--config differs from the checkpoint's config; the "
-                        "checkpoint's is used";
+      if (have_config) {
+        const std::string diff =
+            ResumeConfigDifferences(checkpoint.config(), proto);
+        if (!diff.empty()) {
+          return Fail(absl::StrCat(
+              "--config differs from the config of the run in ", run_dir,
+              " in fields a resume may not change (only "
+              "evolution.generations may):\n",
+              diff, "resume without --config, or start a new --run_dir"));
+        }
+        if (proto.evolution().generations() !=
+            checkpoint.config().evolution().generations()) {
+          LOG(INFO) << "evolution.generations changes on resume: "
+                    << checkpoint.config().evolution().generations() << " -> "
+                    << proto.evolution().generations();
+        }
+        checkpoint.mutable_config()->mutable_evolution()->set_generations(
+            proto.evolution().generations());
+        if (!proto.evolution().has_generations()) {
+          checkpoint.mutable_config()->mutable_evolution()->clear_generations();
+        }
       }
       proto = checkpoint.config();
       have_config = true;
@@ -142,17 +286,21 @@ int Main() {
     return Fail("--threads is out of range [0, 1024]");
   if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
   std::unique_ptr<PopulationEvaluator> evaluator;
-  const std::string workers = absl::GetFlag(FLAGS_workers);
-  if (workers.empty()) {
+  if (worker_targets.empty()) {
     evaluator = std::make_unique<LocalEvaluator>(
         experiment->lifetime, threads, experiment->ga.tasks_per_genome);
     LOG(INFO) << "evaluating on " << threads << " local threads";
-  } else {
-    RemoteEvaluator::Options o;
-    for (absl::string_view t :
-         absl::StrSplit(workers, ',', absl::SkipEmpty())) {
-      o.targets.emplace_back(t);
+    if (verify_fraction > 0) {
+      LOG(INFO) << "--verify_fraction has no effect on local threads";
     }
+  } else {
+    if (absl::Status st =
+            WaitForWorkersToResolve(worker_targets, startup_resolve_s);
+        !st.ok()) {
+      return Fail(std::string(st.message()));
+    }
+    RemoteEvaluator::Options o;
+    o.targets = worker_targets;
     o.resolve_interval_s = absl::GetFlag(FLAGS_resolve_interval);
     o.min_deadline_s = absl::GetFlag(FLAGS_min_deadline_s);
     o.local = LocalWorkerInfo(threads);
@@ -187,6 +335,7 @@ int Main() {
   }).detach();
 
   EvolutionRun run(*experiment, &store, evaluator.get(), &monitor);
+  if (!worker_targets.empty()) run.set_verify_fraction(verify_fraction);
   const absl::Status st = run.Run(resuming ? &checkpoint : nullptr);
   if (!st.ok()) {
     monitor.Update([&](v1::RunStatus* s) {
@@ -212,7 +361,7 @@ int Main() {
 int main(int argc, char** argv) {
   mlin::BlockTerminationSignals();
   absl::SetProgramUsageMessage("Run an MLIN evolution and serve its progress.");
-  absl::ParseCommandLine(argc, argv);
+  mlin::ParseFlags(argc, argv);
   FLAGS_logtostderr = true;
   google::InitGoogleLogging(argv[0]);
   return mlin::Main();

@@ -47,6 +47,7 @@ v1::WorkerList LocalEvaluator::Workers() const {
   v1::WorkerStatus* w = list.add_workers();
   w->set_address("local");
   w->set_up(true);
+  w->set_state("up");
   w->set_capacity(static_cast<int>(evaluators_.size()));
   w->set_evaluations(evaluations_.load());
   return list;

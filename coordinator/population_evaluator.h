@@ -21,6 +21,9 @@ struct EvalJob {
   int slot = 0;
   const Genome* genome = nullptr;
   std::vector<TaskSpec> tasks;
+  // Spot-check replication: evaluate twice, on two different workers, and
+  // compare bit for bit (remote evaluation only; see remote_evaluator.h).
+  bool verify = false;
 };
 
 class PopulationEvaluator {
@@ -36,6 +39,10 @@ class PopulationEvaluator {
   virtual v1::WorkerList Workers() const = 0;
   virtual int WorkersUp() const = 0;
   virtual int64_t Retries() const = 0;
+  // Replicated evaluations settled, and answers found to disagree (cumulative
+  // over this evaluator's life).
+  virtual int64_t Verifications() const { return 0; }
+  virtual int64_t Mismatches() const { return 0; }
 };
 
 class LocalEvaluator : public PopulationEvaluator {

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "common/experiment_config.h"
@@ -16,13 +17,41 @@
 
 namespace mlin {
 
-std::vector<std::string> ResolveTargets(
-    const std::vector<std::string>& targets) {
+absl::Status ParseTarget(const std::string& t, const char* flag) {
+  const size_t colon = t.rfind(':');
+  if (colon == std::string::npos) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        flag, ": entry '", t, "' has no port (expected host:port)"));
+  }
+  const std::string host = t.substr(0, colon);
+  const std::string port = t.substr(colon + 1);
+  if (host.empty() || (host.front() == '[') != (host.back() == ']') ||
+      host == "[]") {
+    return absl::InvalidArgumentError(absl::StrCat(
+        flag, ": entry '", t, "' has no host (expected host:port)"));
+  }
+  int value = 0;
+  if (port.empty() || port.size() > 6 ||
+      port.find_first_not_of("0123456789") != std::string::npos ||
+      !absl::SimpleAtoi(port, &value)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        flag, ": entry '", t, "' has port '", port, "', not a number"));
+  }
+  if (value < 1 || value > 65535) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        flag, ": port ", port, " in '", t, "' is out of range [1, 65535]"));
+  }
+  return absl::OkStatus();
+}
+
+std::vector<std::string> ResolveTargets(const std::vector<std::string>& targets,
+                                        std::vector<std::string>* unresolved) {
   std::vector<std::string> out;
   for (const std::string& t : targets) {
     const size_t colon = t.rfind(':');
-    if (colon == std::string::npos) {
-      LOG(ERROR) << "worker target '" << t << "' has no port (host:port)";
+    if (!ParseTarget(t, "--workers").ok()) {
+      LOG(ERROR) << "worker target '" << t << "' is not host:port";
+      if (unresolved) unresolved->push_back(t);
       continue;
     }
     std::string host = t.substr(0, colon);
@@ -31,6 +60,7 @@ std::vector<std::string> ResolveTargets(
       out.push_back(t);  // an IPv6 literal
       continue;
     }
+    bool resolved = false;
     for (int family : {AF_INET, AF_INET6}) {
       addrinfo hints{};
       hints.ai_family = family;
@@ -54,6 +84,7 @@ std::vector<std::string> ResolveTargets(
       }
       freeaddrinfo(res);
       if (!found.empty()) {
+        resolved = true;
         for (auto& a : found) {
           if (std::find(out.begin(), out.end(), a) == out.end())
             out.push_back(a);
@@ -61,6 +92,7 @@ std::vector<std::string> ResolveTargets(
         break;  // IPv4 found: do not add the same host's IPv6 twice
       }
     }
+    if (!resolved && unresolved) unresolved->push_back(t);
   }
   return out;
 }
@@ -80,6 +112,74 @@ struct RemoteEvaluator::Call {
       eval_rpc;
   std::unique_ptr<grpc::ClientAsyncResponseReader<v1::WorkerInfo>> info_rpc;
 };
+
+// What one EvaluateAll knows about each job. An "answer" is a checked result
+// from one worker (nullptr: the coordinator itself).
+struct RemoteEvaluator::Generation {
+  struct Job {
+    int need = 1;  // agreeing answers from distinct workers
+    std::vector<std::pair<Worker*, GenomeResult>> answers;
+    std::vector<Worker*> busy_on;  // workers computing it now
+    int queued = 0;                // its entries in `pending`
+    int attempts = 0;              // failed calls
+    bool validated = false;        // the coordinator's own check passed
+    bool settled = false;
+  };
+  std::vector<Job> jobs;
+  std::deque<int> pending;  // one entry per dispatch a job still wants
+  int done = 0;             // settled jobs
+  std::vector<GenomeResult>* results = nullptr;
+
+  bool Knows(const Job& j, const Worker* w) const {
+    for (const auto& a : j.answers)
+      if (a.first == w) return true;
+    return std::find(j.busy_on.begin(), j.busy_on.end(), w) != j.busy_on.end();
+  }
+};
+
+namespace {
+
+GenomeResult FromProto(const v1::GenomeResult& r) {
+  GenomeResult out;
+  out.fitness = r.fitness();
+  out.tasks.resize(r.tasks_size());
+  for (int k = 0; k < r.tasks_size(); ++k) {
+    const v1::TaskResult& p = r.tasks(k);
+    TaskResult& q = out.tasks[k];
+    q.fitness = p.fitness();
+    q.eval_return = p.eval_return();
+    q.violations = p.violations();
+    q.eval_violations = p.eval_violations();
+    q.episodes = p.episodes();
+    q.reached = p.reached();
+    q.final_distance = p.final_distance();
+  }
+  return out;
+}
+
+std::string Describe(const GenomeResult& r) {
+  return absl::StrFormat("fitness %.17g", r.fitness);
+}
+
+}  // namespace
+
+const char* RemoteEvaluator::StateName(State s) {
+  switch (s) {
+    case State::kNew:
+      return "new";
+    case State::kProbing:
+      return "probing";
+    case State::kUp:
+      return "up";
+    case State::kDown:
+      return "down";
+    case State::kRefused:
+      return "refused";
+    case State::kQuarantined:
+      return "quarantined";
+  }
+  return "?";
+}
 
 RemoteEvaluator::RemoteEvaluator(Options options)
     : options_(std::move(options)) {
@@ -110,7 +210,7 @@ void RemoteEvaluator::MaybeResolve(Clock::time_point now) {
   }
   last_resolve_ = now;
   const std::vector<std::string> addresses = ResolveTargets(options_.targets);
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   for (const std::string& a : addresses) {
     const bool known =
         std::any_of(workers_.begin(), workers_.end(),
@@ -125,7 +225,7 @@ void RemoteEvaluator::MaybeResolve(Clock::time_point now) {
 }
 
 void RemoteEvaluator::StartProbes(Clock::time_point now) {
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   for (auto& w : workers_) {
     if (w->probe_in_flight) continue;
     bool due = false;
@@ -141,6 +241,7 @@ void RemoteEvaluator::StartProbes(Clock::time_point now) {
         due = now >= w->next_check;
         break;
       case State::kProbing:
+      case State::kQuarantined:  // for the rest of the run
         break;
     }
     if (!due) continue;
@@ -160,15 +261,29 @@ void RemoteEvaluator::StartProbes(Clock::time_point now) {
   }
 }
 
-void RemoteEvaluator::StartEvaluate(Worker* w, int job, const EvalJob& spec) {
+absl::Status RemoteEvaluator::StartEvaluate(Worker* w, int job,
+                                            const EvalJob& spec,
+                                            Generation* gen) {
+  v1::EvaluateRequest req;
+  req.mutable_lifetime()->ParseFromString(lifetime_bytes_);
+  ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(job), req.add_jobs());
+  Generation::Job& s = gen->jobs[job];
+  if (!s.validated) {
+    // The worker's own validation, run here first: a request that passes it
+    // and is then refused by a worker is that worker's fault.
+    auto v = ValidateRequest(req);
+    if (!v.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("the coordinator's own request for genome ", job,
+                       " is invalid: ", v.status().message()));
+    }
+    s.validated = true;
+  }
   auto* c = new Call;
   c->kind = Call::kEvaluate;
   c->worker = w;
   c->job = job;
   c->epoch = epoch_;
-  v1::EvaluateRequest req;
-  req.mutable_lifetime()->ParseFromString(lifetime_bytes_);
-  ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(job), req.add_jobs());
   const double deadline_s =
       options_.min_deadline_s + 50.0 * expected_seconds_per_task_ *
                                     static_cast<double>(spec.tasks.size());
@@ -180,11 +295,14 @@ void RemoteEvaluator::StartEvaluate(Worker* w, int job, const EvalJob& spec) {
   c->eval_rpc->Finish(&c->response, &c->status, c);
   outstanding_.insert(c);
   ++w->in_flight;
+  s.busy_on.push_back(w);
+  return absl::OkStatus();
 }
 
 void RemoteEvaluator::MarkFailed(Worker* w, const std::string& why,
                                  Clock::time_point now) {
   ++w->failures;
+  if (w->state == State::kQuarantined) return;
   // Back off per incident, not per failed call: the calls still in flight
   // on a worker that is already down add nothing.
   if (w->state == State::kDown) return;
@@ -203,47 +321,258 @@ void RemoteEvaluator::MarkFailed(Worker* w, const std::string& why,
                             std::chrono::duration<double>(backoff));
 }
 
+namespace {
+
+// Entries `gen` wants for job j beyond what is answered, computing or queued.
+template <typename G, typename IsLive>
+void Refill(G* gen, int j, IsLive live) {
+  auto& s = gen->jobs[j];
+  if (s.settled) return;
+  int computing = 0;
+  for (auto* w : s.busy_on) computing += live(w);
+  const int want =
+      s.need - static_cast<int>(s.answers.size()) - computing - s.queued;
+  for (int k = 0; k < want; ++k) gen->pending.push_front(j);
+  if (want > 0) s.queued += want;
+}
+
+}  // namespace
+
+void RemoteEvaluator::Quarantine(Worker* w, const std::string& why,
+                                 Generation* gen) {
+  if (w->state != State::kQuarantined) {
+    LOG(ERROR) << "worker " << w->address << " quarantined for the run: " << why
+               << "; its answers of this generation are recomputed";
+  }
+  w->state = State::kQuarantined;
+  w->note = absl::StrCat("quarantined: ", why);
+  auto live = [](Worker* x) { return x->state != State::kQuarantined; };
+  for (size_t j = 0; j < gen->jobs.size(); ++j) {
+    Generation::Job& s = gen->jobs[j];
+    const size_t before = s.answers.size();
+    s.answers.erase(std::remove_if(s.answers.begin(), s.answers.end(),
+                                   [&](const auto& a) { return a.first == w; }),
+                    s.answers.end());
+    if (s.answers.size() == before) {
+      if (!s.settled) Refill(gen, static_cast<int>(j), live);
+      continue;
+    }
+    if (s.settled) {
+      s.settled = false;
+      --gen->done;
+    }
+    Refill(gen, static_cast<int>(j), live);
+  }
+}
+
+GenomeResult RemoteEvaluator::EvaluateHere(const EvalJob& job) {
+  if (!arbiter_) {
+    arbiter_ =
+        std::make_unique<GenomeEvaluator>(options_.lifetime, kMaxTasksPerJob);
+  }
+  return arbiter_->Evaluate(*job.genome, job.tasks);
+}
+
+absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
+                                     const std::vector<EvalJob>& jobs,
+                                     Generation* gen) {
+  Generation::Job& s = gen->jobs[j];
+  if (s.settled) return absl::OkStatus();
+  auto settle = [&] {
+    (*gen->results)[j] = s.answers.front().second;
+    s.settled = true;
+    if (s.queued > 0) {  // entries a quarantine queued that are not needed
+      gen->pending.erase(
+          std::remove(gen->pending.begin(), gen->pending.end(), j),
+          gen->pending.end());
+      s.queued = 0;
+    }
+    ++gen->done;
+    if (s.need >= 2) ++verifications_;
+  };
+  if (s.answers.empty()) {
+    // NaN can be an honest result (it ranks last), but it is also what a
+    // broken worker says: believe it only from two workers.
+    if (std::isnan(r.fitness)) s.need = std::max(s.need, 2);
+    s.answers.emplace_back(w, std::move(r));
+  } else if (SameResultBits(s.answers.front().second, r)) {
+    s.answers.emplace_back(w, std::move(r));
+  } else {
+    ++mismatches_;
+    const std::string who = w ? w->address : std::string("the coordinator");
+    LOG(WARNING) << "genome " << j << ": " << who << " says " << Describe(r)
+                 << ", "
+                 << (s.answers.front().first ? s.answers.front().first->address
+                                             : std::string("the coordinator"))
+                 << " says " << Describe(s.answers.front().second)
+                 << "; the coordinator arbitrates";
+    // The coordinator's own evaluation decides (when it made `r`, r is it).
+    mu_.Unlock();  // a lifetime takes a while: let the monitors read
+    GenomeResult here = w ? EvaluateHere(jobs[j]) : r;
+    mu_.Lock();
+    std::vector<std::pair<Worker*, GenomeResult>> all = s.answers;
+    all.emplace_back(w, std::move(r));
+    bool any_agree = false;
+    for (const auto& a : all) {
+      if (a.first && SameResultBits(a.second, here)) any_agree = true;
+    }
+    if (!any_agree && w) {
+      std::string said;
+      for (const auto& a : all) {
+        absl::StrAppend(&said, a.first ? a.first->address : "coordinator", ": ",
+                        Describe(a.second), "; ");
+      }
+      return absl::DataLossError(absl::StrCat(
+          "genome ", j, ": every answer differs (", said, "the coordinator: ",
+          Describe(here), "); results are not reproducible on these workers"));
+    }
+    for (const auto& a : all) {
+      if (a.first && !SameResultBits(a.second, here)) {
+        Quarantine(
+            a.first,
+            absl::StrCat("its answer for genome ", j, " (", Describe(a.second),
+                         ") differs from the coordinator's (", Describe(here),
+                         ")"),
+            gen);
+      }
+    }
+    if (s.settled) return absl::OkStatus();
+    s.answers.clear();
+    s.answers.emplace_back(nullptr, std::move(here));
+    s.need = std::max(s.need, 2);
+    settle();
+    return absl::OkStatus();
+  }
+  if (static_cast<int>(s.answers.size()) >= s.need) {
+    settle();
+  } else {
+    Refill(gen, j, [](Worker* x) { return x->state != State::kQuarantined; });
+  }
+  return absl::OkStatus();
+}
+
 absl::Status RemoteEvaluator::EvaluateAll(
     const std::vector<EvalJob>& jobs, std::vector<GenomeResult>* results,
     const std::function<void(int)>& progress) {
   results->assign(jobs.size(), GenomeResult{});
-  std::deque<int> pending;
-  for (size_t i = 0; i < jobs.size(); ++i)
-    pending.push_back(static_cast<int>(i));
-  std::vector<bool> have(jobs.size(), false);
-  std::vector<int> attempts(jobs.size(), 0);
-  int done = 0;
+  Generation gen;
+  gen.results = results;
+  gen.jobs.resize(jobs.size());
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    gen.jobs[i].need = jobs[i].verify ? 2 : 1;
+    gen.jobs[i].queued = gen.jobs[i].need;
+    for (int k = 0; k < gen.jobs[i].need; ++k)
+      gen.pending.push_back(static_cast<int>(i));
+  }
   ++epoch_;
   latencies_ms_.clear();
-  Clock::time_point last_none_log{};
-  while (done < static_cast<int>(jobs.size())) {
+  Clock::time_point last_none_log = Clock::now();
+  const int total = static_cast<int>(jobs.size());
+  int reported = -1;
+  auto live = [](Worker* x) { return x->state != State::kQuarantined; };
+  while (true) {
+    {
+      absl::MutexLock lock(&mu_);
+      if (gen.done == total) break;
+    }
     const auto now = Clock::now();
     MaybeResolve(now);
     StartProbes(now);
+    std::vector<int> here;  // jobs only the coordinator can take now
     {
-      std::lock_guard<std::mutex> lock(mu_);
+      absl::MutexLock lock(&mu_);
+      // Round-robin one call at a time so load spreads over workers; a job
+      // never goes to a worker that answered or is computing it.
       bool progressed = true;
-      // Round-robin one call at a time so load spreads over workers.
-      while (!pending.empty() && progressed) {
+      while (!gen.pending.empty() && progressed) {
         progressed = false;
         for (auto& w : workers_) {
-          if (pending.empty()) break;
+          if (gen.pending.empty()) break;
           if (w->state != State::kUp || w->in_flight >= w->capacity) continue;
-          const int job = pending.front();
-          pending.pop_front();
-          StartEvaluate(w.get(), job, jobs[job]);
+          auto it = std::find_if(
+              gen.pending.begin(), gen.pending.end(),
+              [&](int j) { return !gen.Knows(gen.jobs[j], w.get()); });
+          if (it == gen.pending.end()) continue;
+          const int j = *it;
+          gen.pending.erase(it);
+          --gen.jobs[j].queued;
+          absl::Status st = StartEvaluate(w.get(), j, jobs[j], &gen);
+          if (!st.ok()) return st;
           progressed = true;
+        }
+      }
+      // Workers that are up or about to be; a job none of them may take
+      // (it wants a second answer, and they gave or compute the first) is
+      // computed here.
+      std::vector<Worker*> eligible;
+      bool all_quarantined = !workers_.empty();
+      bool probing = false;
+      for (auto& w : workers_) {
+        if (w->state != State::kQuarantined) all_quarantined = false;
+        if (w->state == State::kNew || w->state == State::kProbing)
+          probing = true;
+        if (w->state == State::kUp || w->state == State::kNew ||
+            w->state == State::kProbing) {
+          eligible.push_back(w.get());
+        }
+      }
+      if (all_quarantined) {
+        std::string why;
+        for (auto& w : workers_)
+          absl::StrAppend(&why, w->address, " ", w->note, "; ");
+        return absl::FailedPreconditionError(absl::StrCat(
+            "every worker is quarantined (", why,
+            "): no answer can be trusted; fix or replace the workers and "
+            "resume"));
+      }
+      if (eligible.size() <= 3) {
+        for (auto it = gen.pending.begin(); it != gen.pending.end();) {
+          const Generation::Job& s = gen.jobs[*it];
+          const bool blocked =
+              !s.answers.empty() &&
+              std::all_of(eligible.begin(), eligible.end(),
+                          [&](Worker* w) { return gen.Knows(s, w); }) &&
+              std::none_of(s.answers.begin(), s.answers.end(),
+                           [](const auto& a) { return a.first == nullptr; });
+          if (blocked) {
+            here.push_back(*it);
+            --gen.jobs[*it].queued;
+            it = gen.pending.erase(it);
+          } else {
+            ++it;
+          }
         }
       }
       const bool any_up =
           std::any_of(workers_.begin(), workers_.end(),
                       [](const auto& w) { return w->state == State::kUp; });
-      if (!any_up && now - last_none_log > std::chrono::seconds(10)) {
+      if (!any_up && !probing && here.empty() &&
+          now - last_none_log > std::chrono::seconds(10)) {
         last_none_log = now;
         LOG(WARNING) << "no worker is alive (" << workers_.size() << " known); "
-                     << jobs.size() - done << " evaluations wait for one";
+                     << total - gen.done << " evaluations wait for one";
       }
     }
+    for (int j : here) {
+      VLOG(0) << "genome " << j
+              << ": no other worker can give its second answer; the "
+                 "coordinator computes it";
+      GenomeResult r = EvaluateHere(jobs[j]);
+      absl::MutexLock lock(&mu_);
+      absl::Status st = Accept(nullptr, j, std::move(r), jobs, &gen);
+      if (!st.ok()) return st;
+    }
+    int done_now;
+    {
+      absl::MutexLock lock(&mu_);
+      done_now = gen.done;
+    }
+    if (progress && done_now != reported && !here.empty()) {
+      reported = done_now;
+      progress(done_now);
+    }
+    if (done_now == total) break;
+
     void* tag = nullptr;
     bool ok = false;
     const auto status = cq_.AsyncNext(
@@ -260,9 +589,10 @@ absl::Status RemoteEvaluator::EvaluateAll(
     const auto t = Clock::now();
     // Lock order: never call out (progress) while holding mu_; readers of
     // the monitor take its lock and then ours.
-    std::unique_lock<std::mutex> lock(mu_);
+    absl::ReleasableMutexLock lock(&mu_);
     if (c->kind == Call::kProbe) {
       w->probe_in_flight = false;
+      if (w->state == State::kQuarantined) continue;
       if (!c->status.ok()) {
         MarkFailed(w, absl::StrCat("probe: ", c->status.error_message()), t);
         continue;
@@ -296,55 +626,76 @@ absl::Status RemoteEvaluator::EvaluateAll(
     --w->in_flight;
     if (c->epoch != epoch_)
       continue;  // from an earlier EvaluateAll that failed
-    const bool valid =
-        c->status.ok() && c->response.results_size() == 1 &&
-        c->response.results(0).id() == static_cast<uint64_t>(c->job) &&
-        c->response.results(0).tasks_size() ==
-            static_cast<int>(jobs[c->job].tasks.size());
-    if (!valid) {
-      if (c->status.error_code() == grpc::StatusCode::INVALID_ARGUMENT) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("worker ", w->address, " rejected genome ", c->job,
-                         ": ", c->status.error_message()));
-      }
-      ++retries_;
-      if (++attempts[c->job] >= options_.max_attempts) {
-        return absl::UnavailableError(absl::StrCat(
-            "genome ", c->job, " failed ", attempts[c->job],
-            " times on the workers; last: ", c->status.error_message()));
-      }
-      pending.push_front(c->job);
-      MarkFailed(w,
-                 c->status.ok() ? "malformed response"
-                                : absl::StrCat(c->status.error_code(), " ",
-                                               c->status.error_message()),
-                 t);
+    const int j = c->job;
+    Generation::Job& s = gen.jobs[j];
+    auto busy = std::find(s.busy_on.begin(), s.busy_on.end(), w);
+    if (busy != s.busy_on.end()) s.busy_on.erase(busy);
+    if (w->state == State::kQuarantined) {
+      Refill(&gen, j, live);  // its answers are not wanted any more
       continue;
     }
-    if (have[c->job]) continue;  // never count a genome twice
-    const v1::GenomeResult& r = c->response.results(0);
-    GenomeResult& out = (*results)[c->job];
-    out.fitness = r.fitness();
-    out.tasks.resize(r.tasks_size());
-    for (int k = 0; k < r.tasks_size(); ++k) {
-      const v1::TaskResult& p = r.tasks(k);
-      TaskResult& q = out.tasks[k];
-      q.fitness = p.fitness();
-      q.eval_return = p.eval_return();
-      q.violations = p.violations();
-      q.eval_violations = p.eval_violations();
-      q.episodes = p.episodes();
-      q.reached = p.reached();
-      q.final_distance = p.final_distance();
+    const int done_before = gen.done;
+    if (!c->status.ok()) {
+      const grpc::StatusCode code = c->status.error_code();
+      if (code == grpc::StatusCode::INVALID_ARGUMENT) {
+        Quarantine(w,
+                   absl::StrCat("it refused a request that passes the "
+                                "coordinator's validation: ",
+                                c->status.error_message()),
+                   &gen);
+        Refill(&gen, j, live);
+      } else {
+        ++retries_;
+        if (++s.attempts >= options_.max_attempts) {
+          return absl::UnavailableError(absl::StrCat(
+              "genome ", j, " failed ", s.attempts,
+              " times on the workers; last: ", c->status.error_message()));
+        }
+        MarkFailed(
+            w,
+            absl::StrCat(
+                code == grpc::StatusCode::RESOURCE_EXHAUSTED ? "busy: " : "",
+                code, " ", c->status.error_message()),
+            t);
+        Refill(&gen, j, live);
+      }
+    } else {
+      absl::Status fault;
+      if (c->response.results_size() != 1 ||
+          c->response.results(0).id() != static_cast<uint64_t>(j)) {
+        fault = absl::DataLossError(absl::StrCat(
+            "malformed response: ", c->response.results_size(),
+            " results, the first for id ",
+            c->response.results_size() ? c->response.results(0).id() : 0,
+            "; expected one, for id ", j));
+      }
+      GenomeResult r;
+      if (fault.ok()) {
+        r = FromProto(c->response.results(0));
+        fault = CheckGenomeResult(r, static_cast<int>(jobs[j].tasks.size()),
+                                  options_.lifetime);
+      }
+      if (!fault.ok()) {
+        Quarantine(w,
+                   absl::StrCat("impossible answer for genome ", j, ": ",
+                                fault.message()),
+                   &gen);
+        Refill(&gen, j, live);
+      } else {
+        latencies_ms_.push_back(
+            std::chrono::duration<double, std::milli>(t - c->started).count());
+        ++w->evaluations;
+        w->consecutive_failures = 0;
+        absl::Status st = Accept(w, j, std::move(r), jobs, &gen);
+        if (!st.ok()) return st;
+      }
     }
-    have[c->job] = true;
-    latencies_ms_.push_back(
-        std::chrono::duration<double, std::milli>(t - c->started).count());
-    ++w->evaluations;
-    w->consecutive_failures = 0;
-    ++done;
-    lock.unlock();
-    if (progress) progress(done);
+    const int done_now2 = gen.done;
+    lock.Release();
+    if (progress && done_now2 != done_before) {
+      reported = done_now2;
+      progress(done_now2);
+    }
   }
   if (!latencies_ms_.empty()) {
     std::sort(latencies_ms_.begin(), latencies_ms_.end());
@@ -361,12 +712,13 @@ absl::Status RemoteEvaluator::EvaluateAll(
 }
 
 v1::WorkerList RemoteEvaluator::Workers() const {
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   v1::WorkerList list;
   for (const auto& w : workers_) {
     v1::WorkerStatus* s = list.add_workers();
     s->set_address(w->address);
     s->set_up(w->state == State::kUp);
+    s->set_state(StateName(w->state));
     s->set_capacity(w->capacity);
     s->set_in_flight(w->in_flight);
     s->set_evaluations(w->evaluations);
@@ -377,15 +729,25 @@ v1::WorkerList RemoteEvaluator::Workers() const {
 }
 
 int RemoteEvaluator::WorkersUp() const {
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   return static_cast<int>(
       std::count_if(workers_.begin(), workers_.end(),
                     [](const auto& w) { return w->state == State::kUp; }));
 }
 
 int64_t RemoteEvaluator::Retries() const {
-  std::lock_guard<std::mutex> lock(mu_);
+  absl::MutexLock lock(&mu_);
   return retries_;
+}
+
+int64_t RemoteEvaluator::Verifications() const {
+  absl::MutexLock lock(&mu_);
+  return verifications_;
+}
+
+int64_t RemoteEvaluator::Mismatches() const {
+  absl::MutexLock lock(&mu_);
+  return mismatches_;
 }
 
 }  // namespace mlin

@@ -12,17 +12,37 @@
 // or times out puts its genome back at the front of the queue (another worker
 // takes it) and the worker is probed again with exponential backoff. The run
 // goes on while one worker is alive and logs clearly while none is.
+//
+// No answer is believed unchecked (the volunteer-computing stance: a worker
+// may be broken or lying):
+//  - Every answer passes CheckGenomeResult (shape, ranges, no infinity, the
+//    fitness sums). One that does not is a fault: the worker is quarantined
+//    for the run and everything it returned in this EvaluateAll is computed
+//    again elsewhere. So is an INVALID_ARGUMENT for a request that passes the
+//    coordinator's own ValidateRequest (the worker's fault, not the run's).
+//  - A job with `verify` set, and any job whose first answer is NaN, needs
+//    two answers from different workers that agree bit for bit (fitness is
+//    deterministic). When they differ, the coordinator evaluates the genome
+//    itself and quarantines every worker that disagrees with it; when all
+//    differ the run stops with an error. When no other worker can take the
+//    second evaluation, the coordinator computes it itself.
+//  - When every known worker is quarantined, EvaluateAll fails.
+//
+// Thread-safety: EvaluateAll runs on one thread at a time; Workers(),
+// WorkersUp(), Retries(), Verifications() and Mismatches() may be called from
+// any thread.
 #ifndef MLIN_COORDINATOR_REMOTE_EVALUATOR_H_
 #define MLIN_COORDINATOR_REMOTE_EVALUATOR_H_
 
 #include <chrono>
 #include <deque>
 #include <memory>
-#include <mutex>
 #include <set>
 #include <string>
 #include <vector>
 
+#include "absl/base/thread_annotations.h"
+#include "absl/synchronization/mutex.h"
 #include "coordinator/population_evaluator.h"
 #include "grpcpp/grpcpp.h"
 #include "mlin/v1/service.grpc.pb.h"
@@ -30,8 +50,15 @@
 namespace mlin {
 
 // host:port entries -> concrete addresses (IPv4 preferred; IPv6 as [a]:p).
+// Entries that do not parse or resolve are skipped (ParseTarget and
+// `unresolved` say which).
 std::vector<std::string> ResolveTargets(
-    const std::vector<std::string>& targets);
+    const std::vector<std::string>& targets,
+    std::vector<std::string>* unresolved = nullptr);
+
+// Checks one --workers entry: "host:port" or "[v6]:port" with a port in
+// [1, 65535]. The error names `flag` and the entry.
+absl::Status ParseTarget(const std::string& entry, const char* flag);
 
 class RemoteEvaluator : public PopulationEvaluator {
  public:
@@ -55,10 +82,13 @@ class RemoteEvaluator : public PopulationEvaluator {
   v1::WorkerList Workers() const override;
   int WorkersUp() const override;
   int64_t Retries() const override;
+  int64_t Verifications() const override;
+  int64_t Mismatches() const override;
 
  private:
   using Clock = std::chrono::steady_clock;
-  enum class State { kNew, kProbing, kUp, kDown, kRefused };
+  enum class State { kNew, kProbing, kUp, kDown, kRefused, kQuarantined };
+  static const char* StateName(State s);
   struct Worker {
     std::string address;
     std::unique_ptr<v1::Worker::Stub> stub;
@@ -75,11 +105,26 @@ class RemoteEvaluator : public PopulationEvaluator {
   };
   struct Call;
   friend struct Call;
+  struct Generation;  // the dispatch state of one EvaluateAll
 
-  void MaybeResolve(Clock::time_point now);
-  void StartProbes(Clock::time_point now);
-  void StartEvaluate(Worker* w, int job, const EvalJob& spec);
-  void MarkFailed(Worker* w, const std::string& why, Clock::time_point now);
+  void MaybeResolve(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
+  void StartProbes(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
+  absl::Status StartEvaluate(Worker* w, int job, const EvalJob& spec,
+                             Generation* gen)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void MarkFailed(Worker* w, const std::string& why, Clock::time_point now)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Quarantines `w` for the run and drops every answer it gave in `gen`.
+  void Quarantine(Worker* w, const std::string& why, Generation* gen)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Records a checked answer of `w` for `job`; settles the job when enough
+  // agreeing answers are in (arbitrating on a disagreement).
+  absl::Status Accept(Worker* w, int job, GenomeResult r,
+                      const std::vector<EvalJob>& jobs, Generation* gen)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // The coordinator's own evaluation of a job (arbitration, or the second
+  // evaluation when no other worker can take it).
+  GenomeResult EvaluateHere(const EvalJob& job);
 
   Options options_;
   std::string lifetime_bytes_;  // the exported lifetime, serialized once
@@ -87,9 +132,13 @@ class RemoteEvaluator : public PopulationEvaluator {
   grpc::CompletionQueue cq_;
   std::set<Call*> outstanding_;  // owned; only the dispatch thread touches
   Clock::time_point last_resolve_{};
-  mutable std::mutex mu_;  // guards workers_' fields read by Workers()
-  std::vector<std::unique_ptr<Worker>> workers_;
-  int64_t retries_ = 0;
+  std::unique_ptr<GenomeEvaluator> arbiter_;  // dispatch thread; lazily made
+  mutable absl::Mutex mu_;
+  // The Worker objects' fields are guarded by mu_ too (read by Workers()).
+  std::vector<std::unique_ptr<Worker>> workers_ ABSL_GUARDED_BY(mu_);
+  int64_t retries_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t verifications_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t mismatches_ ABSL_GUARDED_BY(mu_) = 0;
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
   // Latencies of the successful calls of the last EvaluateAll.
   std::vector<double> latencies_ms_;

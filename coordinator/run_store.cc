@@ -1,6 +1,7 @@
 #include "coordinator/run_store.h"
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -12,6 +13,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "common/fnv.h"
+#include "coordinator/crash_points.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -175,6 +177,40 @@ absl::Status RunStore::Init() {
   return fs_->MakeDirs(dir_ + "/best");
 }
 
+absl::StatusOr<std::unique_ptr<RunDirLock>> RunDirLock::Acquire(
+    const std::string& dir) {
+  const std::string path = dir + "/LOCK";
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    return absl::UnavailableError(
+        absl::StrCat("cannot open ", path, ": ", std::strerror(errno)));
+  }
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    char buf[32] = {};
+    const ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
+    ::close(fd);
+    std::string holder = n > 0 ? std::string(buf, n) : std::string("?");
+    while (!holder.empty() && (holder.back() == '\n' || holder.back() == ' '))
+      holder.pop_back();
+    if (err == EWOULDBLOCK) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "run dir ", dir, " is in use by another coordinator (pid ", holder,
+          "); wait for it to end, or choose another --run_dir"));
+    }
+    return absl::UnavailableError(
+        absl::StrCat("cannot lock ", path, ": ", std::strerror(err)));
+  }
+  const std::string pid = absl::StrCat(::getpid(), "\n");
+  if (::ftruncate(fd, 0) != 0 || ::pwrite(fd, pid.data(), pid.size(), 0) !=
+                                     static_cast<ssize_t>(pid.size())) {
+    LOG(WARNING) << "cannot record the pid in " << path;
+  }
+  return std::unique_ptr<RunDirLock>(new RunDirLock(fd));
+}
+
+RunDirLock::~RunDirLock() { ::close(fd_); }
+
 absl::Status RunStore::WriteConfig(const std::string& text) {
   return fs_->WriteAtomic(dir_ + "/config.textproto", text);
 }
@@ -220,6 +256,7 @@ absl::Status RunStore::SaveCheckpoint(const v1::Checkpoint& ckpt) {
   if (fs_->Exists(CheckpointPath())) {
     st = fs_->Rename(CheckpointPath(), PrevCheckpointPath());
     if (!st.ok()) return st;
+    CrashPoint(ckpt.generation(), "between_renames");
   }
   st = fs_->Rename(tmp, CheckpointPath());
   if (!st.ok()) return st;

@@ -14,6 +14,7 @@
 #ifndef MLIN_COORDINATOR_RUN_STORE_H_
 #define MLIN_COORDINATOR_RUN_STORE_H_
 
+#include <memory>
 #include <string>
 
 #include "absl/status/statusor.h"
@@ -39,6 +40,23 @@ class FileSystem {
 
 // The POSIX file system.
 FileSystem* DefaultFileSystem();
+
+// An exclusive lock on a run dir: flock(2) on <dir>/LOCK, held for the life
+// of this object (and released by the kernel when the process dies, however
+// it dies). The file carries the holder's pid, so a second coordinator is
+// told whom it collided with. The dir must exist.
+class RunDirLock {
+ public:
+  static absl::StatusOr<std::unique_ptr<RunDirLock>> Acquire(
+      const std::string& dir);
+  ~RunDirLock();
+  RunDirLock(const RunDirLock&) = delete;
+  RunDirLock& operator=(const RunDirLock&) = delete;
+
+ private:
+  explicit RunDirLock(int fd) : fd_(fd) {}
+  int fd_;
+};
 
 std::string EncodeCheckpoint(const v1::Checkpoint& ckpt);
 absl::StatusOr<v1::Checkpoint> DecodeCheckpoint(const std::string& bytes);

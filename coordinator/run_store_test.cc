@@ -1,7 +1,10 @@
 #include "coordinator/run_store.h"
 
+#include <unistd.h>
+
 #include <cstdlib>
 
+#include "absl/strings/str_cat.h"
 #include "coordinator/faulty_file_system.h"
 #include "gtest/gtest.h"
 
@@ -121,6 +124,25 @@ TEST(RunStoreTest, GenomesAreKept) {
   ASSERT_TRUE(back.ok());
   EXPECT_TRUE(*back == g);
   EXPECT_NE(store.BestPath(12).find("gen_000012.mlg"), std::string::npos);
+}
+
+// One coordinator per run dir: a second lock on it (another process, or
+// another open file description in this one, which flock treats alike) is
+// refused with the holder's pid; the lock goes with its holder.
+TEST(RunDirLockTest, SecondHolderIsRefusedWithThePid) {
+  const std::string dir = TempDir();
+  auto first = RunDirLock::Acquire(dir);
+  ASSERT_TRUE(first.ok()) << first.status();
+  auto second = RunDirLock::Acquire(dir);
+  ASSERT_FALSE(second.ok());
+  EXPECT_EQ(second.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(second.status().message().find(
+                absl::StrCat("pid ", static_cast<int>(getpid()))),
+            std::string::npos)
+      << second.status();
+  first->reset();
+  auto third = RunDirLock::Acquire(dir);
+  EXPECT_TRUE(third.ok()) << third.status();
 }
 
 }  // namespace

@@ -16,9 +16,11 @@ protobuf_generate(TARGET mlin_grpc LANGUAGE grpc
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR})
 
 # gRPC helpers (status mapping, server start-up, channels, signals).
+find_package(OpenSSL REQUIRED)  # comes with libgrpc++-dev (libssl-dev)
 add_library(mlin_rpc grpc_util.cc)
 target_link_libraries(mlin_rpc PUBLIC mlin_grpc gRPC::grpc++_reflection
-  absl::status absl::statusor absl::strings absl::flags absl::synchronization)
+  absl::status absl::statusor absl::strings absl::flags mlin_cli absl::synchronization
+  PRIVATE OpenSSL::Crypto)
 target_include_directories(mlin_rpc PUBLIC ${PROJECT_SOURCE_DIR})
 
 # Health-check client stubs (mlinctl health, the containers' HEALTHCHECK).

@@ -1,10 +1,15 @@
 #include "proto/grpc_util.h"
 
+#include <openssl/err.h>
+#include <openssl/pem.h>
+#include <openssl/x509.h>
+
 #include <csignal>
 #include <cstdio>
 #include <fstream>
 
 #include "absl/flags/flag.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
@@ -47,6 +52,36 @@ absl::StatusOr<std::string> ReadPem(const std::string& path, const char* flag) {
   return text;
 }
 
+// A certificate whose key is another's makes gRPC fail deep inside the
+// listener ("cannot listen"); say what is wrong instead.
+absl::Status CheckKeyMatchesCert(const std::string& cert_pem,
+                                 const std::string& key_pem,
+                                 const std::string& cert_path,
+                                 const std::string& key_path) {
+  BIO* cb = BIO_new_mem_buf(cert_pem.data(), static_cast<int>(cert_pem.size()));
+  X509* cert = PEM_read_bio_X509(cb, nullptr, nullptr, nullptr);
+  BIO_free(cb);
+  BIO* kb = BIO_new_mem_buf(key_pem.data(), static_cast<int>(key_pem.size()));
+  EVP_PKEY* key = PEM_read_bio_PrivateKey(kb, nullptr, nullptr, nullptr);
+  BIO_free(kb);
+  absl::Status st;
+  if (!cert) {
+    st = absl::InvalidArgumentError(
+        absl::StrCat("--tls_cert=", cert_path, ": not a PEM certificate"));
+  } else if (!key) {
+    st = absl::InvalidArgumentError(
+        absl::StrCat("--tls_key=", key_path, ": not a PEM private key"));
+  } else if (X509_check_private_key(cert, key) != 1) {
+    st = absl::InvalidArgumentError(
+        absl::StrCat("TLS: --tls_key=", key_path, " and --tls_cert=", cert_path,
+                     " do not match (the key is not the certificate's)"));
+  }
+  ERR_clear_error();
+  X509_free(cert);
+  EVP_PKEY_free(key);
+  return st;
+}
+
 std::shared_ptr<grpc::ServerCredentials> ServerCreds() {
   const TlsState& t = Tls();
   if (!t.enabled) return grpc::InsecureServerCredentials();
@@ -77,6 +112,10 @@ absl::Status ConfigureTls(const TlsFiles& f) {
   if (!key.ok()) return key.status();
   auto ca = ReadPem(f.ca, "--tls_ca");
   if (!ca.ok()) return ca.status();
+  if (absl::Status st = CheckKeyMatchesCert(*cert, *key, f.cert, f.key);
+      !st.ok()) {
+    return st;
+  }
   TlsState& t = Tls();
   t.cert = *cert;
   t.key = *key;
@@ -109,12 +148,42 @@ absl::Status FromGrpcStatus(const grpc::Status& s) {
                       s.error_message());
 }
 
+absl::Status CheckListenAddress(const std::string& listen) {
+  const size_t colon = listen.rfind(':');
+  if (colon == std::string::npos || colon == 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--listen=", listen, ": expected host:port (e.g. 127.0.0.1:50051)"));
+  }
+  const std::string port = listen.substr(colon + 1);
+  int value = -1;
+  if (port.empty() || port.size() > 6 ||
+      port.find_first_not_of("0123456789") != std::string::npos ||
+      !absl::SimpleAtoi(port, &value)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--listen=", listen, ": port '", port, "' is not a number"));
+  }
+  if (value < 0 || value > 65535) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--listen=", listen, ": port ", port, " is out of range [0, 65535]"));
+  }
+  return absl::OkStatus();
+}
+
 absl::StatusOr<ServerHandle> StartServer(
     const std::string& listen, const std::vector<grpc::Service*>& services,
-    int max_message_bytes) {
+    int max_message_bytes, const ServerOptions& options) {
+  if (absl::Status st = CheckListenAddress(listen); !st.ok()) return st;
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
+  if (options.max_threads > 0) {
+    // Bounds the threads the synchronous methods (GetInfo, health,
+    // reflection) may use; callback methods run on gRPC's own pool.
+    grpc::ResourceQuota quota(absl::StrCat("mlin-", listen));
+    quota.SetMaxThreads(options.max_threads);
+    if (options.max_memory_bytes > 0) quota.Resize(options.max_memory_bytes);
+    builder.SetResourceQuota(quota);
+  }
   ServerHandle h;
   builder.AddListeningPort(listen, ServerCreds(), &h.port);
   // Accept the clients' keepalive pings (every 20 s, also when idle).
@@ -127,7 +196,9 @@ absl::StatusOr<ServerHandle> StartServer(
   for (grpc::Service* s : services) builder.RegisterService(s);
   h.server = builder.BuildAndStart();
   if (!h.server || h.port == 0) {
-    return absl::UnavailableError(absl::StrCat("cannot listen on ", listen));
+    return absl::UnavailableError(
+        absl::StrCat("cannot listen on ", listen,
+                     " (address in use, or not an address of this machine)"));
   }
   return h;
 }

@@ -23,12 +23,20 @@ struct ServerHandle {
   int port = 0;  // the port actually bound (useful with :0)
 };
 
+struct ServerOptions {
+  int max_threads = 0;           // resource quota: threads (0: gRPC default)
+  int64_t max_memory_bytes = 0;  // resource quota: memory (0: unbounded)
+};
+
+// host:port with a port in [0, 65535]; the error names --listen.
+absl::Status CheckListenAddress(const std::string& listen);
+
 // Starts a server on `listen` (host:port; port 0 picks a free one) with the
 // given services, the default health service (SERVING) and v1alpha
 // reflection. `max_message_bytes` bounds messages both ways.
 absl::StatusOr<ServerHandle> StartServer(
     const std::string& listen, const std::vector<grpc::Service*>& services,
-    int max_message_bytes);
+    int max_message_bytes, const ServerOptions& options = {});
 
 // A channel to `target` with message limits and keepalive set (TLS when
 // configured).

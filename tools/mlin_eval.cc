@@ -12,6 +12,7 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/str_format.h"
+#include "common/cli.h"
 #include "common/lifetime.h"
 
 ABSL_FLAG(std::string, genome, "",
@@ -28,7 +29,7 @@ ABSL_FLAG(bool, numerics, false,
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
       "Evaluate one MLIN genome and print its lifetimes.");
-  absl::ParseCommandLine(argc, argv);
+  mlin::ParseFlags(argc, argv);
   if (absl::GetFlag(FLAGS_numerics)) {
     std::printf("%016llx\n", static_cast<unsigned long long>(
                                  mlin::ReferenceEvaluationHash()));

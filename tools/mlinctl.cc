@@ -18,8 +18,10 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "common/cli.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
@@ -134,8 +136,28 @@ std::chrono::system_clock::time_point Deadline() {
 }
 
 int Unreachable(const std::string& address, const grpc::Status& st) {
+  if (st.error_code() == grpc::StatusCode::UNIMPLEMENTED) {
+    std::fprintf(stderr,
+                 "mlinctl: %s answers, but is not an mlin coordinator (it "
+                 "does not serve mlin.v1.Coordinator; a worker? use `mlinctl "
+                 "health` for workers)\n",
+                 address.c_str());
+    return 1;
+  }
+  std::string why = st.error_message();
+  if (why.empty()) why = absl::StrCat("gRPC status ", st.error_code());
+  if (st.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
+      st.error_code() == grpc::StatusCode::UNAVAILABLE) {
+    absl::StrAppend(
+        &why,
+        TlsEnabled()
+            ? " (TLS is on: does the coordinator use the same CA, and do its "
+              "certificates carry --tls_server_name?)"
+            : " (if the coordinator runs with mutual TLS, pass --tls_cert, "
+              "--tls_key and --tls_ca)");
+  }
   std::fprintf(stderr, "mlinctl: cannot reach the coordinator at %s: %s\n",
-               address.c_str(), st.error_message().c_str());
+               address.c_str(), why.c_str());
   return 1;
 }
 
@@ -219,11 +241,13 @@ int Main(const std::string& command) {
     v1::WorkerList list;
     grpc::Status st = stub->ListWorkers(&ctx, v1::WorkersRequest(), &list);
     if (!st.ok()) return Unreachable(address, st);
-    std::printf("%-28s %-5s %8s %9s %11s %8s  %s\n", "worker", "up", "capacity",
-                "in_flight", "evaluations", "failures", "note");
+    std::printf("%-28s %-11s %8s %9s %11s %8s  %s\n", "worker", "state",
+                "capacity", "in_flight", "evaluations", "failures", "note");
     for (const v1::WorkerStatus& w : list.workers()) {
-      std::printf("%-28s %-5s %8d %9d %11lld %8lld  %s\n", w.address().c_str(),
-                  w.up() ? "yes" : "no", w.capacity(), w.in_flight(),
+      const std::string state =
+          !w.state().empty() ? w.state() : (w.up() ? "up" : "down");
+      std::printf("%-28s %-11s %8d %9d %11lld %8lld  %s\n", w.address().c_str(),
+                  state.c_str(), w.capacity(), w.in_flight(),
                   static_cast<long long>(w.evaluations()),
                   static_cast<long long>(w.failures()), w.note().c_str());
     }
@@ -309,7 +333,7 @@ int Main(const std::string& command) {
 
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(mlin::kUsage);
-  std::vector<char*> args = absl::ParseCommandLine(argc, argv);
+  std::vector<char*> args = mlin::ParseFlags(argc, argv);
   if (args.size() != 2) {
     std::fprintf(stderr, "%s", mlin::kUsage);
     return 2;

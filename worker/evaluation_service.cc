@@ -1,11 +1,15 @@
 #include "worker/evaluation_service.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <initializer_list>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "common/experiment_config.h"
+#include "google/protobuf/io/coded_stream.h"
+#include "google/protobuf/wire_format_lite.h"
 
 #ifndef MLIN_ISA
 #define MLIN_ISA "unknown"
@@ -89,10 +93,10 @@ absl::StatusOr<ValidatedRequest> ValidateRequest(
       }
     }
     if (!std::isfinite(g.learning_rate()) || g.learning_rate() < 0 ||
-        g.learning_rate() > 10) {
+        g.learning_rate() > kMaxLearningRate) {
       return absl::InvalidArgumentError(
           absl::StrCat(f, ".genome.learning_rate = ", g.learning_rate(),
-                       " is out of range [0, 10]"));
+                       " is out of range [0, ", kMaxLearningRate, "]"));
     }
     v.genome.learning_rate = g.learning_rate();
     if (job.tasks_size() < 1 || job.tasks_size() > kMaxTasksPerJob) {
@@ -121,6 +125,111 @@ absl::StatusOr<ValidatedRequest> ValidateRequest(
                      kMaxStepsPerRequest, " per request: split it"));
   }
   return out;
+}
+
+namespace {
+
+using google::protobuf::internal::WireFormatLite;
+
+// Counts the entries of the repeated message fields `counted` (field number,
+// limit, name) in one message, calling `nested(field, bytes)` for fields that
+// `recurse` names. Stops at the first count over its limit.
+struct Counted {
+  int field;
+  int limit;
+  const char* name;
+};
+
+template <typename Nested>
+absl::Status ScanMessage(absl::string_view bytes, const std::string& where,
+                         std::initializer_list<Counted> counted,
+                         std::initializer_list<int> recurse, Nested nested) {
+  google::protobuf::io::CodedInputStream in(
+      reinterpret_cast<const uint8_t*>(bytes.data()),
+      static_cast<int>(bytes.size()));
+  int counts[8] = {};
+  for (;;) {
+    const uint32_t tag = in.ReadTag();
+    if (tag == 0) return absl::OkStatus();
+    const int field = WireFormatLite::GetTagFieldNumber(tag);
+    if (WireFormatLite::GetTagWireType(tag) !=
+        WireFormatLite::WIRETYPE_LENGTH_DELIMITED) {
+      if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
+      continue;
+    }
+    uint32_t length = 0;
+    if (!in.ReadVarint32(&length)) return absl::OkStatus();
+    int i = 0;
+    for (const Counted& c : counted) {
+      if (c.field == field && ++counts[i] > c.limit) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(where, c.name, " has more than ", c.limit,
+                         " entries; allowed at most ", c.limit));
+      }
+      ++i;
+    }
+    const void* data = nullptr;
+    int size = 0;
+    if (std::find(recurse.begin(), recurse.end(), field) != recurse.end() &&
+        in.GetDirectBufferPointer(&data, &size) &&
+        static_cast<uint32_t>(size) >= length) {
+      absl::Status st = nested(
+          field, absl::string_view(static_cast<const char*>(data), length),
+          counts);
+      if (!st.ok()) return st;
+    }
+    if (!in.Skip(static_cast<int>(length))) return absl::OkStatus();
+  }
+}
+
+}  // namespace
+
+absl::Status PreScanRequest(absl::string_view bytes) {
+  auto none = [](int, absl::string_view, const int*) {
+    return absl::OkStatus();
+  };
+  // EvaluateRequest: lifetime = 1, jobs = 2.
+  return ScanMessage(
+      bytes, "", {{2, kMaxJobsPerRequest, "jobs"}}, {1, 2},
+      [&](int field, absl::string_view sub, const int* counts) {
+        if (field == 1) {
+          // LifetimeConfig: env = 1; EnvironmentConfig: hazards = 2, goals = 3.
+          return ScanMessage(sub, "lifetime.", {}, {1},
+                             [&](int, absl::string_view env, const int*) {
+                               return ScanMessage(
+                                   env, "lifetime.env.",
+                                   {{2, 64, "hazards"}, {3, 64, "goals"}}, {},
+                                   none);
+                             });
+        }
+        // GenomeJob: genome = 2, tasks = 3; GenomeData: params = 3.
+        const std::string job = absl::StrCat("jobs[", counts[0] - 1, "].");
+        return ScanMessage(
+            sub, job, {{3, kMaxTasksPerJob, "tasks"}}, {2},
+            [&](int, absl::string_view genome, const int*) {
+              google::protobuf::io::CodedInputStream in(
+                  reinterpret_cast<const uint8_t*>(genome.data()),
+                  static_cast<int>(genome.size()));
+              for (uint32_t tag; (tag = in.ReadTag()) != 0;) {
+                if (WireFormatLite::GetTagFieldNumber(tag) == 3 &&
+                    WireFormatLite::GetTagWireType(tag) ==
+                        WireFormatLite::WIRETYPE_LENGTH_DELIMITED) {
+                  uint32_t length = 0;
+                  if (!in.ReadVarint32(&length)) break;
+                  const uint32_t want = 4u * layout::kGenomeSize;
+                  if (length > want) {
+                    return absl::InvalidArgumentError(absl::StrCat(
+                        job, "genome.params has ", length, " bytes; expected ",
+                        want, " (", layout::kGenomeSize, " float32 values)"));
+                  }
+                  if (!in.Skip(static_cast<int>(length))) break;
+                } else if (!WireFormatLite::SkipField(&in, tag)) {
+                  break;
+                }
+              }
+              return absl::OkStatus();
+            });
+      });
 }
 
 void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out) {

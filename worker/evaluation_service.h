@@ -45,6 +45,13 @@ struct ValidatedRequest {
 absl::StatusOr<ValidatedRequest> ValidateRequest(
     const v1::EvaluateRequest& req);
 
+// A pass over the serialized request that checks the counts (jobs, tasks per
+// job, hazards, goals) and the size of each genome's bytes before anything is
+// parsed, so a small message of many empty entries cannot make a worker
+// allocate gigabytes. Errors are INVALID_ARGUMENT naming the field; bytes
+// that are not protobuf wire format pass (the parse rejects them).
+absl::Status PreScanRequest(absl::string_view bytes);
+
 // The build's numerics: ISA flags and the reference evaluation hash.
 std::string IsaDescription();
 v1::WorkerInfo LocalWorkerInfo(int threads);

@@ -11,6 +11,7 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "common/cli.h"
 #include "glog/logging.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
@@ -24,6 +25,10 @@ ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
 ABSL_FLAG(uint64_t, testonly_numerics_hash, 0,
           "testing only: report this numerics hash instead of the build's, to "
           "exercise the coordinator's refusal of mismatched workers");
+ABSL_FLAG(int, max_queue, -1,
+          "calls that may wait for a free thread beyond --threads computing "
+          "ones (more are answered RESOURCE_EXHAUSTED); -1: as many as "
+          "--threads");
 ABSL_FLAG(int, shutdown_grace_s, 30,
           "on SIGTERM, seconds to let evaluations in flight finish");
 
@@ -41,10 +46,26 @@ int Main() {
     return 2;
   }
   if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  const int max_queue = absl::GetFlag(FLAGS_max_queue);
+  if (max_queue < -1 || max_queue > 1024) {
+    std::fprintf(stderr, "--max_queue=%d is out of range [-1, 1024]\n",
+                 max_queue);
+    return 2;
+  }
   EvaluationService service(threads);
-  WorkerServiceImpl impl(&service, absl::GetFlag(FLAGS_testonly_numerics_hash));
+  WorkerServiceImpl impl(&service, max_queue,
+                         absl::GetFlag(FLAGS_testonly_numerics_hash));
   const std::string listen = absl::GetFlag(FLAGS_listen);
-  auto handle = StartServer(listen, {&impl}, kMaxMessageBytes);
+  const int admitted = threads + (max_queue < 0 ? threads : max_queue);
+  ServerOptions server_options;
+  // Threads for the synchronous methods (GetInfo, health, reflection); the
+  // evaluations run on the service's own pool of --threads.
+  server_options.max_threads = 8;
+  // gRPC's buffers for the requests it may hold at once (admitted calls and
+  // a few being refused), each at most kMaxMessageBytes.
+  server_options.max_memory_bytes =
+      static_cast<int64_t>(admitted + 4) * kMaxMessageBytes;
+  auto handle = StartServer(listen, {&impl}, kMaxMessageBytes, server_options);
   if (!handle.ok()) {
     std::fprintf(stderr, "mlin_worker: %s\n",
                  std::string(handle.status().message()).c_str());
@@ -75,7 +96,7 @@ int Main() {
 int main(int argc, char** argv) {
   mlin::BlockTerminationSignals();
   absl::SetProgramUsageMessage("Evaluate MLIN genomes for a coordinator.");
-  absl::ParseCommandLine(argc, argv);
+  mlin::ParseFlags(argc, argv);
   FLAGS_logtostderr = true;
   google::InitGoogleLogging(argv[0]);
   return mlin::Main();

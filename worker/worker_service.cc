@@ -1,7 +1,8 @@
 #include "worker/worker_service.h"
 
-#include <thread>
-#include <vector>
+#include <memory>
+#include <string>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 #include "glog/logging.h"
@@ -9,37 +10,110 @@
 
 namespace mlin {
 
+TaskPool::TaskPool(int threads) {
+  for (int i = 0; i < threads; ++i) threads_.emplace_back([this] { Loop(); });
+}
+
+TaskPool::~TaskPool() {
+  {
+    absl::MutexLock lock(&mu_);
+    stopping_ = true;
+  }
+  for (std::thread& t : threads_) t.join();
+}
+
+void TaskPool::Submit(std::function<void()> task) {
+  absl::MutexLock lock(&mu_);
+  queue_.push_back(std::move(task));
+}
+
+void TaskPool::Loop() {
+  for (;;) {
+    std::function<void()> task;
+    {
+      absl::MutexLock lock(&mu_);
+      auto ready = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+        return stopping_ || !queue_.empty();
+      };
+      mu_.Await(absl::Condition(&ready));
+      if (queue_.empty()) return;  // stopping, and nothing left to run
+      task = std::move(queue_.front());
+      queue_.pop_front();
+    }
+    task();
+  }
+}
+
+WorkerServiceImpl::WorkerServiceImpl(EvaluationService* service, int max_queue,
+                                     uint64_t numerics_hash_override)
+    : service_(service),
+      max_admitted_(service->threads() +
+                    (max_queue < 0 ? service->threads() : max_queue)),
+      hash_override_(numerics_hash_override),
+      pool_(service->threads()) {}
+
+int WorkerServiceImpl::admitted() const {
+  absl::MutexLock lock(&mu_);
+  return admitted_;
+}
+
+void WorkerServiceImpl::Leave() {
+  absl::MutexLock lock(&mu_);
+  --admitted_;
+}
+
 grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
     grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* request,
     grpc::ByteBuffer* response) {
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
-  std::vector<grpc::Slice> slices;
+  {
+    absl::MutexLock lock(&mu_);
+    if (admitted_ >= max_admitted_) {
+      const std::string msg = absl::StrCat(
+          "worker busy: ", admitted_, " calls admitted (", service_->threads(),
+          " computing + ", max_admitted_ - service_->threads(),
+          " queued); retry later or on another worker");
+      reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, msg));
+      return reactor;
+    }
+    ++admitted_;
+  }
   std::string bytes;
-  if (request->Dump(&slices).ok()) {
-    for (const grpc::Slice& s : slices) {
-      bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+  {
+    std::vector<grpc::Slice> slices;
+    if (request->Dump(&slices).ok()) {
+      bytes.reserve(request->Length());
+      for (const grpc::Slice& s : slices) {
+        bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+      }
     }
   }
+  auto reject = [&](const absl::Status& st) {
+    LOG(WARNING) << "rejected request from " << ctx->peer() << ": " << st;
+    Leave();
+    reactor->Finish(ToGrpcStatus(st));
+    return reactor;
+  };
+  // Counts first, on the raw bytes: a request of millions of empty entries
+  // is refused before it becomes millions of messages.
+  if (absl::Status st = PreScanRequest(bytes); !st.ok()) return reject(st);
   v1::EvaluateRequest req;
   if (!req.ParseFromString(bytes)) {
-    const std::string msg =
+    return reject(absl::InvalidArgumentError(
         absl::StrCat("request (", bytes.size(),
-                     " bytes) is not a valid mlin.v1.EvaluateRequest");
-    LOG(WARNING) << "rejected request from " << ctx->peer() << ": " << msg;
-    reactor->Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, msg));
-    return reactor;
+                     " bytes) is not a valid mlin.v1.EvaluateRequest")));
   }
+  std::string().swap(bytes);
   auto validated = ValidateRequest(req);
-  if (!validated.ok()) {
-    LOG(WARNING) << "rejected request from " << ctx->peer() << ": "
-                 << validated.status();
-    reactor->Finish(ToGrpcStatus(validated.status()));
-    return reactor;
-  }
-  std::thread([this, ctx, reactor, response, v = *std::move(validated)]() {
+  if (!validated.ok()) return reject(validated.status());
+  req.Clear();
+  auto job = std::make_shared<ValidatedRequest>(*std::move(validated));
+  pool_.Submit([this, ctx, reactor, response, job]() {
     v1::EvaluateResponse out;
-    if (!service_->EvaluateJobs(v, &out,
-                                [ctx] { return ctx->IsCancelled(); })) {
+    const bool complete = service_->EvaluateJobs(
+        *job, &out, [ctx] { return ctx->IsCancelled(); });
+    Leave();
+    if (!complete) {
       reactor->Finish(grpc::Status(grpc::StatusCode::CANCELLED,
                                    "the client abandoned the call"));
       return;
@@ -48,7 +122,7 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
     grpc::Slice slice(serialized);
     *response = grpc::ByteBuffer(&slice, 1);
     reactor->Finish(grpc::Status::OK);
-  }).detach();
+  });
   return reactor;
 }
 

@@ -3,25 +3,50 @@
 //
 // Evaluate takes the raw request bytes (callback API) so that bytes which do
 // not parse are answered INVALID_ARGUMENT by us, not INTERNAL by gRPC's
-// deserialiser; a valid request is evaluated on its own thread, off gRPC's
-// callback threads (EvaluationService bounds how many compute at once).
+// deserialiser. Memory and threads are bounded: at most `threads` calls
+// compute and `max_queue` wait (more are answered RESOURCE_EXHAUSTED at
+// once, before their bytes are parsed); counts are checked on the raw bytes
+// before the parse (PreScanRequest), and the work runs on a fixed pool of
+// `threads` threads, never a thread per call. Thread-safe.
 #ifndef MLIN_WORKER_WORKER_SERVICE_H_
 #define MLIN_WORKER_WORKER_SERVICE_H_
 
 #include <cstdint>
+#include <deque>
+#include <functional>
+#include <thread>
+#include <vector>
 
+#include "absl/base/thread_annotations.h"
+#include "absl/synchronization/mutex.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "worker/evaluation_service.h"
 
 namespace mlin {
 
+// A fixed set of threads running queued tasks in order. The queue is not
+// bounded here: callers admit work before they submit it.
+class TaskPool {
+ public:
+  explicit TaskPool(int threads);
+  ~TaskPool();  // runs what is queued, then joins
+  void Submit(std::function<void()> task);
+
+ private:
+  void Loop();
+  absl::Mutex mu_;
+  std::deque<std::function<void()>> queue_ ABSL_GUARDED_BY(mu_);
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::vector<std::thread> threads_;
+};
+
 class WorkerServiceImpl final
     : public v1::Worker::WithRawCallbackMethod_Evaluate<v1::Worker::Service> {
  public:
   // `numerics_hash_override` != 0 replaces the reported hash (tests only).
-  explicit WorkerServiceImpl(EvaluationService* service,
-                             uint64_t numerics_hash_override = 0)
-      : service_(service), hash_override_(numerics_hash_override) {}
+  // `max_queue` < 0: as many waiting calls as threads.
+  explicit WorkerServiceImpl(EvaluationService* service, int max_queue = -1,
+                             uint64_t numerics_hash_override = 0);
 
   grpc::ServerUnaryReactor* Evaluate(grpc::CallbackServerContext* ctx,
                                      const grpc::ByteBuffer* request,
@@ -29,9 +54,17 @@ class WorkerServiceImpl final
   grpc::Status GetInfo(grpc::ServerContext*, const v1::WorkerInfoRequest*,
                        v1::WorkerInfo* info) override;
 
+  int admitted() const;
+
  private:
+  void Leave();
+
   EvaluationService* service_;
+  const int max_admitted_;
   uint64_t hash_override_;
+  mutable absl::Mutex mu_;
+  int admitted_ ABSL_GUARDED_BY(mu_) = 0;  // computing + waiting calls
+  TaskPool pool_;  // last: joined first, while the rest is alive
 };
 
 }  // namespace mlin
