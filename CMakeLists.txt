@@ -27,7 +27,22 @@ if(MLIN_BUILD_FUZZERS)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+option(MLIN_WERROR "Treat warnings as errors (CI builds with it)" OFF)
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # GCC 12 warns inside its own AVX-512 intrinsic headers (the `__Y` of
+  # _mm512_undefined_*) wherever Eigen inlines them: GCC bug 105593, a false
+  # positive in system headers that no code of ours can fix.
+  add_compile_options(-Wno-maybe-uninitialized)
+endif()
+if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  # The lock annotations (ABSL_GUARDED_BY, ABSL_EXCLUSIVE_LOCKS_REQUIRED) are
+  # checked by the compiler on every clang build, and a violation fails it.
+  add_compile_options(-Wthread-safety -Werror=thread-safety)
+endif()
+if(MLIN_WERROR)
+  add_compile_options(-Werror)
+endif()
 if(MLIN_ARCH)
   add_compile_options(-march=${MLIN_ARCH})
 endif()

@@ -1,7 +1,7 @@
 // Google Benchmarks of the MLIN core, single-threaded.
 //
-//   build/bench/lifetime_bench --benchmark_repetitions=5 \
-//       --benchmark_report_aggregates_only=true
+//   build/bench/lifetime_bench --benchmark_repetitions=5
+//       --benchmark_report_aggregates_only=true   (one command line)
 //
 // BM_GenomeEvaluation is one genome at SPEC's defaults (4 tasks x 2,000
 // exploration steps, one PPO update each, one deterministic episode each);

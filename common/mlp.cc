@@ -1,27 +1,32 @@
 #include "common/mlp.h"
 
 #include <cmath>
+#include <cstddef>
 
 namespace mlin {
 
 void DenseCols(const float* __restrict w, const float* __restrict b, int out,
                int in, const float* __restrict x, int batch,
                float* __restrict y) {
-  for (int c = 0; c < batch; ++c) std::copy(b, b + out, y + c * out);
-  int i = 0;
+  // Offsets in std::ptrdiff_t: `i * out` in int could overflow for sizes no
+  // network here has, and GCC rightly warned that the loop then invokes UB.
+  const std::ptrdiff_t n_out = out, n_in = in, n_batch = batch;
+  for (std::ptrdiff_t c = 0; c < n_batch; ++c)
+    std::copy(b, b + n_out, y + c * n_out);
   // Four inputs at a time: one load/store of y per four FMAs. The additions
   // stay in input order (no reassociation), so results do not depend on
   // `batch`.
-  for (; i + 4 <= in; i += 4) {
-    const float* w0 = w + i * out;
-    const float* w1 = w0 + out;
-    const float* w2 = w1 + out;
-    const float* w3 = w2 + out;
-    for (int c = 0; c < batch; ++c) {
-      const float* xc = x + c * in;
+  const std::ptrdiff_t n4 = n_in / 4 * 4;
+  for (std::ptrdiff_t i = 0; i < n4; i += 4) {
+    const float* w0 = w + i * n_out;
+    const float* w1 = w0 + n_out;
+    const float* w2 = w1 + n_out;
+    const float* w3 = w2 + n_out;
+    for (std::ptrdiff_t c = 0; c < n_batch; ++c) {
+      const float* xc = x + c * n_in;
       const float x0 = xc[i], x1 = xc[i + 1], x2 = xc[i + 2], x3 = xc[i + 3];
-      float* yc = y + c * out;
-      for (int o = 0; o < out; ++o) {
+      float* yc = y + c * n_out;
+      for (std::ptrdiff_t o = 0; o < n_out; ++o) {
         float acc = yc[o];
         acc += w0[o] * x0;
         acc += w1[o] * x1;
@@ -31,12 +36,12 @@ void DenseCols(const float* __restrict w, const float* __restrict b, int out,
       }
     }
   }
-  for (; i < in; ++i) {
-    const float* w0 = w + i * out;
-    for (int c = 0; c < batch; ++c) {
-      const float x0 = x[c * in + i];
-      float* yc = y + c * out;
-      for (int o = 0; o < out; ++o) yc[o] += w0[o] * x0;
+  for (std::ptrdiff_t i = n4; i < n_in; ++i) {
+    const float* w0 = w + i * n_out;
+    for (std::ptrdiff_t c = 0; c < n_batch; ++c) {
+      const float x0 = x[c * n_in + i];
+      float* yc = y + c * n_out;
+      for (std::ptrdiff_t o = 0; o < n_out; ++o) yc[o] += w0[o] * x0;
     }
   }
 }

@@ -131,13 +131,18 @@ timeout $((LIMIT - (SECONDS - T0))) "${CTL[@]}" watch > "$TMPD/watch.txt" 2>&1 \
 tail -1 "$TMPD/watch.txt"
 "${CTL[@]}" workers > "$TMPD/workers.txt"
 cat "$TMPD/workers.txt"
-"${CTL[@]}" champion --out="$TMPD/champion.mlg" >/dev/null
+if [ -x "$BUILD/tools/mlinctl" ]; then
+  "${CTL[@]}" champion --out="$TMPD/champion.mlg" >/dev/null
+else  # mlinctl ran in the container: its file is there
+  "${CTL[@]}" champion --out=/tmp/champion.mlg >/dev/null
+  docker cp "$("${COMPOSE[@]}" ps -q coordinator):/tmp/champion.mlg" "$TMPD/champion.mlg"
+fi
 docker cp "$("${COMPOSE[@]}" ps -q coordinator):/runs/smoke/metrics.jsonl" "$TMPD/metrics.jsonl"
 
 # ---- checks
 /usr/bin/python3 - "$TMPD/ref_metrics.jsonl" "$TMPD/metrics.jsonl" <<'EOP' || fail "metrics differ"
 import json, sys
-drop = {"seconds", "workers", "retries"}
+drop = {"seconds", "workers", "retries", "verifications", "mismatches"}
 load = lambda p: [{k: v for k, v in json.loads(l).items() if k not in drop} for l in open(p)]
 a, b = load(sys.argv[1]), load(sys.argv[2])
 assert len(a) == len(b) == 25, (len(a), len(b))

@@ -6,4 +6,6 @@ cd "$(dirname "$0")/.."
 BUILD_DIR=${BUILD_DIR:-build}
 cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release \
   -DMLIN_ARCH="${MLIN_ARCH:-native}" ${MLIN_CMAKE_ARGS:-} >/dev/null
-cmake --build "$BUILD_DIR" -j"${JOBS:-$(nproc)}"
+# MLIN_TARGETS: build only these targets (the quickstart builds just the
+# coordinator); the configuration is the same either way.
+cmake --build "$BUILD_DIR" -j"${JOBS:-$(nproc)}" ${MLIN_TARGETS:+--target $MLIN_TARGETS}

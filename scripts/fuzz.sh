@@ -11,7 +11,10 @@ command -v clang++ >/dev/null || {
   DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 install -y -q clang >/dev/null; }
 CXX=clang++ CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DMLIN_BUILD_FUZZERS=ON -DMLIN_BUILD_TESTS=OFF -DMLIN_BUILD_BENCH=OFF >/dev/null
-cmake --build build-fuzz -j"$(nproc)" --target request_fuzzer config_fuzzer checkpoint_fuzzer
+# The service binaries too: this clang build is where -Wthread-safety checks
+# the lock annotations (a violation fails the build).
+cmake --build build-fuzz -j"$(nproc)" --target request_fuzzer config_fuzzer checkpoint_fuzzer \
+  mlin_coordinator mlin_worker
 mkdir -p build-fuzz/artifacts
 for f in request config checkpoint; do
   work=$(mktemp -d)

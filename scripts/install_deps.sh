@@ -2,7 +2,7 @@
 # Installs what mlin needs to build and test on Debian 12 (bookworm).
 # Idempotent; needs root (or sudo).
 set -euo pipefail
-PKGS=(build-essential cmake pkg-config python3 python3-yaml
+PKGS=(build-essential cmake pkg-config python3 python3-yaml python3-grpcio python3-protobuf
       libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
       libeigen3-dev libabsl-dev libgtest-dev libgmock-dev libbenchmark-dev
       libgoogle-glog-dev)
