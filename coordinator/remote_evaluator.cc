@@ -378,7 +378,7 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
                                      Generation* gen) {
   Generation::Job& s = gen->jobs[j];
   if (s.settled) return absl::OkStatus();
-  auto settle = [&] {
+  auto settle = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     (*gen->results)[j] = s.answers.front().second;
     s.settled = true;
     if (s.queued > 0) {  // entries a quarantine queued that are not needed

@@ -277,19 +277,19 @@ EvaluationService::EvaluationService(int threads) : threads_(threads) {
 EvaluationService::~EvaluationService() = default;
 
 EvaluationService::Slot* EvaluationService::Acquire() {
-  std::unique_lock<std::mutex> lock(mu_);
-  cv_.wait(lock, [this] { return !free_.empty(); });
+  absl::MutexLock lock(&mu_);
+  auto any_free = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    return !free_.empty();
+  };
+  mu_.Await(absl::Condition(&any_free));
   Slot* s = free_.back();
   free_.pop_back();
   return s;
 }
 
 void EvaluationService::Release(Slot* slot) {
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    free_.push_back(slot);
-  }
-  cv_.notify_one();
+  absl::MutexLock lock(&mu_);
+  free_.push_back(slot);
 }
 
 bool EvaluationService::EvaluateJobs(const ValidatedRequest& req,

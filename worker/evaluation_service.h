@@ -8,14 +8,14 @@
 #ifndef MLIN_WORKER_EVALUATION_SERVICE_H_
 #define MLIN_WORKER_EVALUATION_SERVICE_H_
 
-#include <condition_variable>
 #include <functional>
 #include <memory>
-#include <mutex>
 #include <string>
 #include <vector>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
 #include "common/genome.h"
 #include "common/lifetime.h"
 #include "mlin/v1/service.pb.h"
@@ -76,10 +76,9 @@ class EvaluationService {
   void Release(Slot* slot);
 
   const int threads_;
-  std::mutex mu_;
-  std::condition_variable cv_;
+  absl::Mutex mu_;
   std::vector<std::unique_ptr<Slot>> slots_;
-  std::vector<Slot*> free_;  // guarded by mu_
+  std::vector<Slot*> free_ ABSL_GUARDED_BY(mu_);
 };
 
 void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out);
