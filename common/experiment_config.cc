@@ -312,15 +312,19 @@ absl::StatusOr<Experiment> ResolveExperiment(const v1::ExperimentConfig& p) {
     g.lr_rule = LearningRateRule::kAuthorsCode;
   }
   if (e.has_population()) g.population = e.population();
-  if (g.population < 2 || g.population > kMaxPopulation) {
-    // The coordinator holds about three generations of genomes at once (the
-    // population, its successor being built, the parents): beyond the cap
+  if (g.population < 2) {
+    return Range("evolution.population", g.population, 2, kMaxPopulation);
+  }
+  if (g.population > kMaxPopulation) {
+    // The coordinator holds the population and its successor while it breeds
+    // (peak RSS measured: 153 MiB at 480, 2.8 GB at 10,000): beyond the cap
     // that is more memory than a coordinator should be asked for.
     return absl::InvalidArgumentError(absl::StrFormat(
         "evolution.population = %d is out of range [2, %d]: the coordinator "
-        "keeps ~3 x population genomes of %d KB in memory (%.1f GB at %d)",
+        "keeps ~2 x population genomes of %d KB in memory (2.8 GB measured "
+        "at 10000, ~%.1f GB at %d)",
         g.population, kMaxPopulation, layout::kGenomeSize * 4 / 1000,
-        3.0 * kMaxPopulation * layout::kGenomeSize * 4 / 1e9, kMaxPopulation));
+        2.0 * kMaxPopulation * layout::kGenomeSize * 4 / 1e9, kMaxPopulation));
   }
   MLIN_TAKE_POSITIVE(e, parent_fraction, g.parent_fraction,
                      "evolution.parent_fraction", 1);

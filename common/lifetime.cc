@@ -235,7 +235,8 @@ namespace {
 
 bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
-absl::Status Out(int task, const char* field, double v, const char* rule) {
+template <typename T>
+absl::Status Out(int task, const char* field, T v, const char* rule) {
   return absl::OutOfRangeError(
       absl::StrCat(task < 0 ? std::string("fitness")
                             : absl::StrCat("tasks[", task, "].", field),

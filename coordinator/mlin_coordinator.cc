@@ -14,6 +14,7 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/ascii.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "common/cli.h"
@@ -82,7 +83,12 @@ std::string ResumeConfigDifferences(const v1::ExperimentConfig& checkpoint,
   std::string report;
   d.ReportDifferencesToString(&report);
   if (d.Compare(checkpoint, given)) return "";
-  return report;
+  std::vector<std::string> lines;
+  for (absl::string_view l : absl::StrSplit(report, '\n', absl::SkipEmpty())) {
+    if (absl::StartsWith(l, "ignored:")) continue;  // the changeable field
+    lines.emplace_back(l);
+  }
+  return absl::StrJoin(lines, "; ");
 }
 
 // --workers entries, each host:port with a valid port.
@@ -243,10 +249,10 @@ int Main() {
             ResumeConfigDifferences(checkpoint.config(), proto);
         if (!diff.empty()) {
           return Fail(absl::StrCat(
-              "--config differs from the config of the run in ", run_dir,
-              " in fields a resume may not change (only "
-              "evolution.generations may):\n",
-              diff, "resume without --config, or start a new --run_dir"));
+              "--config differs from the config of the run in ", run_dir, ": ",
+              diff,
+              " (a resume may change only evolution.generations; resume "
+              "without --config, or start a new --run_dir)"));
         }
         if (proto.evolution().generations() !=
             checkpoint.config().evolution().generations()) {
@@ -272,6 +278,13 @@ int Main() {
     return Fail("--config is required (no checkpoint to resume)");
   auto experiment = ResolveExperiment(proto);
   if (!experiment.ok()) return Fail(std::string(experiment.status().message()));
+  if (resuming) {
+    // Before anything serves or runs: a crafted checkpoint is refused here.
+    if (absl::Status st = ValidateCheckpoint(checkpoint, experiment->ga);
+        !st.ok()) {
+      return Fail(std::string(st.message()));
+    }
+  }
   if (!resuming) {
     if (config_text.empty()) {
       google::protobuf::TextFormat::PrintToString(proto, &config_text);

@@ -16,12 +16,24 @@ set(MLIN_INTEGRATION_CASES
   mlinctl_unreachable_coordinator
   worker_sigterm_exits_zero
   bad_config_names_field
-  existing_run_needs_resume)
+  existing_run_needs_resume
+  fake_worker_modes_beside_honest
+  fake_worker_alone_fails
+  two_coordinators_one_run_dir
+  worker_bounded_under_flood
+  watch_finished_lingering_exits
+  mlinctl_status_against_worker
+  help_exits_zero
+  startup_errors_are_clear
+  startup_unresolvable_worker_name
+  resume_with_different_config
+  no_false_no_worker_warning)
 foreach(c ${MLIN_INTEGRATION_CASES})
   add_test(NAME integration.${c}
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration_test.py
       --build_dir=${CMAKE_BINARY_DIR} IntegrationTest.test_${c})
-  set_tests_properties(integration.${c} PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+  set_tests_properties(integration.${c} PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE
+    SKIP_RETURN_CODE 77)
 endforeach()
 
 # deploy/k8s structural checks (no cluster needed).
@@ -49,3 +61,8 @@ add_test(NAME golden_runs
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/golden_runs_test.py
     --build_dir=${CMAKE_BINARY_DIR})
 set_tests_properties(golden_runs PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+
+# Every "SPEC §n" in the tree resolves to a section of docs/SPEC.md.
+add_test(NAME spec_references
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/spec_refs_test.py
+    --root=${PROJECT_SOURCE_DIR})

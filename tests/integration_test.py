@@ -2,26 +2,71 @@
 """Integration tests with real processes on 127.0.0.1.
 
 Every run is compared with a local-threads run of the same config: the
-metrics (all but wall time, worker count and retries) and the champion must be
-identical, whichever workers compute, whatever fails.
+metrics (all but wall time, worker count, retries and verification counts)
+and the champion must be identical, whichever workers compute, whatever fails
+(killed, hung, partitioned or lying workers: tests/fake_worker.py).
 
   tests/integration_test.py --build_dir=build [unittest args]
+
+Exits 77 (ctest's SKIP_RETURN_CODE) when every selected test was skipped.
+With MLIN_ROBUSTNESS_LOG set, the startup-failure tests append one line per
+case (where, case, exit code, message; tab-separated) for
+tools/make_robustness.sh.
 """
 import argparse
+import atexit
 import json
 import os
+import re
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import unittest
 
 BUILD = "build"
 SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-NONDETERMINISTIC = {"seconds", "workers", "retries"}
+NONDETERMINISTIC = {"seconds", "workers", "retries", "verifications", "mismatches"}
 TIMEOUT = 120  # seconds: every wait in this file is bounded
+CRASH_EXIT = 86  # --testonly_crash_at's exit code
+
+# worker_bounded_under_flood: --threads=2, 50 concurrent Evaluate calls of 64
+# full-size genomes each (docs/DEPLOY.md states the worker's bound).
+FLOOD_MAX_RSS_MIB = 256  # docs/DEPLOY.md states this bound
+FLOOD_MAX_THREADS = 20
+FLOOD_CALLS = 50
+FLOOD_JOBS = 64
+
+GENOME_SIZE = 34309  # common/genome.h layout::kGenomeSize
+LAYOUT_VERSION = 1   # common/genome.h layout::kLayoutVersion
+INT_MAX = 2**31 - 1
+
+FAKE_WORKER = os.path.join(SRC, "tests", "fake_worker.py")
+# The brief's seven, plus two that only a range check catches (absurd: a
+# consistent 1e300; evalviol: eval_violations beyond the episode length).
+FAULT_MODES = ("nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
+               "invalid")
+
+_stub_dir = None
+
+
+def stubs():
+    """The mlin.v1 Python stubs (generated once per process)."""
+    global _stub_dir
+    if os.path.join(SRC, "tests") not in sys.path:
+        sys.path.insert(0, os.path.join(SRC, "tests"))
+    sys.dont_write_bytecode = True  # no tests/__pycache__ in the source tree
+    import fake_worker
+    if _stub_dir is None:
+        _stub_dir = tempfile.mkdtemp(prefix="mlin_stubs_")
+        atexit.register(shutil.rmtree, _stub_dir, True)
+    _, service_pb2, service_pb2_grpc, checkpoint_pb2, config_pb2 = \
+        fake_worker.generate_stubs(_stub_dir)
+    return _stub_dir, service_pb2, service_pb2_grpc, checkpoint_pb2, config_pb2
 
 
 def binary(name):
@@ -54,14 +99,20 @@ def read_port(path, proc):
     return wait_for(ready, "port file " + path)
 
 
-def metrics(run_dir):
-    out = []
+def raw_metrics(run_dir):
     with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-        for line in f:
-            d = json.loads(line)
-            for k in NONDETERMINISTIC:
-                d.pop(k, None)
-            out.append(d)
+        return [json.loads(line) for line in f]
+
+
+def metrics(run_dir):
+    """The deterministic part of each metrics line ([] before the first)."""
+    out = []
+    if not os.path.exists(os.path.join(run_dir, "metrics.jsonl")):
+        return out
+    for d in raw_metrics(run_dir):
+        for k in NONDETERMINISTIC:
+            d.pop(k, None)
+        out.append(d)
     return out
 
 
@@ -70,18 +121,100 @@ def champion(run_dir):
         return f.read()
 
 
-def re_evaluated(status_line):
-    import re
-    m = re.search(r", (\d+)/\d+ evaluated", status_line)
-    return int(m.group(1)) if m else None
-
-
 def generations_done(run_dir):
     p = os.path.join(run_dir, "metrics.jsonl")
     if not os.path.exists(p):
         return 0
     with open(p) as f:
         return sum(1 for line in f if line.endswith("\n"))
+
+
+# ------------------------------------------------------------ checkpoints
+# The format of coordinator/run_store.cc EncodeCheckpoint: "MLCK", the body's
+# length and its FNV-1a 64 checksum (both little-endian uint64), the body (a
+# serialized mlin.v1.Checkpoint).
+
+def fnv1a64(data):
+    h = 0xcbf29ce484222325
+    for b in data:
+        h = ((h ^ b) * 0x100000001b3) & 0xffffffffffffffff
+    return h
+
+
+def encode_checkpoint(ckpt):
+    body = ckpt.SerializeToString()
+    return b"MLCK" + struct.pack("<QQ", len(body), fnv1a64(body)) + body
+
+
+def decode_checkpoint(data):
+    checkpoint_pb2 = stubs()[3]
+    assert data[:4] == b"MLCK", "not an mlin checkpoint"
+    n, _ = struct.unpack("<QQ", data[4:20])
+    return checkpoint_pb2.Checkpoint.FromString(data[20:20 + n])
+
+
+# -------------------------------------------------------- robustness log
+
+GLOG_PREFIX = re.compile(r"^[IWEF]\d{8} [\d:.]+\s+\d+ [^\]]+\] ")
+
+
+def printable(s):
+    """As tests/robustness_log.h Printable: ASCII, pipes escaped."""
+    out = []
+    for c in s:
+        if c == "|":
+            out.append("\\|")
+        elif ord(c) < 0x20 or ord(c) >= 0x7f:
+            out.append("\\x%02x" % (ord(c) & 0xff))
+        else:
+            out.append(c)
+    return "".join(out)
+
+
+def error_line(stderr, needle=None):
+    """The first line of stderr that carries the error (the first
+    "mlin_coordinator: ..." line or glog ERROR/FATAL line), trimmed; where
+    that line does not hold `needle` but a later one does (a message over
+    several lines), also that later line: returns (first, later or None)."""
+    raw = [l.strip() for l in stderr.splitlines() if l.strip()]
+    def bare(l):
+        return GLOG_PREFIX.sub("", l).strip()
+    def holds(l):
+        return needle and needle.lower() in l.lower()
+    first = None
+    for l in raw:
+        if l.startswith("mlin_coordinator:") or (l[:1] in "EF" and GLOG_PREFIX.match(l)):
+            first = l
+            break
+    if first is None:
+        first = next((l for l in raw if holds(bare(l))), raw[0] if raw else "")
+    msg = bare(first)
+    if needle and not holds(msg):
+        later = next((bare(l) for l in raw[raw.index(first) + 1:] if holds(bare(l))), None)
+        if later:
+            return msg, later
+    return msg, None
+
+
+def record_case(where, case, code, stderr, needle=None, tmp=None):
+    path = os.environ.get("MLIN_ROBUSTNESS_LOG")
+    if not path:
+        return
+    def clean(m):
+        if tmp:
+            m = m.replace(tmp, "$TMP")
+        return printable(re.sub(r"\bpid \d+", "pid N", m))
+    first, later = error_line(stderr, needle)
+    msg = clean(first)
+    if later:  # keep the line that names the field whole
+        later = " / " + clean(later)
+        if len(msg) + len(later) > 160:
+            msg = msg[:max(0, 157 - len(later))] + "..."
+        msg += later
+    if len(msg) > 160:
+        msg = msg[:157] + "..."
+    with open(path, "a") as f:
+        f.write("%s\t%s\texit %d\t%s\n" % (where, printable(case), code, msg))
 
 
 class Cluster:
@@ -98,6 +231,10 @@ class Cluster:
         self.logs.append(f)
         return f
 
+    def read_log(self, name):
+        with open(os.path.join(self.tmp, name + ".log"), errors="replace") as f:
+            return f.read()
+
     def worker(self, threads=1, extra=()):
         self.n += 1
         pf = os.path.join(self.tmp, "worker%d.port" % self.n)
@@ -108,8 +245,20 @@ class Cluster:
         self.procs.append(p)
         return p, read_port(pf, p)
 
-    def coordinator(self, config, run_dir, workers=(), extra=()):
-        pf = os.path.join(self.tmp, "coord.port")
+    def fake(self, backend_port, mode):
+        """tests/fake_worker.py in front of the real worker at backend_port."""
+        self.n += 1
+        pf = os.path.join(self.tmp, "fake%d.port" % self.n)
+        p = subprocess.Popen(
+            ["/usr/bin/python3", FAKE_WORKER, "--backend=127.0.0.1:%d" % backend_port,
+             "--mode=" + mode, "--listen=127.0.0.1:0", "--port_file=" + pf,
+             "--stub_dir=" + stubs()[0]],
+            stdout=subprocess.DEVNULL, stderr=self.log("fake%d_%s" % (self.n, mode)))
+        self.procs.append(p)
+        return p, read_port(pf, p)
+
+    def coordinator(self, config, run_dir, workers=(), extra=(), name="coordinator"):
+        pf = os.path.join(self.tmp, name + ".port")
         if os.path.exists(pf):
             os.remove(pf)
         args = [binary("mlin_coordinator"), "--config=" + config,
@@ -117,16 +266,18 @@ class Cluster:
                 "--port_file=" + pf, "--linger_s=0", "--threads=2"] + list(extra)
         if workers:
             args.append("--workers=" + ",".join("127.0.0.1:%d" % w for w in workers))
-        p = subprocess.Popen(args, stdout=subprocess.DEVNULL,
-                             stderr=self.log("coordinator"))
+        p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=self.log(name))
         self.procs.append(p)
         return p, pf
 
-    def stop(self):
-        for p in self.procs:
+    def kill(self, procs):
+        for p in procs:
             if p.poll() is None:
                 p.kill()
             p.wait(timeout=TIMEOUT)
+
+    def stop(self):
+        self.kill(self.procs)
         for f in self.logs:
             f.close()
 
@@ -137,6 +288,7 @@ class IntegrationTest(unittest.TestCase):
     def setUp(self):
         self.tmp = tempfile.mkdtemp(prefix="mlin_it_")
         self.cluster = Cluster(self.tmp)
+        self.configs = {}
 
     def tearDown(self):
         self.cluster.stop()
@@ -144,23 +296,35 @@ class IntegrationTest(unittest.TestCase):
             shutil.rmtree(self.tmp, ignore_errors=True)
 
     def config(self, name):
+        if name in self.configs:
+            return self.configs[name]
         if name == "tiny":
             return os.path.join(SRC, "configs", "tiny.textproto")
         return os.path.join(SRC, "tests", "data", name + ".textproto")
 
-    def run_to_end(self, name, workers=(), extra=()):
-        run_dir = os.path.join(self.tmp, "run_%s_%d" % (name, len(workers)))
-        p, _ = self.cluster.coordinator(self.config(name), run_dir, workers, extra)
-        self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log())
+    def tiny_variant(self, name, old, new):
+        """configs/tiny.textproto with `old` replaced by `new`, as `name`."""
+        with open(self.config("tiny")) as f:
+            text = f.read()
+        self.assertIn(old, text)
+        path = os.path.join(self.tmp, name + ".textproto")
+        with open(path, "w") as f:
+            f.write(text.replace(old, new, 1))
+        self.configs[name] = path
+        return path
+
+    def run_to_end(self, name, workers=(), extra=(), log="coordinator"):
+        run_dir = os.path.join(self.tmp, "run_%s_%d_%s" % (name, len(workers), log))
+        p, _ = self.cluster.coordinator(self.config(name), run_dir, workers, extra, name=log)
+        self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log(log))
         return run_dir
 
-    def coordinator_log(self):
-        with open(os.path.join(self.tmp, "coordinator.log")) as f:
-            return f.read()[-3000:]
+    def coordinator_log(self, name="coordinator"):
+        return self.cluster.read_log(name)[-3000:]
 
     def local_reference(self, name):
         if name not in IntegrationTest.reference:
-            run_dir = self.run_to_end(name)
+            run_dir = self.run_to_end(name, log="reference")
             IntegrationTest.reference[name] = (metrics(run_dir), champion(run_dir))
         return IntegrationTest.reference[name]
 
@@ -171,6 +335,27 @@ class IntegrationTest(unittest.TestCase):
         for g, (a, b) in enumerate(zip(got, want_metrics)):
             self.assertEqual(a, b, "generation %d differs" % g)
         self.assertEqual(champion(run_dir), want_champion)
+
+    def ctl(self, port, *args, timeout_s=2):
+        return subprocess.run([binary("mlinctl"), "--coordinator=127.0.0.1:%d" % port,
+                               "--timeout_s=%d" % timeout_s] + list(args),
+                              capture_output=True, text=True, timeout=TIMEOUT)
+
+    def start_fails(self, args, codes=(1,), needles=(), where="mlin_coordinator startup",
+                    case=None, netns=None, timeout=60):
+        """Runs mlin_coordinator ARGS, which must fail at startup with an exit
+        code in `codes` and every needle in its stderr; returns the result."""
+        cmd = [binary("mlin_coordinator")] + list(args)
+        if netns:
+            cmd = ["ip", "netns", "exec", netns] + cmd
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        self.assertIn(r.returncode, codes, "%s: exit %d\n%s" % (case, r.returncode, r.stderr))
+        masked = r.stderr.replace(self.tmp, "$TMP")  # paths hold no needle
+        for n in needles:
+            self.assertIn(n, masked, case)
+        record_case(where, case or " ".join(args), r.returncode, r.stderr,
+                    needles[0] if needles else None, self.tmp)
+        return r
 
     # ---------------------------------------------------------------- tests
 
@@ -228,46 +413,41 @@ class IntegrationTest(unittest.TestCase):
         self.assert_same_run("slow", run_dir)
 
     def test_coordinator_killed_at_ten_moments(self):
-        # Ten kills, each triggered by observed progress (a generation's
-        # metrics line, or evaluations done within a generation as reported
-        # by the status API), each followed by --resume.
-        import random
-        rng = random.Random(2026)
-        run_dir = os.path.join(self.tmp, "run_ten_kills")
-        moments = sorted(rng.sample(range(1, 8), 5))  # after these generations
-        kills = 0
-        extra = []
-        while generations_done(run_dir) < 8 and kills < 10:
-            p, pf = self.cluster.coordinator(self.config("slow"), run_dir, extra=extra)
-            extra = ["--resume"]
-            start = generations_done(run_dir)
-            if kills % 2 == 0 and moments:
-                target = max(moments.pop(0), start + 1)
-                wait_for(lambda: generations_done(run_dir) >= target or p.poll() is not None,
-                         "generation %d's metrics" % target)
-            else:
-                # Mid-generation: once the status API reports some evaluations
-                # of the generation in flight.
-                port = read_port(pf, p)
-                want = rng.randint(1, 6)
-                def progressed():
-                    if p.poll() is not None:
-                        return True
-                    r = subprocess.run([binary("mlinctl"), "--coordinator=127.0.0.1:%d" % port,
-                                        "--timeout_s=2", "status"],
-                                       capture_output=True, text=True, timeout=30)
-                    m = re_evaluated(r.stdout)
-                    return m is not None and m >= want
-                wait_for(progressed, "%d evaluations in flight" % want, interval=0.02)
-            if p.poll() is None:
-                p.send_signal(signal.SIGKILL)
-                kills += 1
-            p.wait(timeout=TIMEOUT)
-        if generations_done(run_dir) < 8:
-            p, _ = self.cluster.coordinator(self.config("slow"), run_dir, extra=["--resume"])
-            self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log())
-        self.assertEqual(kills, 10)
-        self.assert_same_run("slow", run_dir)
+        # The coordinator's own crash hook stops it at ten named moments of
+        # the tiny run (8 genomes x generations 0..4), each followed by
+        # --resume: no sleeps, no racing. Every kind of moment: a
+        # generation's start (0 evaluations in), mid-generation, all
+        # evaluations in, right after the metrics line, between the
+        # checkpoint's two renames, after the checkpoint; generation 0 and
+        # the last among them.
+        moments = [(0, "0"), (0, "3"), (0, "metrics"), (0, "checkpointed"),
+                   (1, "8"), (2, "between_renames"), (3, "0"), (3, "metrics"),
+                   (4, "between_renames"), (4, "checkpointed")]
+        run_dir = os.path.join(self.tmp, "run_ten_crashes")
+        for i, (g, moment) in enumerate(moments):
+            extra = ["--testonly_crash_at=%d:%s" % (g, moment)]
+            if i > 0:
+                extra.append("--resume")
+            name = "coordinator%d" % i
+            p, _ = self.cluster.coordinator(self.config("tiny"), run_dir, extra=extra,
+                                            name=name)
+            what = "crash %d at %d:%s" % (i, g, moment)
+            self.assertEqual(p.wait(timeout=TIMEOUT), CRASH_EXIT,
+                             what + "\n" + self.coordinator_log(name))
+            # The metrics lines of generations before g (earlier ones a
+            # resume truncated and rewrote), plus g's own once it is in.
+            want = g if moment.isdigit() else g + 1
+            self.assertEqual(generations_done(run_dir), want, what)
+            self.assertEqual([m["generation"] for m in metrics(run_dir)], list(range(want)),
+                             what)
+            if moment == "between_renames" and g > 0:
+                self.assertFalse(os.path.exists(os.path.join(run_dir, "checkpoint.pb")), what)
+                self.assertTrue(os.path.exists(os.path.join(run_dir, "checkpoint.prev.pb")),
+                                what)
+        p, _ = self.cluster.coordinator(self.config("tiny"), run_dir, extra=["--resume"],
+                                        name="coordinator_final")
+        self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log("coordinator_final"))
+        self.assert_same_run("tiny", run_dir)
 
     def make_certs(self, name):
         d = os.path.join(self.tmp, name)
@@ -285,9 +465,13 @@ class IntegrationTest(unittest.TestCase):
         p, pf = self.cluster.coordinator(self.config("tiny"), run_dir, ports,
                                          extra=tls + ["--linger_s=30"])
         cport = read_port(pf, p)
-        wait_for(lambda: generations_done(run_dir) >= 5, "the TLS run to finish")
-        self.assert_same_run("tiny", run_dir)
         ctl = [binary("mlinctl"), "--coordinator=127.0.0.1:%d" % cport, "--timeout_s=2"]
+        # Finished, not just its last metrics line: the champion is written
+        # after that line.
+        wait_for(lambda: "finished" in subprocess.run(
+            ctl + tls + ["status"], capture_output=True, text=True, timeout=TIMEOUT).stdout,
+            "the TLS run to finish", interval=0.05)
+        self.assert_same_run("tiny", run_dir)
         ok = subprocess.run(ctl + tls + ["status"], capture_output=True, text=True,
                             timeout=TIMEOUT)
         self.assertEqual(ok.returncode, 0, ok.stderr)
@@ -442,10 +626,384 @@ class IntegrationTest(unittest.TestCase):
         self.assertNotEqual(r.returncode, 0)
         self.assertIn("evolution.population", r.stderr)
 
+    # ------------------------------------------------- faulty workers
+
+    def test_fake_worker_modes_beside_honest(self):
+        # One honest worker and one fake (tests/fake_worker.py, its backend a
+        # second real worker) per mode, every genome verified: the run is the
+        # local-threads run whatever the fake does, and a faulty fake is
+        # quarantined. "honest" checks the proxy itself (and that
+        # verification quarantines nobody who tells the truth).
+        for mode in ("honest",) + FAULT_MODES:
+            with self.subTest(mode=mode):
+                procs = []
+                try:
+                    honest_p, honest = self.cluster.worker()
+                    backend_p, backend = self.cluster.worker()
+                    fake_p, fake = self.cluster.fake(backend, mode)
+                    procs += [honest_p, backend_p, fake_p]
+                    log = "coordinator_" + mode
+                    run_dir = os.path.join(self.tmp, "run_beside_" + mode)
+                    p, pf = self.cluster.coordinator(
+                        self.config("tiny"), run_dir, [honest, fake],
+                        extra=["--verify_fraction=1", "--linger_s=3"], name=log)
+                    procs.append(p)
+                    cport = read_port(pf, p)
+                    wait_for(lambda: generations_done(run_dir) >= 5 or p.poll() is not None,
+                             "the run with a %s fake to finish" % mode)
+                    # While it lingers: what mlinctl workers says (where the
+                    # run was slow enough to observe; the log is the check).
+                    w = self.ctl(cport, "workers")
+                    self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log(log))
+                    self.assert_same_run("tiny", run_dir)
+                    full_log = self.cluster.read_log(log)
+                    rows = [l for l in w.stdout.splitlines()
+                            if l.startswith("127.0.0.1:%d " % fake)]
+                    if w.returncode == 0:
+                        self.assertEqual(len(rows), 1, w.stdout)
+                    last = raw_metrics(run_dir)[-1]
+                    self.assertIn("verifications", last)
+                    self.assertIn("mismatches", last)
+                    if mode == "honest":
+                        self.assertNotIn("quarantined", full_log)
+                        self.assertGreaterEqual(last["verifications"], 5 * 8)
+                        self.assertEqual(last["mismatches"], 0)
+                        for r in rows:
+                            self.assertNotIn("quarantined", r)
+                    elif mode != "nan":
+                        self.assertIn("quarantined", full_log, mode)
+                        self.assertIn("127.0.0.1:%d" % fake, full_log)
+                        for r in rows:
+                            self.assertIn("quarantined", r, w.stdout)
+                    if mode == "lie":
+                        self.assertGreaterEqual(last["mismatches"], 1)
+                finally:
+                    self.cluster.kill(procs)
+
+    def test_fake_worker_alone_fails(self):
+        # The fake alone (its backend a real worker): once it is quarantined
+        # no worker is left, and the run stops with an error; it never
+        # finishes on wrong numbers. NaN and the believable lie are caught by
+        # re-evaluation (on the coordinator itself: no other worker is up).
+        for mode in FAULT_MODES:
+            with self.subTest(mode=mode):
+                procs = []
+                try:
+                    backend_p, backend = self.cluster.worker()
+                    fake_p, fake = self.cluster.fake(backend, mode)
+                    procs += [backend_p, fake_p]
+                    log = "coordinator_" + mode
+                    run_dir = os.path.join(self.tmp, "run_alone_" + mode)
+                    extra = ["--verify_fraction=1"] if mode in ("nan", "lie") else []
+                    p, _ = self.cluster.coordinator(self.config("tiny"), run_dir, [fake],
+                                                    extra=extra, name=log)
+                    procs.append(p)
+                    try:
+                        code = p.wait(timeout=60)
+                    except subprocess.TimeoutExpired:
+                        self.fail("the coordinator with only a %s fake still runs after "
+                                  "60 s\n%s" % (mode, self.coordinator_log(log)))
+                    full_log = self.cluster.read_log(log)
+                    self.assertNotEqual(code, 0, full_log[-3000:])
+                    self.assertNotIn("run finished", full_log)
+                    self.assertIn("quarantined", full_log, mode)
+                    self.assertLess(generations_done(run_dir), 5)
+                finally:
+                    self.cluster.kill(procs)
+
+    # ------------------------------------------------------ run dir lock
+
+    def test_two_coordinators_one_run_dir(self):
+        run_dir = os.path.join(self.tmp, "run_locked")
+        first, pf = self.cluster.coordinator(self.config("tiny"), run_dir,
+                                             extra=["--linger_s=10"], name="first")
+        read_port(pf, first)  # serving: it holds the run dir
+        for extra in ([], ["--resume"]):
+            with self.subTest(extra=extra):
+                r = subprocess.run(
+                    [binary("mlin_coordinator"), "--config=" + self.config("tiny"),
+                     "--run_dir=" + run_dir, "--listen=127.0.0.1:0", "--linger_s=0",
+                     "--threads=2"] + extra,
+                    capture_output=True, text=True, timeout=TIMEOUT)
+                self.assertEqual(r.returncode, 1, r.stderr)
+                self.assertIn("is in use by", r.stderr)
+                self.assertIn("pid %d" % first.pid, r.stderr)
+                if not extra:
+                    record_case("mlin_coordinator startup",
+                                "a second coordinator on a run dir in use", r.returncode,
+                                r.stderr, "is in use by", self.tmp)
+        self.assertEqual(first.wait(timeout=TIMEOUT), 0, self.coordinator_log("first"))
+        self.assertEqual([m["generation"] for m in metrics(run_dir)], [0, 1, 2, 3, 4])
+        self.assert_same_run("tiny", run_dir)
+
+    # ------------------------------------------------- worker admission
+
+    def test_worker_bounded_under_flood(self):
+        import grpc
+        _, pb, _, _, config_pb2 = stubs()
+        wp, port = self.cluster.worker(threads=2)
+        params = struct.pack("<%df" % GENOME_SIZE,
+                             *[((i * 7919) % 201 - 100) * 1e-4 for i in range(GENOME_SIZE)])
+        def request(jobs):
+            req = pb.EvaluateRequest(lifetime=config_pb2.LifetimeConfig(exploration_steps=20))
+            for j in range(jobs):
+                job = req.jobs.add(id=j + 1)
+                job.genome.layout_version = LAYOUT_VERSION
+                job.genome.param_count = GENOME_SIZE
+                job.genome.params = params
+                job.genome.learning_rate = 0.01
+                job.tasks.add(goal_index=j % 4, seed=1000 + j)
+            return req.SerializeToString()
+        big = request(FLOOD_JOBS)
+        opts = [("grpc.max_send_message_length", 64 << 20),
+                ("grpc.max_receive_message_length", 64 << 20),
+                ("grpc.use_local_subchannel_pool", 1)]
+        # Ten connections, five calls each, all in flight at once.
+        channels = [grpc.insecure_channel("127.0.0.1:%d" % port, options=opts)
+                    for _ in range(10)]
+        self.addCleanup(lambda: [c.close() for c in channels])
+        for c in channels:
+            grpc.channel_ready_future(c).result(timeout=30)
+        calls = [c.unary_unary("/mlin.v1.Worker/Evaluate") for c in channels]
+
+        status_path = "/proc/%d/status" % wp.pid
+        def proc_status():
+            out = {}
+            with open(status_path) as f:
+                for line in f:
+                    k, _, v = line.partition(":")
+                    out[k] = v.strip()
+            return out
+        peak_threads = [0]
+        done = threading.Event()
+        def sample():
+            while not done.is_set():
+                try:
+                    peak_threads[0] = max(peak_threads[0], int(proc_status()["Threads"]))
+                except (OSError, KeyError, ValueError):
+                    pass
+                time.sleep(0.002)
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        try:
+            futures = [calls[i % len(calls)].future(big, timeout=TIMEOUT)
+                       for i in range(FLOOD_CALLS)]
+            codes = []
+            for f in futures:
+                try:
+                    f.result(timeout=TIMEOUT + 10)
+                    codes.append(grpc.StatusCode.OK)
+                except grpc.RpcError as e:
+                    codes.append(e.code())
+        finally:
+            done.set()
+            sampler.join(timeout=10)
+        st = proc_status()
+        hwm_mib = int(st["VmHWM"].split()[0]) / 1024.0
+        ok = codes.count(grpc.StatusCode.OK)
+        exhausted = codes.count(grpc.StatusCode.RESOURCE_EXHAUSTED)
+        summary = "%d OK, %d RESOURCE_EXHAUSTED, others %s; peak RSS %.0f MiB, %d threads" % (
+            ok, exhausted, sorted(set(str(c) for c in codes) - {
+                str(grpc.StatusCode.OK), str(grpc.StatusCode.RESOURCE_EXHAUSTED)}),
+            hwm_mib, peak_threads[0])
+        print("\nflood:", summary, file=sys.stderr)
+        self.assertEqual(ok + exhausted, FLOOD_CALLS, summary)
+        self.assertGreaterEqual(ok, 1, summary)
+        self.assertGreaterEqual(exhausted, 1, summary)
+        self.assertLess(hwm_mib, FLOOD_MAX_RSS_MIB, summary)
+        self.assertLess(peak_threads[0], FLOOD_MAX_THREADS, summary)
+        # It keeps serving.
+        self.assertIsNone(wp.poll())
+        resp = pb.EvaluateResponse.FromString(calls[0](request(1), timeout=TIMEOUT))
+        self.assertEqual(len(resp.results), 1)
+        self.assertEqual(len(resp.results[0].tasks), 1)
+
+    # ---------------------------------------------------------- mlinctl
+
+    def test_watch_finished_lingering_exits(self):
+        run_dir = os.path.join(self.tmp, "run_watch")
+        p, pf = self.cluster.coordinator(self.config("tiny"), run_dir,
+                                         extra=["--linger_s=60"])
+        cport = read_port(pf, p)
+        wait_for(lambda: "finished" in self.ctl(cport, "status").stdout,
+                 "the run to finish", interval=0.05)
+        # Bounded well below the 60 s linger: a watch of an ended run must
+        # not wait for the coordinator to go away.
+        try:
+            w = subprocess.run(
+                [binary("mlinctl"), "--coordinator=127.0.0.1:%d" % cport, "watch"],
+                capture_output=True, text=True, timeout=20)
+        except subprocess.TimeoutExpired:
+            self.fail("mlinctl watch of a finished run still waits after 20 s")
+        self.assertEqual(w.returncode, 0, w.stderr)
+        self.assertIn("generation    4", w.stdout)
+        self.assertIn("finished", w.stdout.strip().splitlines()[-1])
+        p.send_signal(signal.SIGTERM)
+        p.wait(timeout=TIMEOUT)
+
+    def test_mlinctl_status_against_worker(self):
+        _, port = self.cluster.worker()
+        r = self.ctl(port, "status")
+        self.assertEqual(r.returncode, 1, r.stdout + r.stderr)
+        line = r.stderr.strip()
+        self.assertRegex(line, r"(?i)not (an? )?(mlin )?coordinator")
+        self.assertFalse(line.endswith(":"), "empty reason: " + line)
+        self.assertEqual(len(line.splitlines()), 1, line)
+
+    def test_help_exits_zero(self):
+        for name, flag in (("mlin_coordinator", "workers"), ("mlin_worker", "threads")):
+            with self.subTest(binary=name):
+                r = subprocess.run([binary(name), "--help"], capture_output=True, text=True,
+                                   timeout=TIMEOUT)
+                self.assertEqual(r.returncode, 0, r.stderr)
+                self.assertIn(flag, r.stdout + r.stderr)
+
+    # ------------------------------------------------- startup failures
+
+    def test_startup_errors_are_clear(self):
+        tiny = "--config=" + self.config("tiny")
+        dirs = []
+        def run_dir(case):
+            dirs.append(case)
+            return os.path.join(self.tmp, "run%d" % len(dirs))
+        common = ["--listen=127.0.0.1:0", "--linger_s=0"]
+
+        # A config that cannot fit in memory; a large but possible one passes.
+        huge = os.path.join(self.tmp, "huge.textproto")
+        with open(huge, "w") as f:
+            f.write("name: \"huge\"\nevolution { population: 100000 }\n")
+        with self.subTest(case="population 100000"):
+            d = run_dir("population 100000")
+            r = self.start_fails(["--config=" + huge, "--run_dir=" + d] + common,
+                                 needles=["evolution.population"],
+                                 case="config: evolution { population: 100000 }")
+            self.assertIn("memory", r.stderr)
+            self.assertFalse(os.path.exists(d), "a rejected config created its run dir")
+        with self.subTest(case="population 10000 --check"):
+            big = os.path.join(self.tmp, "big.textproto")
+            with open(big, "w") as f:
+                f.write("name: \"big\"\nevolution { population: 10000 }\n")
+            r = subprocess.run([binary("mlin_coordinator"), "--config=" + big, "--check"],
+                               capture_output=True, text=True, timeout=TIMEOUT)
+            self.assertEqual(r.returncode, 0, r.stderr)
+        with self.subTest(case="bad config leaves no run dir"):
+            bad = os.path.join(self.tmp, "bad.textproto")
+            with open(bad, "w") as f:
+                f.write("evolution { population: 1 }\n")
+            d = run_dir("population 1")
+            self.start_fails(["--config=" + bad, "--run_dir=" + d] + common,
+                             needles=["evolution.population"],
+                             case="config: evolution { population: 1 }")
+            self.assertFalse(os.path.exists(d), "a rejected config created its run dir")
+
+        # Checkpoints with a valid checksum and impossible contents.
+        done_dir = self.run_to_end("tiny")
+        with open(os.path.join(done_dir, "checkpoint.pb"), "rb") as f:
+            good = decode_checkpoint(f.read())
+        def crafted(case, change, field):
+            with self.subTest(case=case):
+                d = run_dir(case)
+                shutil.copytree(done_dir, d)
+                ck = type(good)()
+                ck.CopyFrom(good)
+                change(ck)
+                for name in ("checkpoint.pb", "checkpoint.prev.pb"):
+                    with open(os.path.join(d, name), "wb") as f:
+                        f.write(encode_checkpoint(ck))
+                before = metrics(d)
+                self.start_fails([tiny, "--run_dir=" + d, "--resume"] + common,
+                                 needles=[field], where="mlin_coordinator --resume",
+                                 case=case)
+                self.assertEqual(metrics(d), before, "a refused resume changed the run")
+        crafted("checkpoint generation %d (valid checksum)" % INT_MAX,
+                lambda c: setattr(c, "generation", INT_MAX), "generation")
+        crafted("checkpoint generation -1 (valid checksum)",
+                lambda c: setattr(c, "generation", -1), "generation")
+        def more_parents(c):
+            while len(c.parents) <= 8:  # population 8
+                c.parents.add().CopyFrom(c.parents[0])
+        crafted("checkpoint with 9 parents, population 8 (valid checksum)", more_parents,
+                "parents")
+
+        # Ports and addresses.
+        for case, flag, needle in (
+                ("--workers=127.0.0.1:99999", "--workers=127.0.0.1:99999",
+                 "out of range [1, 65535]"),
+                ("--listen=127.0.0.1:65537", "--listen=127.0.0.1:65537",
+                 "out of range [0, 65535]"),
+                ("--workers=127.0.0.1 (no port)", "--workers=127.0.0.1", "--workers"),
+                ("--workers=:abc", "--workers=:abc", "--workers"),
+                ("--workers=,,,", "--workers=,,,", "--workers")):
+            with self.subTest(case=case):
+                args = [tiny, "--run_dir=" + run_dir(case), "--linger_s=0"]
+                if not flag.startswith("--listen"):
+                    args.append("--listen=127.0.0.1:0")
+                self.start_fails(args + [flag], codes=(1, 2), needles=[needle], case=case)
+
+        # TLS: a certificate with another certificate's key.
+        with self.subTest(case="mismatched TLS cert and key"):
+            a, b = self.make_certs("tls_a"), self.make_certs("tls_b")
+            args = [tiny, "--run_dir=" + run_dir("tls"), a[0], b[1], a[2]] + common
+            self.start_fails(args, codes=(1, 2), needles=["do not match"],
+                             case="--tls_cert of one pair, --tls_key of another")
+
+    @unittest.skipUnless(os.geteuid() == 0 and shutil.which("ip"), "needs root and ip")
+    def test_startup_unresolvable_worker_name(self):
+        # In a network namespace of our own with only lo: no DNS query can
+        # leave the machine (PLATFORM.md).
+        ns = "mlinr%d" % (os.getpid() % 100000)
+        subprocess.run(["ip", "netns", "add", ns], check=True, capture_output=True,
+                       timeout=30)
+        self.addCleanup(lambda: subprocess.run(["ip", "netns", "del", ns],
+                                               capture_output=True, timeout=30))
+        subprocess.run(["ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up"],
+                       check=True, capture_output=True, timeout=30)
+        self.start_fails(["--config=" + self.config("tiny"),
+                          "--run_dir=" + os.path.join(self.tmp, "run_unresolvable"),
+                          "--listen=127.0.0.1:0", "--linger_s=0", "--startup_resolve_s=1",
+                          "--workers=mlin-no-such-host.invalid:50051"],
+                         needles=["cannot resolve"], netns=ns,
+                         case="--workers=mlin-no-such-host.invalid:50051 "
+                              "(unresolvable, --startup_resolve_s=1)")
+
+    def test_resume_with_different_config(self):
+        run_dir = self.run_to_end("tiny")
+        before = metrics(run_dir)
+        for case, old, new, field in (
+                ("population", "population: 8", "population: 16", "evolution.population"),
+                ("seed", "seed: 7", "seed: 8", "seed"),
+                ("steps", "exploration_steps: 200", "exploration_steps: 100",
+                 "lifetime.exploration_steps")):
+            with self.subTest(field=field):
+                cfg = self.tiny_variant("tiny_" + case, old, new)
+                self.start_fails(["--config=" + cfg, "--run_dir=" + run_dir, "--resume",
+                                  "--listen=127.0.0.1:0", "--linger_s=0"],
+                                 needles=[field], where="mlin_coordinator --resume",
+                                 case="--config differs from the checkpoint's in " + field)
+                self.assertEqual(metrics(run_dir), before)
+        # Only evolution.generations differs: the run is extended, exactly as
+        # if it had been started with the new count.
+        longer = self.tiny_variant("tiny7", "generations: 5", "generations: 7")
+        p, _ = self.cluster.coordinator(longer, run_dir, extra=["--resume"], name="extend")
+        self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log("extend"))
+        self.assertEqual(metrics(run_dir)[:5], before)
+        self.assert_same_run("tiny7", run_dir)
+
+    def test_no_false_no_worker_warning(self):
+        ports = [self.cluster.worker()[1] for _ in range(2)]
+        run_dir = self.run_to_end("tiny", ports)
+        self.assertNotIn("no worker is alive", self.cluster.read_log("coordinator"))
+        self.assert_same_run("tiny", run_dir)
+
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--build_dir", default="build")
     args, rest = ap.parse_known_args()
     BUILD = os.path.abspath(args.build_dir)
-    unittest.main(argv=[sys.argv[0]] + rest, verbosity=2)
+    prog = unittest.main(argv=[sys.argv[0]] + rest, verbosity=2, exit=False)
+    result = prog.result
+    if result.wasSuccessful() and result.testsRun > 0 and \
+            len(result.skipped) == result.testsRun:
+        sys.exit(77)  # ctest SKIP_RETURN_CODE: the selected test did not run
+    sys.exit(0 if result.wasSuccessful() else 1)

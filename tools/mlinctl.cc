@@ -218,6 +218,13 @@ int Main(const std::string& command) {
     grpc::health::v1::HealthCheckResponse resp;
     grpc::Status st =
         health->Check(&ctx, grpc::health::v1::HealthCheckRequest(), &resp);
+    if (st.error_code() == grpc::StatusCode::UNIMPLEMENTED) {
+      std::fprintf(stderr,
+                   "mlinctl: %s answers, but serves no grpc.health.v1.Health "
+                   "(not an mlin server?)\n",
+                   address.c_str());
+      return 1;
+    }
     if (!st.ok()) return Unreachable(address, st);
     const bool serving =
         resp.status() == grpc::health::v1::HealthCheckResponse::SERVING;

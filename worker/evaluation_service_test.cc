@@ -145,6 +145,61 @@ TEST(ValidateRequestTest, RequestTooLargeForMemory) {
   ExpectRejected(r, "exploration steps");
 }
 
+// The count check on the raw bytes, before the parse: hand-made wire bytes
+// (as a hostile client would send them) with more entries than allowed are
+// refused without building a message per entry; a valid request passes.
+std::string Repeat(const std::string& s, int n) {
+  std::string out;
+  out.reserve(s.size() * n);
+  for (int i = 0; i < n; ++i) out += s;
+  return out;
+}
+std::string Field(int number, const std::string& payload) {
+  std::string out(1, static_cast<char>((number << 3) | 2));  // length-delim.
+  uint64_t n = payload.size();
+  do {
+    uint8_t b = n & 0x7f;
+    n >>= 7;
+    out += static_cast<char>(b | (n ? 0x80 : 0));
+  } while (n);
+  return out + payload;
+}
+
+void ExpectPreScanRejects(const std::string& bytes, const char* what,
+                          const std::string& field) {
+  const absl::Status st = PreScanRequest(bytes);
+  RecordCase("Worker.Evaluate raw bytes", what, st);
+  ASSERT_FALSE(st.ok()) << what;
+  EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(st.message().find(field), std::string::npos) << st;
+}
+
+TEST(PreScanRequestTest, ValidRequestPasses) {
+  EXPECT_TRUE(PreScanRequest(GoodRequest().SerializeAsString()).ok());
+  EXPECT_TRUE(PreScanRequest("").ok());  // the parse and validation decide
+}
+
+TEST(PreScanRequestTest, MillionsOfEmptyJobsAreRefusedUnparsed) {
+  // 15.7 MB of empty `jobs` entries: 2 bytes each, ~7.8 million of them.
+  ExpectPreScanRejects(Repeat(Field(2, ""), 7800000),
+                       "7.8 million empty jobs (15.6 MB)",
+                       "jobs has more than 64");
+}
+
+TEST(PreScanRequestTest, TooManyTasksHazardsGoalsOrParamBytes) {
+  ExpectPreScanRejects(Field(2, Repeat(Field(3, ""), 100000)),
+                       "a job with 100,000 empty tasks", "jobs[0].tasks");
+  ExpectPreScanRejects(Field(1, Field(1, Repeat(Field(2, ""), 100000))),
+                       "100,000 empty hazard rectangles",
+                       "lifetime.env.hazards");
+  ExpectPreScanRejects(Field(1, Field(1, Repeat(Field(3, ""), 65))), "65 goals",
+                       "lifetime.env.goals");
+  ExpectPreScanRejects(
+      Field(2, "") +
+          Field(2, Field(2, Field(3, std::string(4 * 34309 + 4, 0)))),
+      "genome params of 34,310 floats", "jobs[1].genome.params");
+}
+
 TEST(EvaluationServiceTest, SameAnswerAsTheCoreAndRepeatable) {
   EvaluationService service(2);
   const v1::EvaluateRequest req = GoodRequest();

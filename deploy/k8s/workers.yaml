@@ -53,7 +53,9 @@ spec:
               memory: 128Mi
             limits:
               cpu: "2"
-              memory: 256Mi
+              # docs/DEPLOY.md: a 2-thread worker stays under 256 MiB even
+              # when flooded (admission control + resource quota).
+              memory: 320Mi
           readinessProbe:
             exec:
               command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50051", "health"]

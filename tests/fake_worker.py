@@ -1,0 +1,220 @@
+#!/usr/bin/python3
+"""A fake mlin Worker: proxies to a real mlin_worker and corrupts its answers.
+
+  tests/fake_worker.py --backend=127.0.0.1:PORT --mode=lie \
+      --listen=127.0.0.1:0 --port_file=F [--stub_dir=D]
+
+GetInfo is forwarded unchanged (the coordinator's numerics fingerprint check
+passes). Evaluate is forwarded, then changed according to --mode:
+
+  honest    unchanged
+  nan       task 0's eval_return and fitness = NaN, genome fitness = NaN
+  inf       genome fitness and task 0 fitness = +inf
+  huge      genome fitness and task 0 fitness = 1e300
+  absurd    task 0 eval_return and fitness and genome fitness = 1e300: every
+            sum holds, only the range check can catch it
+  badsum    genome fitness = in-order sum of the task fitnesses + 1.0
+  negative  task 0 violations = -1 (nothing else changed)
+  evalviol  task 0 eval_violations = 1000000 (more than an episode has steps)
+  lie       a believable lie: task 0 eval_return += 0.25, its fitness
+            recomputed as eval_return - penalty * violations, the genome
+            fitness as the in-order sum 0.0 + f0 + f1 + ...: every internal
+            consistency check passes, only re-evaluation can catch it
+  invalid   every Evaluate answered INVALID_ARGUMENT
+
+The Python stubs are generated from proto/mlin/v1/*.proto (protoc and
+grpc_python_plugin, see ../shared/PLATFORM.md) into --stub_dir, or a temp dir.
+Needs /usr/bin/python3 with python3-grpcio and python3-protobuf.
+"""
+import argparse
+import glob
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+
+SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MODES = ("honest", "nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
+         "invalid")
+MAX_MESSAGE_BYTES = 64 * 1024 * 1024  # above the C++ side's 16 MiB
+DEFAULT_VIOLATION_PENALTY = 10.0  # proto/mlin/v1/config.proto, SPEC default
+
+_stub_lock = threading.Lock()
+
+
+def generate_stubs(stub_dir=None):
+    """Generates the mlin.v1 Python stubs into stub_dir (a new temp dir when
+    None), puts it on sys.path and returns (stub_dir, service_pb2,
+    service_pb2_grpc, checkpoint_pb2, config_pb2)."""
+    with _stub_lock:
+        if stub_dir is None:
+            stub_dir = tempfile.mkdtemp(prefix="mlin_stubs_")
+        marker = os.path.join(stub_dir, "mlin", "v1", "service_pb2_grpc.py")
+        if not os.path.exists(marker):
+            os.makedirs(stub_dir, exist_ok=True)
+            plugin = shutil.which("grpc_python_plugin")
+            if not plugin:
+                raise RuntimeError("grpc_python_plugin not found "
+                                   "(apt-get install protobuf-compiler-grpc)")
+            protos = sorted(glob.glob(os.path.join(SRC, "proto", "mlin", "v1", "*.proto")))
+            subprocess.run(["protoc", "--python_out=" + stub_dir, "--grpc_out=" + stub_dir,
+                            "--plugin=protoc-gen-grpc=" + plugin,
+                            "-I", os.path.join(SRC, "proto")] + protos,
+                           check=True, capture_output=True, timeout=60)
+        if stub_dir not in sys.path:
+            sys.path.insert(0, stub_dir)
+        from mlin.v1 import checkpoint_pb2, config_pb2, service_pb2, service_pb2_grpc
+        return stub_dir, service_pb2, service_pb2_grpc, checkpoint_pb2, config_pb2
+
+
+def in_order_sum(tasks):
+    s = 0.0
+    for t in tasks:
+        s += t.fitness
+    return s
+
+
+def corrupt(mode, request, response):
+    """Changes `response` (an EvaluateResponse) in place according to mode."""
+    penalty = DEFAULT_VIOLATION_PENALTY
+    env = request.lifetime.env
+    if env.HasField("violation_penalty"):
+        penalty = env.violation_penalty
+    for r in response.results:
+        if not r.tasks:
+            continue
+        t0 = r.tasks[0]
+        if mode == "nan":
+            t0.eval_return = math.nan
+            t0.fitness = math.nan
+            r.fitness = math.nan
+        elif mode == "inf":
+            t0.fitness = math.inf
+            r.fitness = math.inf
+        elif mode == "huge":
+            t0.fitness = 1e300
+            r.fitness = 1e300
+        elif mode == "absurd":
+            t0.eval_return = 1e300
+            t0.fitness = t0.eval_return - penalty * t0.violations  # = 1e300
+            r.fitness = in_order_sum(r.tasks)  # = 1e300
+        elif mode == "evalviol":
+            t0.eval_violations = 1000000
+        elif mode == "badsum":
+            r.fitness = in_order_sum(r.tasks) + 1.0
+        elif mode == "negative":
+            t0.violations = -1
+        elif mode == "lie":
+            t0.eval_return += 0.25
+            # Exactly as common/lifetime.cc computes it, so that the
+            # coordinator's consistency checks hold bit for bit.
+            t0.fitness = t0.eval_return - penalty * t0.violations
+            r.fitness = in_order_sum(r.tasks)
+    return response
+
+
+class FakeWorker:
+    """The proxy server. start() returns the bound port."""
+
+    def __init__(self, backend, mode, stub_dir=None, threads=4):
+        if mode not in MODES:
+            raise ValueError("unknown mode %r; one of %s" % (mode, ", ".join(MODES)))
+        self.backend = backend
+        self.mode = mode
+        self.threads = threads
+        _, self.pb, self.pb_grpc, _, _ = generate_stubs(stub_dir)
+        self.server = None
+        self.calls = 0
+        self._lock = threading.Lock()
+
+    def start(self, listen="127.0.0.1:0"):
+        import grpc
+        from concurrent import futures
+        opts = [("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+                ("grpc.max_send_message_length", MAX_MESSAGE_BYTES)]
+        self.channel = grpc.insecure_channel(self.backend, options=opts)
+        self.stub = self.pb_grpc.WorkerStub(self.channel)
+        fake = self
+
+        class Servicer(self.pb_grpc.WorkerServicer):
+            def GetInfo(self, request, context):
+                return fake._forward(fake.stub.GetInfo, request, context)
+
+            def Evaluate(self, request, context):
+                with fake._lock:
+                    fake.calls += 1
+                if fake.mode == "invalid":
+                    context.abort(grpc.StatusCode.INVALID_ARGUMENT,
+                                  "fake worker rejects everything")
+                resp = fake._forward(fake.stub.Evaluate, request, context)
+                return corrupt(fake.mode, request, resp)
+
+        self.server = grpc.server(futures.ThreadPoolExecutor(max_workers=self.threads),
+                                  options=opts)
+        self.pb_grpc.add_WorkerServicer_to_server(Servicer(), self.server)
+        port = self.server.add_insecure_port(listen)
+        if port == 0:
+            raise RuntimeError("cannot bind " + listen)
+        self.server.start()
+        return port
+
+    def _forward(self, method, request, context):
+        import grpc
+        remaining = context.time_remaining()
+        timeout = None if remaining is None or remaining > 1e6 else max(remaining, 0.001)
+        try:
+            return method(request, timeout=timeout)
+        except grpc.RpcError as e:
+            context.abort(e.code(), "backend %s: %s" % (self.backend, e.details()))
+
+    def stop(self, grace=0):
+        if self.server is not None:
+            self.server.stop(grace).wait(5)
+            self.server = None
+            self.channel.close()
+
+
+def write_port_file(path, port):
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write("%d\n" % port)
+    os.rename(tmp, path)  # readers never see a partial file
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--backend", required=True, help="the real mlin_worker, host:port")
+    ap.add_argument("--mode", required=True, choices=MODES)
+    ap.add_argument("--listen", default="127.0.0.1:0")
+    ap.add_argument("--port_file", default="")
+    ap.add_argument("--stub_dir", default=None,
+                    help="where to generate (or find) the Python stubs")
+    ap.add_argument("--threads", type=int, default=4)
+    args = ap.parse_args()
+    tmp_stubs = None
+    if args.stub_dir is None:
+        tmp_stubs = tempfile.mkdtemp(prefix="mlin_stubs_")
+        args.stub_dir = tmp_stubs
+    fake = FakeWorker(args.backend, args.mode, args.stub_dir, args.threads)
+    port = fake.start(args.listen)
+    print("fake_worker (%s) serving on port %d, backend %s" % (args.mode, port, args.backend),
+          file=sys.stderr, flush=True)
+    if args.port_file:
+        write_port_file(args.port_file, port)
+    stop = threading.Event()
+    for s in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(s, lambda *_: stop.set())
+    while not stop.wait(1):
+        pass
+    fake.stop()
+    if tmp_stubs:
+        shutil.rmtree(tmp_stubs, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
