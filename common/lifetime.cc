@@ -245,8 +245,26 @@ absl::Status Out(int task, const char* field, T v, const char* rule) {
 
 }  // namespace
 
-absl::Status CheckGenomeResult(const GenomeResult& r, int num_tasks,
+// The best (least negative) return an episode towards `goal` can have: each
+// step's reward is at most -(the least distance reachable after s steps),
+// and the episode lasts at least until the goal can first be reached.
+double BestPossibleReturn(const NavEnvConfig& env, Vec2 goal) {
+  const double dx = std::abs(goal.x - env.start.x);
+  const double dy = std::abs(goal.y - env.start.y);
+  double best = 0;
+  for (int s = 1; s <= env.max_episode_steps; ++s) {
+    const double ex = std::max(0.0, dx - s * env.max_action);
+    const double ey = std::max(0.0, dy - s * env.max_action);
+    best -= std::sqrt(ex * ex + ey * ey);
+    if (ex < env.reach_tolerance && ey < env.reach_tolerance) break;
+  }
+  return best;
+}
+
+absl::Status CheckGenomeResult(const GenomeResult& r,
+                               absl::Span<const TaskSpec> tasks,
                                const LifetimeConfig& config) {
+  const int num_tasks = static_cast<int>(tasks.size());
   if (static_cast<int>(r.tasks.size()) != num_tasks) {
     return absl::OutOfRangeError(absl::StrCat(
         "the result has ", r.tasks.size(), " tasks; the job had ", num_tasks));
@@ -266,9 +284,15 @@ absl::Status CheckGenomeResult(const GenomeResult& r, int num_tasks,
   const double max_penalty = env.violation_penalty;
   const double min_return =
       -env.max_episode_steps * (max_distance + max_penalty) * (1 + 1e-9);
+  const int num_goals = static_cast<int>(env.goals.size());
   double sum = 0;
   for (int k = 0; k < num_tasks; ++k) {
     const TaskResult& t = r.tasks[k];
+    const Vec2 goal = env.goals[tasks[k].goal_index % num_goals];
+    // Positions and distances are doubles summed over <= 1,000 steps: allow
+    // a relative slack far above their rounding, far below any real lie.
+    const double best_return =
+        BestPossibleReturn(env, goal) * (1 - 1e-9) + 1e-12;
     if (t.violations < 0 || t.violations > config.exploration_steps) {
       return Out(k, "violations", t.violations,
                  absl::StrCat("must be in [0, ", config.exploration_steps,
@@ -290,11 +314,16 @@ absl::Status CheckGenomeResult(const GenomeResult& r, int num_tasks,
     // episode's return lies in [min_return, 0].
     if (std::isinf(t.eval_return) ||
         (!std::isnan(t.eval_return) &&
-         (t.eval_return > 0 || t.eval_return < min_return))) {
+         (t.eval_return > best_return || t.eval_return < min_return))) {
       return Out(k, "eval_return", t.eval_return,
-                 absl::StrCat("must be in [", min_return,
-                              ", 0] (the episode's geometry)")
+                 absl::StrCat("must be in [", min_return, ", ", best_return,
+                              "] (the best any path to the goal can score)")
                      .c_str());
+    }
+    if (t.reached && !(t.final_distance <
+                       env.reach_tolerance * std::sqrt(2.0) * (1 + 1e-9))) {
+      return Out(k, "final_distance", t.final_distance,
+                 "is too far for a task that reached its goal");
     }
     if (std::isinf(t.final_distance) ||
         (!std::isnan(t.final_distance) &&
@@ -328,6 +357,17 @@ absl::Status CheckGenomeResult(const GenomeResult& r, int num_tasks,
                    .c_str());
   }
   return absl::OkStatus();
+}
+
+bool HasNan(const GenomeResult& r) {
+  if (std::isnan(r.fitness)) return true;
+  for (const TaskResult& t : r.tasks) {
+    if (std::isnan(t.fitness) || std::isnan(t.eval_return) ||
+        std::isnan(t.final_distance)) {
+      return true;
+    }
+  }
+  return false;
 }
 
 bool SameResultBits(const GenomeResult& a, const GenomeResult& b) {

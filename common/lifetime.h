@@ -133,17 +133,24 @@ class GenomeEvaluator {
   EvaluatorTimings timings_;
 };
 
-// Whether `r` is a result a lifetime under `config` can produce for a job of
-// `num_tasks` tasks: the shape, every count in its range (violations and
-// episodes <= exploration steps, evaluation violations <= the episode
-// length), no infinity, every distance and return within what the
-// environment's geometry allows, each task's fitness = eval_return - penalty *
-// violations, and the genome's fitness = the in-order sum of its tasks' (the
-// way Evaluate adds them, so it is exact). NaN is allowed where an honest
-// lifetime could produce one. The coordinator runs this on every worker's
-// answer; an error names the first field that is out.
-absl::Status CheckGenomeResult(const GenomeResult& r, int num_tasks,
+// Whether `r` is a result a lifetime under `config` can produce for `tasks`:
+// the shape, every count in its range (violations and episodes <= exploration
+// steps, evaluation violations <= the episode length), no infinity, each
+// task's return no better than the best any path to its goal can score (the
+// sum of the least possible distances step by step until the goal can first
+// be reached: a bound that is tight without hazards) and no worse than the
+// farthest path with a violation on every step, a reached goal within the
+// reach tolerance, each task's fitness = eval_return - penalty * violations,
+// and the genome's fitness = the in-order sum of its tasks' (the way Evaluate
+// adds them, so it is exact). NaN passes (the coordinator has a NaN answer
+// confirmed by a second source instead). The coordinator runs this on every
+// worker's answer; an error names the first field that is out.
+absl::Status CheckGenomeResult(const GenomeResult& r,
+                               absl::Span<const TaskSpec> tasks,
                                const LifetimeConfig& config);
+
+// True when any floating-point field of `r` is NaN.
+bool HasNan(const GenomeResult& r);
 
 // True when a and b agree bit for bit in every field the coordinator keeps
 // (the PPO statistics are not on the wire and are not compared).

@@ -1,5 +1,6 @@
 #include "common/lifetime.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -240,12 +241,48 @@ TEST(LifetimeTest, ReferenceHashIsStableWithinABuild) {
 // What the coordinator checks on every worker's answer: an honest result
 // passes, and each kind of corruption a broken or lying worker can send is
 // caught with the field named.
+// The best-return bound is the geometry's own optimum: on the paper's goal
+// (0.45, 0.45) without hazards the best deterministic episode scores -1.13
+// (tools/optimal_return.py, a DP on a 0.01 grid, agrees), and a straight
+// walk to the goal scores exactly that bound and passes.
+TEST(CheckGenomeResultTest, ReturnBoundIsTheBestPathsScore) {
+  LifetimeConfig config;
+  config.env.hazards.clear();
+  NavEnv env(&config.env, config.env.goals[0]);
+  env.Reset();
+  double ret = 0;
+  StepOutcome out;
+  const Vec2 goal = config.env.goals[0];
+  do {  // straight at the goal, at full speed, never past it
+    const Vec2 p = env.position();
+    out = env.Step(std::min(0.1, goal.x - p.x), std::min(0.1, goal.y - p.y));
+    ret += out.reward;
+  } while (!out.done);
+  EXPECT_TRUE(out.reached);
+  EXPECT_NEAR(ret, -1.131, 1e-3);
+  GenomeResult r;
+  r.tasks.resize(1);
+  r.tasks[0].eval_return = ret;
+  r.tasks[0].fitness = ret;
+  r.tasks[0].reached = true;
+  r.fitness = 0;
+  r.fitness += ret;
+  const TaskSpec task[] = {{0, 1}};
+  EXPECT_TRUE(CheckGenomeResult(r, task, config).ok())
+      << CheckGenomeResult(r, task, config);
+  r.tasks[0].eval_return = ret * 0.99;  // better than any path
+  r.tasks[0].fitness = ret * 0.99;
+  r.fitness = 0;
+  r.fitness += r.tasks[0].fitness;
+  EXPECT_FALSE(CheckGenomeResult(r, task, config).ok());
+}
+
 TEST(CheckGenomeResultTest, HonestResultPassesEveryCorruptionIsCaught) {
   LifetimeConfig config;
   config.exploration_steps = 300;
   GenomeEvaluator ev(config, 4);
   const GenomeResult honest = ev.Evaluate(TestGenome(4), FourTasks(9));
-  ASSERT_TRUE(CheckGenomeResult(honest, 4, config).ok());
+  ASSERT_TRUE(CheckGenomeResult(honest, FourTasks(9), config).ok());
   EXPECT_TRUE(SameResultBits(honest, honest));
 
   struct Case {
@@ -276,6 +313,21 @@ TEST(CheckGenomeResultTest, HonestResultPassesEveryCorruptionIsCaught) {
        "tasks[2].eval_violations"},
       {"positive return", [](GenomeResult* r) { r->tasks[0].eval_return = 1; },
        "tasks[0].eval_return"},
+      {"a perfect score no path can make",
+       [](GenomeResult* r) {
+         r->tasks[1].eval_return = 0;
+         r->tasks[1].violations = 0;
+         r->tasks[1].fitness = 0;
+         r->fitness = 0;
+         for (const TaskResult& t : r->tasks) r->fitness += t.fitness;
+       },
+       "tasks[1].eval_return"},
+      {"reached, but far from the goal",
+       [](GenomeResult* r) {
+         r->tasks[2].reached = true;
+         r->tasks[2].final_distance = 0.3;
+       },
+       "tasks[2].final_distance"},
       {"infinite distance",
        [&](GenomeResult* r) { r->tasks[3].final_distance = inf; },
        "tasks[3].final_distance"},
@@ -286,7 +338,7 @@ TEST(CheckGenomeResultTest, HonestResultPassesEveryCorruptionIsCaught) {
   for (const Case& c : cases) {
     GenomeResult r = honest;
     c.corrupt(&r);
-    const absl::Status st = CheckGenomeResult(r, 4, config);
+    const absl::Status st = CheckGenomeResult(r, FourTasks(9), config);
     EXPECT_FALSE(st.ok()) << c.name;
     EXPECT_NE(st.message().find(c.field), std::string::npos)
         << c.name << ": " << st;
@@ -298,14 +350,16 @@ TEST(CheckGenomeResultTest, HonestResultPassesEveryCorruptionIsCaught) {
   nan.tasks[0].eval_return = std::nan("");
   nan.tasks[0].fitness = std::nan("");
   nan.fitness = std::nan("");
-  EXPECT_TRUE(CheckGenomeResult(nan, 4, config).ok());
+  EXPECT_TRUE(CheckGenomeResult(nan, FourTasks(9), config).ok());
+  EXPECT_TRUE(HasNan(nan));
+  EXPECT_FALSE(HasNan(honest));
   // A believable lie passes the checks: only replication can catch it.
   GenomeResult lie = honest;
   lie.tasks[0].eval_return += 0.25;
   lie.tasks[0].fitness += 0.25;
   lie.fitness = 0;
   for (const TaskResult& t : lie.tasks) lie.fitness += t.fitness;
-  EXPECT_TRUE(CheckGenomeResult(lie, 4, config).ok());
+  EXPECT_TRUE(CheckGenomeResult(lie, FourTasks(9), config).ok());
   EXPECT_FALSE(SameResultBits(honest, lie));
 }
 

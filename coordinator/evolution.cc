@@ -121,6 +121,24 @@ absl::Status ValidateCheckpoint(const v1::Checkpoint& c, const GaConfig& ga) {
     if (std::isinf(c.parents(i).fitness())) {
       return bad(absl::StrCat("parents[", i, "].fitness is infinite"));
     }
+    // The elite is copied bit for bit into every later generation: a genome
+    // no worker would accept must be refused here, by name.
+    auto g = ParseGenome(c.parents(i).genome());
+    if (!g.ok()) {
+      return bad(
+          absl::StrCat("parents[", i, "].genome: ", g.status().message()));
+    }
+    for (size_t k = 0; k < g->params.size(); ++k) {
+      if (!std::isfinite(g->params[k])) {
+        return bad(absl::StrCat("parents[", i, "].genome.params[", k,
+                                "] = ", g->params[k], " is not finite"));
+      }
+    }
+    if (!(g->learning_rate >= 0 && g->learning_rate <= kMaxLearningRate)) {
+      return bad(absl::StrCat("parents[", i,
+                              "].genome.learning_rate = ", g->learning_rate,
+                              " is out of range [0, ", kMaxLearningRate, "]"));
+    }
   }
   const int64_t want = static_cast<int64_t>(c.generation() + 1) * ga.population;
   if (c.evaluations_done() != want) {

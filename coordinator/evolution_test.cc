@@ -139,6 +139,20 @@ TEST(EvolutionRunTest, CraftedCheckpointFieldsAreRefusedByName) {
       {"elapsed_seconds",
        [](v1::Checkpoint* c) { c->set_elapsed_seconds(std::nan("")); }},
       {"retries", [](v1::Checkpoint* c) { c->set_retries(-5); }},
+      {"parents[1].genome",
+       [](v1::Checkpoint* c) { c->mutable_parents(1)->set_genome("junk"); }},
+      {"parents[0].genome.learning_rate",
+       [](v1::Checkpoint* c) {
+         Genome g = *ParseGenome(c->parents(0).genome());
+         g.learning_rate = 11;
+         c->mutable_parents(0)->set_genome(SerializeGenome(g));
+       }},
+      {"parents[0].genome.params[7]",
+       [](v1::Checkpoint* c) {
+         Genome g = *ParseGenome(c->parents(0).genome());
+         g.params[7] = std::nanf("");
+         c->mutable_parents(0)->set_genome(SerializeGenome(g));
+       }},
   };
   for (const Case& k : cases) {
     v1::Checkpoint c = *good;

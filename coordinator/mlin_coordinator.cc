@@ -154,6 +154,28 @@ int Main() {
                  verify_fraction);
     return 2;
   }
+  struct {
+    const char* flag;
+    double value, lo, hi;
+  } ranges[] = {
+      {"--min_deadline_s", absl::GetFlag(FLAGS_min_deadline_s), 0.1, 86400},
+      {"--resolve_interval", absl::GetFlag(FLAGS_resolve_interval), 0.1, 86400},
+      {"--linger_s", absl::GetFlag(FLAGS_linger_s), 0, 864000},
+  };
+  for (const auto& r : ranges) {
+    if (!(r.value >= r.lo && r.value <= r.hi)) {
+      std::fprintf(stderr, "mlin_coordinator: %s=%g is out of range [%g, %g]\n",
+                   r.flag, r.value, r.lo, r.hi);
+      return 2;
+    }
+  }
+  const int threads_flag = absl::GetFlag(FLAGS_threads);
+  if (threads_flag < 0 || threads_flag > 1024) {
+    std::fprintf(stderr,
+                 "mlin_coordinator: --threads=%d is out of range [0, 1024]\n",
+                 threads_flag);
+    return 2;
+  }
   const double startup_resolve_s = absl::GetFlag(FLAGS_startup_resolve_s);
   if (!(startup_resolve_s >= 0 && startup_resolve_s <= 86400)) {
     std::fprintf(stderr,
@@ -260,10 +282,18 @@ int Main() {
                     << checkpoint.config().evolution().generations() << " -> "
                     << proto.evolution().generations();
         }
-        checkpoint.mutable_config()->mutable_evolution()->set_generations(
-            proto.evolution().generations());
-        if (!proto.evolution().has_generations()) {
-          checkpoint.mutable_config()->mutable_evolution()->clear_generations();
+        // A --config that leaves generations unset keeps the run's.
+        if (proto.evolution().has_generations()) {
+          if (proto.evolution().generations() <= checkpoint.generation()) {
+            return Fail(absl::StrCat(
+                "--config sets evolution.generations = ",
+                proto.evolution().generations(), ", but the run in ", run_dir,
+                " has completed generation ", checkpoint.generation(),
+                ": to go on, evolution.generations must be at least ",
+                checkpoint.generation() + 2));
+          }
+          checkpoint.mutable_config()->mutable_evolution()->set_generations(
+              proto.evolution().generations());
         }
       }
       proto = checkpoint.config();
@@ -294,9 +324,7 @@ int Main() {
     }
   }
 
-  int threads = absl::GetFlag(FLAGS_threads);
-  if (threads < 0 || threads > 1024)
-    return Fail("--threads is out of range [0, 1024]");
+  int threads = threads_flag;
   if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
   std::unique_ptr<PopulationEvaluator> evaluator;
   if (worker_targets.empty()) {

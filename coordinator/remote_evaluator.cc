@@ -124,18 +124,29 @@ struct RemoteEvaluator::Generation {
     int attempts = 0;              // failed calls
     bool validated = false;        // the coordinator's own check passed
     bool settled = false;
+    bool verification_counted = false;
   };
   std::vector<Job> jobs;
   std::deque<int> pending;  // one entry per dispatch a job still wants
   int done = 0;             // settled jobs
   std::vector<GenomeResult>* results = nullptr;
 
+  // Whether `w` (or the same worker process at another address: one
+  // instance id) answered or is computing job `j`: two answers must come
+  // from two processes.
+  static bool Same(const Worker* a, const Worker* b);
   bool Knows(const Job& j, const Worker* w) const {
     for (const auto& a : j.answers)
-      if (a.first == w) return true;
-    return std::find(j.busy_on.begin(), j.busy_on.end(), w) != j.busy_on.end();
+      if (a.first && Same(a.first, w)) return true;
+    for (const Worker* b : j.busy_on)
+      if (Same(b, w)) return true;
+    return false;
   }
 };
+
+bool RemoteEvaluator::Generation::Same(const Worker* a, const Worker* b) {
+  return a == b || (a->instance != 0 && a->instance == b->instance);
+}
 
 namespace {
 
@@ -346,6 +357,10 @@ void RemoteEvaluator::Quarantine(Worker* w, const std::string& why,
   }
   w->state = State::kQuarantined;
   w->note = absl::StrCat("quarantined: ", why);
+  DropAnswers(w, gen);
+}
+
+void RemoteEvaluator::DropAnswers(Worker* w, Generation* gen) {
   auto live = [](Worker* x) { return x->state != State::kQuarantined; };
   for (size_t j = 0; j < gen->jobs.size(); ++j) {
     Generation::Job& s = gen->jobs[j];
@@ -388,12 +403,15 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
       s.queued = 0;
     }
     ++gen->done;
-    if (s.need >= 2) ++verifications_;
+    if (s.need >= 2 && !s.verification_counted) {
+      ++verifications_;
+      s.verification_counted = true;
+    }
   };
   if (s.answers.empty()) {
     // NaN can be an honest result (it ranks last), but it is also what a
     // broken worker says: believe it only from two workers.
-    if (std::isnan(r.fitness)) s.need = std::max(s.need, 2);
+    if (HasNan(r)) s.need = std::max(s.need, 2);
     s.answers.emplace_back(w, std::move(r));
   } else if (SameResultBits(s.answers.front().second, r)) {
     s.answers.emplace_back(w, std::move(r));
@@ -406,17 +424,26 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
                                              : std::string("the coordinator"))
                  << " says " << Describe(s.answers.front().second)
                  << "; the coordinator arbitrates";
-    // The coordinator's own evaluation decides (when it made `r`, r is it).
-    mu_.Unlock();  // a lifetime takes a while: let the monitors read
-    GenomeResult here = w ? EvaluateHere(jobs[j]) : r;
-    mu_.Lock();
+    // The coordinator's own evaluation decides: `r` when the coordinator made
+    // it, an answer of its own it already has, or a fresh one.
+    const GenomeResult* own = w ? nullptr : &r;
+    for (const auto& a : s.answers)
+      if (!a.first) own = &a.second;
+    GenomeResult here;
+    if (own) {
+      here = *own;
+    } else {
+      mu_.Unlock();  // a lifetime takes a while: let the monitors read
+      here = EvaluateHere(jobs[j]);
+      mu_.Lock();
+    }
     std::vector<std::pair<Worker*, GenomeResult>> all = s.answers;
     all.emplace_back(w, std::move(r));
-    bool any_agree = false;
+    bool any_agree = own != nullptr;  // two workers vs its earlier answer
     for (const auto& a : all) {
       if (a.first && SameResultBits(a.second, here)) any_agree = true;
     }
-    if (!any_agree && w) {
+    if (!any_agree) {
       std::string said;
       for (const auto& a : all) {
         absl::StrAppend(&said, a.first ? a.first->address : "coordinator", ": ",
@@ -558,20 +585,22 @@ absl::Status RemoteEvaluator::EvaluateAll(
               << ": no other worker can give its second answer; the "
                  "coordinator computes it";
       GenomeResult r = EvaluateHere(jobs[j]);
-      absl::MutexLock lock(&mu_);
-      absl::Status st = Accept(nullptr, j, std::move(r), jobs, &gen);
-      if (!st.ok()) return st;
+      int done_now;
+      {
+        absl::MutexLock lock(&mu_);
+        absl::Status st = Accept(nullptr, j, std::move(r), jobs, &gen);
+        if (!st.ok()) return st;
+        done_now = gen.done;
+      }
+      if (progress && done_now != reported) {
+        reported = done_now;
+        progress(done_now);
+      }
     }
-    int done_now;
     {
       absl::MutexLock lock(&mu_);
-      done_now = gen.done;
+      if (gen.done == total) break;
     }
-    if (progress && done_now != reported && !here.empty()) {
-      reported = done_now;
-      progress(done_now);
-    }
-    if (done_now == total) break;
 
     void* tag = nullptr;
     bool ok = false;
@@ -598,21 +627,29 @@ absl::Status RemoteEvaluator::EvaluateAll(
         continue;
       }
       if (c->info.numerics_hash() != options_.local.numerics_hash() ||
-          c->info.isa() != options_.local.isa()) {
+          c->info.isa() != options_.local.isa() ||
+          c->info.protocol() != options_.local.protocol()) {
         w->state = State::kRefused;
         w->next_probe = t + std::chrono::seconds(60);
         w->note = absl::StrFormat(
-            "refused: numerics fingerprint differs (worker %s hash %016x; "
-            "coordinator %s hash %016x)",
-            c->info.isa(), c->info.numerics_hash(), options_.local.isa(),
-            options_.local.numerics_hash());
+            "refused: %s differs (worker %s hash %016x protocol %d; "
+            "coordinator %s hash %016x protocol %d)",
+            c->info.protocol() != options_.local.protocol()
+                ? "wire protocol"
+                : "numerics fingerprint",
+            c->info.isa(), c->info.numerics_hash(), c->info.protocol(),
+            options_.local.isa(), options_.local.numerics_hash(),
+            options_.local.protocol());
         LOG(ERROR) << "worker " << w->address << " " << w->note
                    << ": mixed builds would break bit-identical results";
+        // It may have changed mid-generation: what it said is not trusted.
+        DropAnswers(w, &gen);
         continue;
       }
       // consecutive_failures is reset by a successful evaluation only: a
       // worker that answers probes but fails every call keeps backing off.
       w->capacity = std::max(1, c->info.threads());
+      w->instance = c->info.instance();
       w->next_check =
           t + std::chrono::duration_cast<Clock::duration>(
                   std::chrono::duration<double>(options_.recheck_interval_s));
@@ -634,6 +671,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
       Refill(&gen, j, live);  // its answers are not wanted any more
       continue;
     }
+    if (s.settled && !c->status.ok()) continue;  // a redundant call failed
     const int done_before = gen.done;
     if (!c->status.ok()) {
       const grpc::StatusCode code = c->status.error_code();
@@ -643,6 +681,16 @@ absl::Status RemoteEvaluator::EvaluateAll(
                                 "coordinator's validation: ",
                                 c->status.error_message()),
                    &gen);
+        Refill(&gen, j, live);
+      } else if (code == grpc::StatusCode::RESOURCE_EXHAUSTED) {
+        // Back-pressure, not a failure: try it again shortly, without
+        // counting an attempt or growing the back-off.
+        ++retries_;
+        if (w->state == State::kUp) {
+          w->state = State::kDown;
+          w->note = absl::StrCat("busy: ", c->status.error_message());
+          w->next_probe = t + std::chrono::milliseconds(250);
+        }
         Refill(&gen, j, live);
       } else {
         ++retries_;
@@ -672,8 +720,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
       GenomeResult r;
       if (fault.ok()) {
         r = FromProto(c->response.results(0));
-        fault = CheckGenomeResult(r, static_cast<int>(jobs[j].tasks.size()),
-                                  options_.lifetime);
+        fault = CheckGenomeResult(r, jobs[j].tasks, options_.lifetime);
       }
       if (!fault.ok()) {
         Quarantine(w,

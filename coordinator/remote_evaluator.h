@@ -101,6 +101,7 @@ class RemoteEvaluator : public PopulationEvaluator {
     Clock::time_point next_probe{};  // kDown / kRefused: when to probe again
     Clock::time_point next_check{};  // kUp: when to re-check its numerics
     bool probe_in_flight = false;
+    uint64_t instance = 0;  // its process's id (WorkerInfo.instance)
     std::string note;
   };
   struct Call;
@@ -116,6 +117,9 @@ class RemoteEvaluator : public PopulationEvaluator {
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // Quarantines `w` for the run and drops every answer it gave in `gen`.
   void Quarantine(Worker* w, const std::string& why, Generation* gen)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Drops every answer `w` gave in `gen` (its jobs are queued again).
+  void DropAnswers(Worker* w, Generation* gen)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // Records a checked answer of `w` for `job`; settles the job when enough
   // agreeing answers are in (arbitrating on a disagreement).

@@ -1,5 +1,7 @@
 #include "worker/evaluation_service.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -8,6 +10,7 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "common/experiment_config.h"
+#include "common/rng.h"
 #include "google/protobuf/io/coded_stream.h"
 #include "google/protobuf/wire_format_lite.h"
 
@@ -44,6 +47,16 @@ v1::WorkerInfo LocalWorkerInfo(int threads) {
   info.set_isa(IsaDescription());
   info.set_numerics_hash(hash);
   info.set_max_jobs_per_request(kMaxJobsPerRequest);
+  info.set_protocol(kProtocolVersion);
+  // Not a science draw: an id that tells two processes apart (pid, start
+  // time and an address of this process, mixed).
+  static const uint64_t instance =
+      Mix64(static_cast<uint64_t>(::getpid()) ^
+            (static_cast<uint64_t>(
+                 std::chrono::steady_clock::now().time_since_epoch().count())
+             << 1) ^
+            reinterpret_cast<uintptr_t>(&hash));
+  info.set_instance(instance);
   return info;
 }
 
@@ -162,6 +175,10 @@ absl::Status ScanMessage(absl::string_view bytes, const std::string& where,
     int i = 0;
     for (const Counted& c : counted) {
       if (c.field == field && ++counts[i] > c.limit) {
+        if (c.limit == 1) {  // a singular field: a serializer writes it once
+          return absl::InvalidArgumentError(
+              absl::StrCat(where, c.name, " appears more than once"));
+        }
         return absl::InvalidArgumentError(
             absl::StrCat(where, c.name, " has more than ", c.limit,
                          " entries; allowed at most ", c.limit));
@@ -190,11 +207,11 @@ absl::Status PreScanRequest(absl::string_view bytes) {
   };
   // EvaluateRequest: lifetime = 1, jobs = 2.
   return ScanMessage(
-      bytes, "", {{2, kMaxJobsPerRequest, "jobs"}}, {1, 2},
+      bytes, "", {{2, kMaxJobsPerRequest, "jobs"}, {1, 1, "lifetime"}}, {1, 2},
       [&](int field, absl::string_view sub, const int* counts) {
         if (field == 1) {
           // LifetimeConfig: env = 1; EnvironmentConfig: hazards = 2, goals = 3.
-          return ScanMessage(sub, "lifetime.", {}, {1},
+          return ScanMessage(sub, "lifetime.", {{1, 1, "env"}}, {1},
                              [&](int, absl::string_view env, const int*) {
                                return ScanMessage(
                                    env, "lifetime.env.",
@@ -205,7 +222,7 @@ absl::Status PreScanRequest(absl::string_view bytes) {
         // GenomeJob: genome = 2, tasks = 3; GenomeData: params = 3.
         const std::string job = absl::StrCat("jobs[", counts[0] - 1, "].");
         return ScanMessage(
-            sub, job, {{3, kMaxTasksPerJob, "tasks"}}, {2},
+            sub, job, {{3, kMaxTasksPerJob, "tasks"}, {2, 1, "genome"}}, {2},
             [&](int, absl::string_view genome, const int*) {
               google::protobuf::io::CodedInputStream in(
                   reinterpret_cast<const uint8_t*>(genome.data()),

@@ -22,6 +22,10 @@
 
 namespace mlin {
 
+// The meaning of the wire contract (WorkerInfo.protocol): bump it whenever a
+// worker of the previous release would compute something else for the same
+// request (2: LifetimeConfig carries the Adam betas and advantage epsilon).
+inline constexpr int kProtocolVersion = 2;
 inline constexpr int kMaxJobsPerRequest = 64;
 inline constexpr int kMaxTasksPerJob = 16;
 // Upper bound of the work one request may ask for (jobs x tasks x steps), so

@@ -198,6 +198,13 @@ TEST(PreScanRequestTest, TooManyTasksHazardsGoalsOrParamBytes) {
       Field(2, "") +
           Field(2, Field(2, Field(3, std::string(4 * 34309 + 4, 0)))),
       "genome params of 34,310 floats", "jobs[1].genome.params");
+  // Singular fields repeated (the parser would merge the copies: 64 hazards
+  // in each of many `env`s would slip past a per-copy count).
+  ExpectPreScanRejects(Repeat(Field(1, Field(1, Repeat(Field(2, ""), 64))), 2),
+                       "lifetime repeated", "lifetime appears more than once");
+  ExpectPreScanRejects(Field(1, Repeat(Field(1, Repeat(Field(2, ""), 64)), 2)),
+                       "lifetime.env repeated",
+                       "lifetime.env appears more than once");
 }
 
 TEST(EvaluationServiceTest, SameAnswerAsTheCoreAndRepeatable) {

@@ -78,22 +78,25 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
     }
     ++admitted_;
   }
-  std::string bytes;
-  {
-    std::vector<grpc::Slice> slices;
-    if (request->Dump(&slices).ok()) {
-      bytes.reserve(request->Length());
-      for (const grpc::Slice& s : slices) {
-        bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
-      }
-    }
-  }
   auto reject = [&](const absl::Status& st) {
     LOG(WARNING) << "rejected request from " << ctx->peer() << ": " << st;
     Leave();
     reactor->Finish(ToGrpcStatus(st));
     return reactor;
   };
+  std::string bytes;
+  {
+    std::vector<grpc::Slice> slices;
+    if (!request->Dump(&slices).ok()) {
+      // Our failure, not the client's: never INVALID_ARGUMENT (a coordinator
+      // quarantines a worker that refuses a valid request).
+      return reject(absl::InternalError("cannot read the request's bytes"));
+    }
+    bytes.reserve(request->Length());
+    for (const grpc::Slice& s : slices) {
+      bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+    }
+  }
   // Counts first, on the raw bytes: a request of millions of empty entries
   // is refused before it becomes millions of messages.
   if (absl::Status st = PreScanRequest(bytes); !st.ok()) return reject(st);
