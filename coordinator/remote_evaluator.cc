@@ -623,7 +623,19 @@ absl::Status RemoteEvaluator::EvaluateAll(
       w->probe_in_flight = false;
       if (w->state == State::kQuarantined) continue;
       if (!c->status.ok()) {
-        MarkFailed(w, absl::StrCat("probe: ", c->status.error_message()), t);
+        const bool silent =
+            c->status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
+            c->status.error_code() == grpc::StatusCode::UNAVAILABLE;
+        MarkFailed(w,
+                   absl::StrCat("probe: ", c->status.error_message(),
+                                silent ? (TlsEnabled()
+                                              ? " (is it up, with a certificate "
+                                                "from this run's CA?)"
+                                              : " (is it up? if it runs with "
+                                                "mutual TLS, so must the "
+                                                "coordinator)")
+                                       : ""),
+                   t);
         continue;
       }
       if (c->info.numerics_hash() != options_.local.numerics_hash() ||

@@ -205,10 +205,17 @@ int Main(const std::string& command) {
   const std::string address = absl::GetFlag(FLAGS_coordinator);
   auto channel = MakeChannel(address, 16 * 1024 * 1024);
   if (!channel->WaitForConnected(Deadline())) {
+    // No connection: nothing listens there, or a TLS handshake failed (a
+    // plaintext client at a TLS server, or certificates of another CA).
     std::fprintf(stderr,
-                 "mlinctl: cannot reach the coordinator at %s (no answer "
-                 "within %.0f s)\n",
-                 address.c_str(), absl::GetFlag(FLAGS_timeout_s));
+                 "mlinctl: cannot reach the coordinator at %s: no connection "
+                 "within %.0f s (%s)\n",
+                 address.c_str(), absl::GetFlag(FLAGS_timeout_s),
+                 TlsEnabled()
+                     ? "is it running, with a certificate from the same CA "
+                       "and --tls_server_name?"
+                     : "is it running? if it uses mutual TLS, pass "
+                       "--tls_cert, --tls_key and --tls_ca");
     return 1;
   }
   if (command == "health") {
