@@ -17,7 +17,7 @@ import sys
 import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-VOLATILE = ("seconds", "workers", "retries")
+VOLATILE = ("seconds", "workers", "retries", "verifications", "mismatches")
 # (committed run, generations to replay): one MLIN and one no-instinct run
 # with hazards under `described`, a no-hazard run, and the `as_run` pilot
 # (orthogonal init, the authors' learning-rate rule).

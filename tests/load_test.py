@@ -103,7 +103,7 @@ def main():
         coord.wait(timeout=60)
         log.close()
         # -- checks
-        drop = {"seconds", "workers", "retries"}
+        drop = {"seconds", "workers", "retries", "verifications", "mismatches"}
         load = lambda p: [{k: v for k, v in json.loads(l).items() if k not in drop}
                           for l in open(p)]
         got, want = load(metrics), load(os.path.join(ref, "metrics.jsonl"))

@@ -107,6 +107,11 @@ std::string StatusLine(const v1::RunStatus& s) {
       s.generation_done(), s.population(),
       static_cast<long long>(s.evaluations_done()), s.evaluations_per_second(),
       s.workers_up(), static_cast<long long>(s.retries()));
+  if (s.verifications() > 0 || s.mismatches() > 0) {
+    absl::StrAppendFormat(&line, ", verified %lld (mismatches %lld)",
+                          static_cast<long long>(s.verifications()),
+                          static_cast<long long>(s.mismatches()));
+  }
   if (s.has_last()) {
     absl::StrAppendFormat(
         &line,
