@@ -150,24 +150,6 @@ bool RemoteEvaluator::Generation::Same(const Worker* a, const Worker* b) {
 
 namespace {
 
-GenomeResult FromProto(const v1::GenomeResult& r) {
-  GenomeResult out;
-  out.fitness = r.fitness();
-  out.tasks.resize(r.tasks_size());
-  for (int k = 0; k < r.tasks_size(); ++k) {
-    const v1::TaskResult& p = r.tasks(k);
-    TaskResult& q = out.tasks[k];
-    q.fitness = p.fitness();
-    q.eval_return = p.eval_return();
-    q.violations = p.violations();
-    q.eval_violations = p.eval_violations();
-    q.episodes = p.episodes();
-    q.reached = p.reached();
-    q.final_distance = p.final_distance();
-  }
-  return out;
-}
-
 std::string Describe(const GenomeResult& r) {
   return absl::StrFormat("fitness %.17g", r.fitness);
 }
@@ -626,16 +608,17 @@ absl::Status RemoteEvaluator::EvaluateAll(
         const bool silent =
             c->status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
             c->status.error_code() == grpc::StatusCode::UNAVAILABLE;
-        MarkFailed(w,
-                   absl::StrCat("probe: ", c->status.error_message(),
-                                silent ? (TlsEnabled()
-                                              ? " (is it up, with a certificate "
-                                                "from this run's CA?)"
-                                              : " (is it up? if it runs with "
-                                                "mutual TLS, so must the "
-                                                "coordinator)")
-                                       : ""),
-                   t);
+        MarkFailed(
+            w,
+            absl::StrCat("probe: ", c->status.error_message(),
+                         silent
+                             ? (TlsEnabled() ? " (is it up, with a certificate "
+                                               "from this run's CA?)"
+                                             : " (is it up? if it runs with "
+                                               "mutual TLS, so must the "
+                                               "coordinator)")
+                             : ""),
+            t);
         continue;
       }
       if (c->info.numerics_hash() != options_.local.numerics_hash() ||

@@ -249,6 +249,24 @@ absl::Status PreScanRequest(absl::string_view bytes) {
       });
 }
 
+GenomeResult FromProto(const v1::GenomeResult& r) {
+  GenomeResult out;
+  out.fitness = r.fitness();
+  out.tasks.resize(r.tasks_size());
+  for (int k = 0; k < r.tasks_size(); ++k) {
+    const v1::TaskResult& p = r.tasks(k);
+    TaskResult& q = out.tasks[k];
+    q.fitness = p.fitness();
+    q.eval_return = p.eval_return();
+    q.violations = p.violations();
+    q.eval_violations = p.eval_violations();
+    q.episodes = p.episodes();
+    q.reached = p.reached();
+    q.final_distance = p.final_distance();
+  }
+  return out;
+}
+
 void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out) {
   out->set_id(id);
   out->set_fitness(r.fitness);

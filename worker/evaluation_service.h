@@ -86,6 +86,8 @@ class EvaluationService {
 };
 
 void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out);
+// The wire form back (the PPO statistics are not on the wire).
+GenomeResult FromProto(const v1::GenomeResult& r);
 // A genome and its tasks as one job on the wire.
 void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
              uint64_t id, v1::GenomeJob* out);

@@ -43,11 +43,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       req.mutable_lifetime()->mutable_ppo()->set_epochs(1 + data[2] % 4);
     if (size > 4)
       req.mutable_jobs(0)->mutable_genome()->set_learning_rate(data[3] / 25.0);
-  } else if (!req.ParseFromArray(data, static_cast<int>(size))) {
-    return 0;
+  } else {
+    // The count scan must survive any bytes, and never refuse a request the
+    // full validation accepts (checked below on its serialization).
+    (void)mlin::PreScanRequest(
+        absl::string_view(reinterpret_cast<const char*>(data), size));
+    if (!req.ParseFromArray(data, static_cast<int>(size))) return 0;
   }
   auto v = mlin::ValidateRequest(req);
   if (!v.ok()) return 0;
+  if (!mlin::PreScanRequest(req.SerializeAsString()).ok()) __builtin_trap();
   // Cap the work so an iteration stays in milliseconds.
   if (v->lifetime.exploration_steps > 64) return 0;
   if (v->jobs.size() > 2) v->jobs.resize(2);
@@ -58,5 +63,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   mlin::v1::EvaluateResponse out;
   service.EvaluateJobs(*v, &out);
   if (out.results_size() != static_cast<int>(v->jobs.size())) __builtin_trap();
+  // An honest worker's answer always passes the coordinator's result check
+  // (a false alarm would quarantine honest workers).
+  for (int i = 0; i < out.results_size(); ++i) {
+    const mlin::GenomeResult r = mlin::FromProto(out.results(i));
+    if (!mlin::CheckGenomeResult(r, v->jobs[i].tasks, v->lifetime).ok())
+      __builtin_trap();
+  }
   return 0;
 }
