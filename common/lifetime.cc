@@ -233,7 +233,12 @@ const Normalizer& GenomeEvaluator::normalizer(int k) const {
 
 namespace {
 
-bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+// Bit-identical, except that any two NaNs are equal: CPUs make different
+// NaN payloads (x86's default NaN is negative, ARM's positive) for the same
+// honest arithmetic.
+bool SameBits(double a, double b) {
+  return std::memcmp(&a, &b, sizeof a) == 0 || (std::isnan(a) && std::isnan(b));
+}
 
 template <typename T>
 absl::Status Out(int task, const char* field, T v, const char* rule) {

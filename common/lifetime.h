@@ -153,7 +153,8 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
 bool HasNan(const GenomeResult& r);
 
 // True when a and b agree bit for bit in every field the coordinator keeps
-// (the PPO statistics are not on the wire and are not compared).
+// (the PPO statistics are not on the wire and are not compared); any two NaNs
+// count as equal (NaN payloads differ between CPUs).
 bool SameResultBits(const GenomeResult& a, const GenomeResult& b);
 
 // The reference evaluation behind the numerics fingerprint: a fixed genome

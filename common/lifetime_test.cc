@@ -353,6 +353,11 @@ TEST(CheckGenomeResultTest, HonestResultPassesEveryCorruptionIsCaught) {
   EXPECT_TRUE(CheckGenomeResult(nan, FourTasks(9), config).ok());
   EXPECT_TRUE(HasNan(nan));
   EXPECT_FALSE(HasNan(honest));
+  // Two NaNs agree whatever their payloads (x86 and ARM make different ones).
+  GenomeResult other_nan = nan;
+  other_nan.fitness = -std::nan("7");
+  other_nan.tasks[0].fitness = std::nan("3");
+  EXPECT_TRUE(SameResultBits(nan, other_nan));
   // A believable lie passes the checks: only replication can catch it.
   GenomeResult lie = honest;
   lie.tasks[0].eval_return += 0.25;

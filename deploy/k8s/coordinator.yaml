@@ -43,6 +43,9 @@ spec:
             - --run_dir=/runs/paper
             - --workers=mlin-workers.mlin.svc.cluster.local:50051
             - --resolve_interval=10
+            # Worker pods may take minutes to pull and start: wait for the
+            # headless Service's name that long before giving up.
+            - --startup_resolve_s=600
             - --listen=0.0.0.0:50050
             - --resume
             - --threads=1
