@@ -27,6 +27,21 @@ if(MLIN_BUILD_FUZZERS)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# Flags that would change fitness bits behind the code's back: unsafe
+# reassociation, reciprocal approximations, flush-to-zero at start-up. The
+# results must not depend on them, so the build refuses them.
+foreach(flags_var CMAKE_CXX_FLAGS CMAKE_CXX_FLAGS_RELEASE CMAKE_CXX_FLAGS_DEBUG
+        CMAKE_CXX_FLAGS_RELWITHDEBINFO CMAKE_CXX_FLAGS_MINSIZEREL MLIN_ARCH)
+  foreach(bad -ffast-math -Ofast -mrecip -funsafe-math-optimizations
+          -fassociative-math -freciprocal-math -ffinite-math-only)
+    string(FIND " ${${flags_var}} " "${bad}" at)
+    if(NOT at EQUAL -1)
+      message(FATAL_ERROR "${flags_var} contains ${bad}: mlin's results must "
+        "be the same bits on every machine, and ${bad} changes them")
+    endif()
+  endforeach()
+endforeach()
+
 option(MLIN_WERROR "Treat warnings as errors (CI builds with it)" OFF)
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")

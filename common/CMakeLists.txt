@@ -10,6 +10,7 @@ add_library(mlin_core
   lifetime.cc
   ga.cc
   adaptation.cc
+  fp_env.cc
 )
 target_include_directories(mlin_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_core PUBLIC

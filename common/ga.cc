@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numeric>
 
+#include "common/fp_env.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -34,6 +35,7 @@ std::vector<int> RankByFitness(absl::Span<const double> fitness) {
 }
 
 Genome InitialGenome(const GaConfig& config, uint64_t run_seed, int slot) {
+  EnsureIeeeEnvironment();
   Rng rng(DeriveSeed(run_seed, Stream::kInit, 0, slot, 0));
   return InitGenome(config.init, rng);
 }
@@ -42,6 +44,7 @@ Genome MakeChild(const GaConfig& config, uint64_t run_seed, int generation,
                  int slot, absl::Span<const Genome* const> parents) {
   CHECK(!parents.empty());
   CHECK_GE(slot, 1);
+  EnsureIeeeEnvironment();
   // Draw order within the child's stream: parent, weights, learning rate.
   Rng rng(DeriveSeed(run_seed, Stream::kSelect, generation, slot, 0));
   const Genome& parent = *parents[rng.UniformInt(parents.size())];

@@ -7,6 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/fnv.h"
+#include "common/fp_env.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -177,6 +178,7 @@ GenomeResult GenomeEvaluator::Evaluate(
     std::vector<TaskTrajectory>* trajectories,
     std::vector<FloatVector>* updated_policies) {
   CHECK_EQ(genome.params.size(), static_cast<size_t>(layout::kGenomeSize));
+  EnsureIeeeEnvironment();  // the same bits whatever the caller's FP mode
   const int num_tasks = static_cast<int>(tasks.size());
   CHECK_GE(num_tasks, 1);
   CHECK_LE(num_tasks, max_tasks_);

@@ -1,13 +1,19 @@
 #include "common/lifetime.h"
 
 #include <algorithm>
+#include <cfenv>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <functional>
 #include <limits>
 
+#include "common/fp_env.h"
 #include "gtest/gtest.h"
+
+#if defined(__x86_64__)
+#include <xmmintrin.h>
+#endif
 
 namespace mlin {
 namespace {
@@ -66,6 +72,37 @@ TEST(LifetimeTest, SameSeedIsBitIdenticalOtherSeedDiffers) {
   for (int k = 0; k < 4; ++k) ExpectSameResult(a.tasks[k], b.tasks[k]);
   const GenomeResult c = ev1.Evaluate(g, FourTasks(10));
   EXPECT_NE(a.fitness, c.fitness);
+}
+
+// A caller's floating-point mode cannot change a lifetime: with rounding
+// upward and flush-to-zero + denormals-are-zero set (what a library built
+// with -ffast-math does at start-up), the result is the default one, bit for
+// bit, and the environment is left IEEE.
+TEST(LifetimeTest, CallersFloatingPointModeDoesNotChangeTheResult) {
+  LifetimeConfig config;
+  config.exploration_steps = 300;
+  GenomeEvaluator ev(config, 4);
+  const Genome g = TestGenome(2);
+  const GenomeResult want = ev.Evaluate(g, FourTasks(9));
+  ASSERT_TRUE(EnsureIeeeEnvironment());
+  std::fesetround(FE_UPWARD);
+#if defined(__x86_64__)
+  _mm_setcsr(_mm_getcsr() | 0x8040);
+#endif
+  const GenomeResult got = ev.Evaluate(g, FourTasks(9));
+  EXPECT_EQ(std::fegetround(), FE_TONEAREST);
+#if defined(__x86_64__)
+  EXPECT_EQ(_mm_getcsr() & 0x8040u, 0u);
+#endif
+  EXPECT_TRUE(SameResultBits(want, got));
+  EXPECT_EQ(std::memcmp(&want.fitness, &got.fitness, sizeof(double)), 0);
+  // Without the guard the mode would have mattered: the same arithmetic
+  // rounded upward gives other bits.
+  std::fesetround(FE_UPWARD);
+  volatile double a = 1.0, b = 3.0;
+  const double up = a / b;
+  std::fesetround(FE_TONEAREST);
+  EXPECT_NE(up, a / b);
 }
 
 TEST(LifetimeTest, TaskResultDoesNotDependOnItsCompanions) {
