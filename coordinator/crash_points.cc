@@ -59,6 +59,17 @@ absl::Status ArmCrashPoint(absl::string_view spec) {
   return absl::OkStatus();
 }
 
+absl::Status CheckCrashPointFits(int population) {
+  const Armed& a = Point();
+  if (a.on && a.count > population) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--testonly_crash_at=", a.generation, ":", a.count,
+                     ": the result count is out of range [0, ", population,
+                     "] (the population)"));
+  }
+  return absl::OkStatus();
+}
+
 void CrashPoint(int generation, absl::string_view moment) {
   const Armed& a = Point();
   if (!a.on || a.generation != generation || a.moment != moment) return;

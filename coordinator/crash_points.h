@@ -26,6 +26,9 @@ inline constexpr int kCrashExitCode = 86;
 // Parses "G:P" and arms the crash point. An error names the flag.
 absl::Status ArmCrashPoint(absl::string_view spec);
 
+// An armed result count must lie in [0, population] (else it never fires).
+absl::Status CheckCrashPointFits(int population);
+
 // Exit here if the armed point is (generation, moment).
 void CrashPoint(int generation, absl::string_view moment);
 // Exit here if the armed point is (generation, `done` results in).

@@ -26,7 +26,12 @@ v1::RunStatus RunMonitor::Status() const {
   }
   // Outside mu_: the evaluator takes its own lock, and the evaluation thread
   // holds that one while it publishes progress here.
-  if (e) s.set_workers_up(e->WorkersUp());
+  if (e) {
+    s.set_workers_up(e->WorkersUp());
+    if (s.state() == v1::RUN_STATE_RUNNING) {
+      if (std::string note = e->Note(); !note.empty()) s.set_message(note);
+    }
+  }
   return s;
 }
 

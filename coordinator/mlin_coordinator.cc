@@ -94,9 +94,18 @@ std::string ResumeConfigDifferences(const v1::ExperimentConfig& checkpoint,
 // --workers entries, each host:port with a valid port.
 absl::StatusOr<std::vector<std::string>> ParseWorkers(const std::string& flag) {
   std::vector<std::string> out;
-  for (absl::string_view t : absl::StrSplit(flag, ',', absl::SkipEmpty())) {
-    std::string entry(absl::StripAsciiWhitespace(t));
-    if (entry.empty()) continue;
+  const std::vector<absl::string_view> parts = absl::StrSplit(flag, ',');
+  for (size_t i = 0; i < parts.size(); ++i) {
+    std::string entry(absl::StripAsciiWhitespace(parts[i]));
+    if (entry.empty()) {
+      // A trailing comma is harmless; an empty entry inside is a typo.
+      if (i + 1 == parts.size() && !out.empty()) continue;
+      if (parts.size() > 1 && !out.empty()) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "--workers='", flag, "' has an empty entry (number ", i + 1, ")"));
+      }
+      continue;
+    }
     if (absl::Status st = ParseTarget(entry, "--workers"); !st.ok()) return st;
     out.push_back(std::move(entry));
   }
@@ -246,6 +255,14 @@ int Main() {
     return Fail("--config is required (no checkpoint to resume in " + run_dir +
                 ")");
   }
+  // Worker names must resolve before anything is written (a typo fails now).
+  if (!worker_targets.empty()) {
+    if (absl::Status st =
+            WaitForWorkersToResolve(worker_targets, startup_resolve_s);
+        !st.ok()) {
+      return Fail(std::string(st.message()));
+    }
+  }
   RunStore store(run_dir, DefaultFileSystem());
   if (absl::Status st = store.Init(); !st.ok())
     return Fail(std::string(st.message()));
@@ -308,6 +325,10 @@ int Main() {
     return Fail("--config is required (no checkpoint to resume)");
   auto experiment = ResolveExperiment(proto);
   if (!experiment.ok()) return Fail(std::string(experiment.status().message()));
+  if (absl::Status st = CheckCrashPointFits(experiment->ga.population);
+      !st.ok()) {
+    return Fail(std::string(st.message()));
+  }
   if (resuming) {
     // Before anything serves or runs: a crafted checkpoint is refused here.
     if (absl::Status st = ValidateCheckpoint(checkpoint, experiment->ga);
@@ -335,11 +356,6 @@ int Main() {
       LOG(INFO) << "--verify_fraction has no effect on local threads";
     }
   } else {
-    if (absl::Status st =
-            WaitForWorkersToResolve(worker_targets, startup_resolve_s);
-        !st.ok()) {
-      return Fail(std::string(st.message()));
-    }
     RemoteEvaluator::Options o;
     o.targets = worker_targets;
     o.resolve_interval_s = absl::GetFlag(FLAGS_resolve_interval);

@@ -9,6 +9,7 @@
 #include <atomic>
 #include <functional>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -43,6 +44,8 @@ class PopulationEvaluator {
   // over this evaluator's life).
   virtual int64_t Verifications() const { return 0; }
   virtual int64_t Mismatches() const { return 0; }
+  // What the operator should know now (why the run waits; a warning), or "".
+  virtual std::string Note() const { return ""; }
 };
 
 class LocalEvaluator : public PopulationEvaluator {

@@ -125,6 +125,9 @@ struct RemoteEvaluator::Generation {
     bool validated = false;        // the coordinator's own check passed
     bool settled = false;
     bool verification_counted = false;
+    // The coordinator also computes it, after the workers agree (one
+    // replicated job per generation, and every NaN).
+    bool audit = false;
   };
   std::vector<Job> jobs;
   std::deque<int> pending;  // one entry per dispatch a job still wants
@@ -339,6 +342,17 @@ void RemoteEvaluator::Quarantine(Worker* w, const std::string& why,
   }
   w->state = State::kQuarantined;
   w->note = absl::StrCat("quarantined: ", why);
+  if (w->evaluations_before > 0) {
+    // What it said in earlier generations was believed: spot checks
+    // (--verify_fraction < 1) catch a liar only with some probability per
+    // answer. Say so where the operator looks.
+    warning_ = absl::StrCat(
+        "worker ", w->address, " was quarantined after ", w->evaluations_before,
+        " answers of earlier generations had been believed; those generations "
+        "may be affected (re-run from an earlier checkpoint if exactness "
+        "matters)");
+    LOG(ERROR) << warning_;
+  }
   DropAnswers(w, gen);
 }
 
@@ -393,7 +407,10 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
   if (s.answers.empty()) {
     // NaN can be an honest result (it ranks last), but it is also what a
     // broken worker says: believe it only from two workers.
-    if (HasNan(r)) s.need = std::max(s.need, 2);
+    if (HasNan(r)) {
+      s.need = std::max(s.need, 2);
+      s.audit = true;
+    }
     s.answers.emplace_back(w, std::move(r));
   } else if (SameResultBits(s.answers.front().second, r)) {
     s.answers.emplace_back(w, std::move(r));
@@ -421,11 +438,22 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
     }
     std::vector<std::pair<Worker*, GenomeResult>> all = s.answers;
     all.emplace_back(w, std::move(r));
-    bool any_agree = own != nullptr;  // two workers vs its earlier answer
-    for (const auto& a : all) {
-      if (a.first && SameResultBits(a.second, here)) any_agree = true;
+    // "Every answer differs": two or more workers, no two of them and the
+    // coordinator alike. Otherwise the coordinator's answer stands and every
+    // worker that disagrees with it is quarantined (two workers agreeing on
+    // a wrong answer included).
+    int worker_answers = 0;
+    bool some_agree = own != nullptr;
+    for (size_t a = 0; a < all.size(); ++a) {
+      if (!all[a].first) continue;
+      ++worker_answers;
+      if (SameResultBits(all[a].second, here)) some_agree = true;
+      for (size_t b = a + 1; b < all.size(); ++b) {
+        if (all[b].first && SameResultBits(all[a].second, all[b].second))
+          some_agree = true;
+      }
     }
-    if (!any_agree) {
+    if (!some_agree && worker_answers >= 2) {
       std::string said;
       for (const auto& a : all) {
         absl::StrAppend(&said, a.first ? a.first->address : "coordinator", ": ",
@@ -453,6 +481,34 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
     return absl::OkStatus();
   }
   if (static_cast<int>(s.answers.size()) >= s.need) {
+    const bool coordinator_has_answered =
+        std::any_of(s.answers.begin(), s.answers.end(),
+                    [](const auto& a) { return a.first == nullptr; });
+    if (s.audit && !coordinator_has_answered) {
+      // The audit: workers that agree may share a bug (one build, one
+      // mistake), so the coordinator computes this one itself as well.
+      mu_.Unlock();
+      GenomeResult here = EvaluateHere(jobs[j]);
+      mu_.Lock();
+      if (!SameResultBits(s.answers.front().second, here)) {
+        ++mismatches_;
+        const std::vector<std::pair<Worker*, GenomeResult>> agreed = s.answers;
+        for (const auto& a : agreed) {
+          if (a.first && !SameResultBits(a.second, here)) {
+            Quarantine(a.first,
+                       absl::StrCat("the coordinator's audit of genome ", j,
+                                    " (", Describe(here),
+                                    ") disagrees with the answer it shared "
+                                    "with another worker (",
+                                    Describe(a.second), ")"),
+                       gen);
+          }
+        }
+        if (s.settled) return absl::OkStatus();
+        s.answers.clear();
+      }
+      s.answers.emplace_back(nullptr, std::move(here));
+    }
     settle();
   } else {
     Refill(gen, j, [](Worker* x) { return x->state != State::kQuarantined; });
@@ -467,13 +523,22 @@ absl::Status RemoteEvaluator::EvaluateAll(
   Generation gen;
   gen.results = results;
   gen.jobs.resize(jobs.size());
+  bool audit_chosen = false;
   for (size_t i = 0; i < jobs.size(); ++i) {
+    if (jobs[i].verify && !audit_chosen) {
+      gen.jobs[i].audit = true;  // the first replicated job: deterministic
+      audit_chosen = true;
+    }
     gen.jobs[i].need = jobs[i].verify ? 2 : 1;
     gen.jobs[i].queued = gen.jobs[i].need;
     for (int k = 0; k < gen.jobs[i].need; ++k)
       gen.pending.push_back(static_cast<int>(i));
   }
   ++epoch_;
+  {
+    absl::MutexLock lock(&mu_);
+    for (auto& w : workers_) w->evaluations_before = w->evaluations;
+  }
   latencies_ms_.clear();
   Clock::time_point last_none_log = Clock::now();
   const int total = static_cast<int>(jobs.size());
@@ -520,8 +585,13 @@ absl::Status RemoteEvaluator::EvaluateAll(
         if (w->state != State::kQuarantined) all_quarantined = false;
         if (w->state == State::kNew || w->state == State::kProbing)
           probing = true;
-        if (w->state == State::kUp || w->state == State::kNew ||
-            w->state == State::kProbing) {
+        // One entry per worker process (two addresses of one process are
+        // one source), so the size test below counts sources.
+        if ((w->state == State::kUp || w->state == State::kNew ||
+             w->state == State::kProbing) &&
+            std::none_of(eligible.begin(), eligible.end(), [&](Worker* e) {
+              return Generation::Same(e, w.get());
+            })) {
           eligible.push_back(w.get());
         }
       }
@@ -555,6 +625,13 @@ absl::Status RemoteEvaluator::EvaluateAll(
       const bool any_up =
           std::any_of(workers_.begin(), workers_.end(),
                       [](const auto& w) { return w->state == State::kUp; });
+      if (!any_up && !probing && here.empty()) {
+        waiting_ = absl::StrCat("waiting for a worker: ", workers_.size(),
+                                " known, none up (mlinctl workers says why); ",
+                                total - gen.done, " evaluations wait");
+      } else {
+        waiting_.clear();
+      }
       if (!any_up && !probing && here.empty() &&
           now - last_none_log > std::chrono::seconds(10)) {
         last_none_log = now;
@@ -785,6 +862,11 @@ int64_t RemoteEvaluator::Retries() const {
 int64_t RemoteEvaluator::Verifications() const {
   absl::MutexLock lock(&mu_);
   return verifications_;
+}
+
+std::string RemoteEvaluator::Note() const {
+  absl::MutexLock lock(&mu_);
+  return !waiting_.empty() ? waiting_ : warning_;
 }
 
 int64_t RemoteEvaluator::Mismatches() const {

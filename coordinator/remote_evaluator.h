@@ -84,6 +84,7 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t Retries() const override;
   int64_t Verifications() const override;
   int64_t Mismatches() const override;
+  std::string Note() const override;
 
  private:
   using Clock = std::chrono::steady_clock;
@@ -101,7 +102,8 @@ class RemoteEvaluator : public PopulationEvaluator {
     Clock::time_point next_probe{};  // kDown / kRefused: when to probe again
     Clock::time_point next_check{};  // kUp: when to re-check its numerics
     bool probe_in_flight = false;
-    uint64_t instance = 0;  // its process's id (WorkerInfo.instance)
+    uint64_t instance = 0;           // its process's id (WorkerInfo.instance)
+    int64_t evaluations_before = 0;  // its answers before this EvaluateAll
     std::string note;
   };
   struct Call;
@@ -143,6 +145,8 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t retries_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t verifications_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t mismatches_ ABSL_GUARDED_BY(mu_) = 0;
+  std::string waiting_ ABSL_GUARDED_BY(mu_);  // why the run waits, if it does
+  std::string warning_ ABSL_GUARDED_BY(mu_);  // the latest run-level warning
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
   // Latencies of the successful calls of the last EvaluateAll.
   std::vector<double> latencies_ms_;

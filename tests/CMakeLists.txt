@@ -19,6 +19,8 @@ set(MLIN_INTEGRATION_CASES
   existing_run_needs_resume
   fake_worker_modes_beside_honest
   fake_worker_alone_fails
+  colluding_fakes_alone_fail
+  waiting_run_says_why
   two_coordinators_one_run_dir
   worker_bounded_under_flood
   watch_finished_lingering_exits

@@ -711,6 +711,63 @@ class IntegrationTest(unittest.TestCase):
                 finally:
                     self.cluster.kill(procs)
 
+    def test_colluding_fakes_alone_fail(self):
+        # Two fakes that tell the same lie (one buggy build on two machines)
+        # agree with each other bit for bit; the coordinator's audit of one
+        # replicated genome per generation (and of every NaN) catches them:
+        # both are quarantined and the run stops.
+        for mode, extra in (("lie", ["--verify_fraction=1"]), ("nan", [])):
+            with self.subTest(mode=mode):
+                procs = []
+                try:
+                    ports = []
+                    for _ in range(2):
+                        backend_p, backend = self.cluster.worker()
+                        fake_p, fake = self.cluster.fake(backend, mode)
+                        procs += [backend_p, fake_p]
+                        ports.append(fake)
+                    log = "coordinator_pair_" + mode
+                    run_dir = os.path.join(self.tmp, "run_pair_" + mode)
+                    p, _ = self.cluster.coordinator(self.config("tiny"), run_dir, ports,
+                                                    extra=extra, name=log)
+                    procs.append(p)
+                    try:
+                        code = p.wait(timeout=60)
+                    except subprocess.TimeoutExpired:
+                        self.fail("two %s fakes: the coordinator still runs after 60 s\n%s"
+                                  % (mode, self.coordinator_log(log)))
+                    full_log = self.cluster.read_log(log)
+                    self.assertNotEqual(code, 0, full_log[-3000:])
+                    self.assertIn("audit", full_log)
+                    self.assertIn("every worker is quarantined", full_log)
+                    self.assertLess(generations_done(run_dir), 5)
+                finally:
+                    self.cluster.kill(procs)
+
+    def test_waiting_run_says_why(self):
+        # The only honest worker dies beside a quarantined fake: the run waits
+        # (workers may come back) and its status says why, not just "running".
+        backend_p, backend = self.cluster.worker()
+        fake_p, fake = self.cluster.fake(backend, "badsum")
+        honest_p, honest = self.cluster.worker()
+        run_dir = os.path.join(self.tmp, "run_waiting")
+        p, pf = self.cluster.coordinator(self.config("slow"), run_dir, [honest, fake],
+                                         name="coordinator_waiting")
+        cport = read_port(pf, p)
+        wait_for(lambda: "quarantined" in self.cluster.read_log("coordinator_waiting"),
+                 "the fake's quarantine", timeout=60)
+        honest_p.kill()
+        ctl = [binary("mlinctl"), "--coordinator=127.0.0.1:%d" % cport, "--timeout_s=5"]
+
+        def says_waiting():
+            r = subprocess.run(ctl + ["status"], capture_output=True, text=True,
+                               timeout=30)
+            return "waiting for a worker" in r.stdout and r.stdout
+        line = wait_for(says_waiting, "a status that says the run waits", timeout=60,
+                        interval=0.5)
+        self.assertIn("none up", line)
+        self.assertIsNone(p.poll())
+
     # ------------------------------------------------------ run dir lock
 
     def test_two_coordinators_one_run_dir(self):
@@ -965,6 +1022,8 @@ class IntegrationTest(unittest.TestCase):
                          needles=["cannot resolve"], netns=ns,
                          case="--workers=mlin-no-such-host.invalid:50051 "
                               "(unresolvable, --startup_resolve_s=1)")
+        # Refused before anything is written.
+        self.assertFalse(os.path.exists(os.path.join(self.tmp, "run_unresolvable")))
 
     def test_resume_with_different_config(self):
         run_dir = self.run_to_end("tiny")

@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <initializer_list>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
@@ -142,29 +141,72 @@ absl::StatusOr<ValidatedRequest> ValidateRequest(
 
 namespace {
 
+using google::protobuf::Descriptor;
+using google::protobuf::FieldDescriptor;
 using google::protobuf::internal::WireFormatLite;
 
-// Counts the entries of the repeated message fields `counted` (field number,
-// limit, name) in one message, calling `nested(field, bytes)` for fields that
-// `recurse` names. Stops at the first count over its limit.
-struct Counted {
-  int field;
-  int limit;
-  const char* name;
-};
+// Unknown fields a message may carry before the scan refuses it: each would
+// become an UnknownFieldSet entry (~25x its wire size in memory).
+constexpr int kMaxUnknownFields = 16;
 
-template <typename Nested>
-absl::Status ScanMessage(absl::string_view bytes, const std::string& where,
-                         std::initializer_list<Counted> counted,
-                         std::initializer_list<int> recurse, Nested nested) {
+// The most entries a repeated field may have (the validation's own limits).
+int RepeatedLimit(const FieldDescriptor* f) {
+  const std::string& n = f->full_name();
+  if (n == "mlin.v1.EvaluateRequest.jobs") return kMaxJobsPerRequest;
+  if (n == "mlin.v1.GenomeJob.tasks") return kMaxTasksPerJob;
+  return 64;  // hazards, goals (ResolveEnv: at most 64 each)
+}
+
+// Walks one serialized message of type `d` by its descriptor: every field is
+// looked up; repeated fields are counted against their limits, singular
+// message and bytes fields may appear once, unknown fields at most
+// kMaxUnknownFields times, and every sub-message is walked the same way.
+// `path` names the message for errors ("jobs[3].genome.").
+absl::Status Scan(absl::string_view bytes, const Descriptor* d,
+                  const std::string& path, int depth) {
+  if (depth > 8) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": messages nested too deep"));
+  }
   google::protobuf::io::CodedInputStream in(
       reinterpret_cast<const uint8_t*>(bytes.data()),
       static_cast<int>(bytes.size()));
-  int counts[8] = {};
+  std::vector<std::pair<int, int>> counts;  // field number -> occurrences
+  int unknown = 0;
   for (;;) {
     const uint32_t tag = in.ReadTag();
-    if (tag == 0) return absl::OkStatus();
-    const int field = WireFormatLite::GetTagFieldNumber(tag);
+    if (tag == 0) return absl::OkStatus();  // end, or bytes the parse refuses
+    const int number = WireFormatLite::GetTagFieldNumber(tag);
+    const FieldDescriptor* f = d->FindFieldByNumber(number);
+    if (!f) {
+      if (++unknown > kMaxUnknownFields) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            path.empty() ? "the request" : path.substr(0, path.size() - 1),
+            " has more than ", kMaxUnknownFields, " unknown fields"));
+      }
+      if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
+      continue;
+    }
+    auto it = std::find_if(counts.begin(), counts.end(),
+                           [&](const auto& c) { return c.first == number; });
+    if (it == counts.end()) it = counts.insert(counts.end(), {number, 0});
+    const int count = ++it->second;
+    const bool stored_whole = f->type() == FieldDescriptor::TYPE_MESSAGE ||
+                              f->type() == FieldDescriptor::TYPE_BYTES ||
+                              f->type() == FieldDescriptor::TYPE_STRING;
+    if (f->is_repeated()) {
+      const int limit = RepeatedLimit(f);
+      if (count > limit) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(path, f->name(), " has more than ", limit,
+                         " entries; allowed at most ", limit));
+      }
+    } else if (stored_whole && count > 1) {
+      // A serializer writes a singular field once; the parser would merge
+      // the copies, so per-copy counts could be evaded.
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, f->name(), " appears more than once"));
+    }
     if (WireFormatLite::GetTagWireType(tag) !=
         WireFormatLite::WIRETYPE_LENGTH_DELIMITED) {
       if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
@@ -172,27 +214,26 @@ absl::Status ScanMessage(absl::string_view bytes, const std::string& where,
     }
     uint32_t length = 0;
     if (!in.ReadVarint32(&length)) return absl::OkStatus();
-    int i = 0;
-    for (const Counted& c : counted) {
-      if (c.field == field && ++counts[i] > c.limit) {
-        if (c.limit == 1) {  // a singular field: a serializer writes it once
-          return absl::InvalidArgumentError(
-              absl::StrCat(where, c.name, " appears more than once"));
-        }
-        return absl::InvalidArgumentError(
-            absl::StrCat(where, c.name, " has more than ", c.limit,
-                         " entries; allowed at most ", c.limit));
-      }
-      ++i;
-    }
     const void* data = nullptr;
     int size = 0;
-    if (std::find(recurse.begin(), recurse.end(), field) != recurse.end() &&
-        in.GetDirectBufferPointer(&data, &size) &&
-        static_cast<uint32_t>(size) >= length) {
-      absl::Status st = nested(
-          field, absl::string_view(static_cast<const char*>(data), length),
-          counts);
+    if (!in.GetDirectBufferPointer(&data, &size) ||
+        static_cast<uint32_t>(size) < length) {
+      return absl::OkStatus();  // truncated: the parse refuses it
+    }
+    const absl::string_view sub(static_cast<const char*>(data), length);
+    if (f->full_name() == "mlin.v1.GenomeData.params") {
+      const uint32_t want = 4u * layout::kGenomeSize;
+      if (length > want) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(path, "params has ", length, " bytes; expected ", want,
+                         " (", layout::kGenomeSize, " float32 values)"));
+      }
+    }
+    if (f->type() == FieldDescriptor::TYPE_MESSAGE) {
+      const std::string sub_path =
+          f->is_repeated() ? absl::StrCat(path, f->name(), "[", count - 1, "].")
+                           : absl::StrCat(path, f->name(), ".");
+      absl::Status st = Scan(sub, f->message_type(), sub_path, depth + 1);
       if (!st.ok()) return st;
     }
     if (!in.Skip(static_cast<int>(length))) return absl::OkStatus();
@@ -202,51 +243,7 @@ absl::Status ScanMessage(absl::string_view bytes, const std::string& where,
 }  // namespace
 
 absl::Status PreScanRequest(absl::string_view bytes) {
-  auto none = [](int, absl::string_view, const int*) {
-    return absl::OkStatus();
-  };
-  // EvaluateRequest: lifetime = 1, jobs = 2.
-  return ScanMessage(
-      bytes, "", {{2, kMaxJobsPerRequest, "jobs"}, {1, 1, "lifetime"}}, {1, 2},
-      [&](int field, absl::string_view sub, const int* counts) {
-        if (field == 1) {
-          // LifetimeConfig: env = 1; EnvironmentConfig: hazards = 2, goals = 3.
-          return ScanMessage(sub, "lifetime.", {{1, 1, "env"}}, {1},
-                             [&](int, absl::string_view env, const int*) {
-                               return ScanMessage(
-                                   env, "lifetime.env.",
-                                   {{2, 64, "hazards"}, {3, 64, "goals"}}, {},
-                                   none);
-                             });
-        }
-        // GenomeJob: genome = 2, tasks = 3; GenomeData: params = 3.
-        const std::string job = absl::StrCat("jobs[", counts[0] - 1, "].");
-        return ScanMessage(
-            sub, job, {{3, kMaxTasksPerJob, "tasks"}, {2, 1, "genome"}}, {2},
-            [&](int, absl::string_view genome, const int*) {
-              google::protobuf::io::CodedInputStream in(
-                  reinterpret_cast<const uint8_t*>(genome.data()),
-                  static_cast<int>(genome.size()));
-              for (uint32_t tag; (tag = in.ReadTag()) != 0;) {
-                if (WireFormatLite::GetTagFieldNumber(tag) == 3 &&
-                    WireFormatLite::GetTagWireType(tag) ==
-                        WireFormatLite::WIRETYPE_LENGTH_DELIMITED) {
-                  uint32_t length = 0;
-                  if (!in.ReadVarint32(&length)) break;
-                  const uint32_t want = 4u * layout::kGenomeSize;
-                  if (length > want) {
-                    return absl::InvalidArgumentError(absl::StrCat(
-                        job, "genome.params has ", length, " bytes; expected ",
-                        want, " (", layout::kGenomeSize, " float32 values)"));
-                  }
-                  if (!in.Skip(static_cast<int>(length))) break;
-                } else if (!WireFormatLite::SkipField(&in, tag)) {
-                  break;
-                }
-              }
-              return absl::OkStatus();
-            });
-      });
+  return Scan(bytes, v1::EvaluateRequest::descriptor(), "", 0);
 }
 
 GenomeResult FromProto(const v1::GenomeResult& r) {

@@ -49,11 +49,14 @@ struct ValidatedRequest {
 absl::StatusOr<ValidatedRequest> ValidateRequest(
     const v1::EvaluateRequest& req);
 
-// A pass over the serialized request that checks the counts (jobs, tasks per
-// job, hazards, goals) and the size of each genome's bytes before anything is
-// parsed, so a small message of many empty entries cannot make a worker
-// allocate gigabytes. Errors are INVALID_ARGUMENT naming the field; bytes
-// that are not protobuf wire format pass (the parse rejects them).
+// A pass over the serialized request, guided by its descriptors, before
+// anything is parsed: every repeated field within its limit (jobs, tasks,
+// hazards, goals), singular message and bytes fields at most once, at most 16
+// unknown fields per message, no genome's params longer than a genome, in
+// every nested message. So a small message of many empty entries (known or
+// unknown) cannot make a worker allocate gigabytes. Errors are
+// INVALID_ARGUMENT naming the field; bytes that are not protobuf wire format
+// pass (the parse rejects them).
 absl::Status PreScanRequest(absl::string_view bytes);
 
 // The build's numerics: ISA flags and the reference evaluation hash.

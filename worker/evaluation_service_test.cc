@@ -205,6 +205,29 @@ TEST(PreScanRequestTest, TooManyTasksHazardsGoalsOrParamBytes) {
   ExpectPreScanRejects(Field(1, Repeat(Field(1, Repeat(Field(2, ""), 64)), 2)),
                        "lifetime.env repeated",
                        "lifetime.env appears more than once");
+  ExpectPreScanRejects(Field(2, Field(2, Field(3, "") + Field(3, ""))),
+                       "genome params repeated",
+                       "jobs[0].genome.params appears more than once");
+}
+
+// Unknown fields are kept by the parser (an UnknownFieldSet entry each, ~25x
+// their wire size): millions of empty ones, at any depth, are refused.
+TEST(PreScanRequestTest, FloodsOfUnknownFieldsAreRefusedAtAnyDepth) {
+  const std::string unknown = Field(15, "");  // field 15: in no message
+  ExpectPreScanRejects(Repeat(unknown, 8000000),
+                       "8 million empty unknown fields (16 MB)",
+                       "the request has more than 16 unknown fields");
+  ExpectPreScanRejects(Field(2, Repeat(unknown, 100000)),
+                       "unknown fields inside a job",
+                       "jobs[0] has more than 16 unknown fields");
+  ExpectPreScanRejects(
+      Field(1, Field(1, Field(2, "") + Field(2, Repeat(unknown, 1000)))),
+      "unknown fields inside a hazard rectangle",
+      "lifetime.env.hazards[1] has more than 16 unknown fields");
+  // A few unknown fields pass (the parse keeps them; the validation decides).
+  EXPECT_TRUE(
+      PreScanRequest(GoodRequest().SerializeAsString() + Repeat(unknown, 16))
+          .ok());
 }
 
 TEST(EvaluationServiceTest, SameAnswerAsTheCoreAndRepeatable) {
