@@ -368,6 +368,12 @@ void RemoteEvaluator::DropAnswers(Worker* w, Generation* gen) {
       if (!s.settled) Refill(gen, static_cast<int>(j), live);
       continue;
     }
+    // The coordinator's own answer is the arbiter's: a job it computed
+    // stays settled on it, whoever else answered.
+    const bool coordinator_answered =
+        std::any_of(s.answers.begin(), s.answers.end(),
+                    [](const auto& a) { return a.first == nullptr; });
+    if (s.settled && coordinator_answered) continue;
     if (s.settled) {
       s.settled = false;
       --gen->done;
