@@ -93,27 +93,24 @@ std::string ResumeConfigDifferences(const v1::ExperimentConfig& checkpoint,
 
 // --workers entries, each host:port with a valid port.
 absl::StatusOr<std::vector<std::string>> ParseWorkers(const std::string& flag) {
-  std::vector<std::string> out;
-  const std::vector<absl::string_view> parts = absl::StrSplit(flag, ',');
-  for (size_t i = 0; i < parts.size(); ++i) {
-    std::string entry(absl::StripAsciiWhitespace(parts[i]));
-    if (entry.empty()) {
-      // A trailing comma is harmless; an empty entry inside is a typo.
-      if (i + 1 == parts.size() && !out.empty()) continue;
-      if (parts.size() > 1 && !out.empty()) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            "--workers='", flag, "' has an empty entry (number ", i + 1, ")"));
-      }
-      continue;
-    }
-    if (absl::Status st = ParseTarget(entry, "--workers"); !st.ok()) return st;
-    out.push_back(std::move(entry));
-  }
-  if (out.empty()) {
+  std::vector<std::string> parts;
+  for (absl::string_view p : absl::StrSplit(flag, ','))
+    parts.emplace_back(absl::StripAsciiWhitespace(p));
+  if (parts.size() > 1 && parts.back().empty()) parts.pop_back();  // "a,b,"
+  if (std::all_of(parts.begin(), parts.end(),
+                  [](const std::string& p) { return p.empty(); })) {
     return absl::InvalidArgumentError(absl::StrCat(
         "--workers='", flag, "' names no worker (expected host:port,...)"));
   }
-  return out;
+  for (size_t i = 0; i < parts.size(); ++i) {
+    if (parts[i].empty()) {  // "a,,b": a typo, not a worker
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--workers='", flag, "' has an empty entry (number ", i + 1, ")"));
+    }
+    if (absl::Status st = CheckHostPort(parts[i], "--workers", 1); !st.ok())
+      return st;
+  }
+  return parts;
 }
 
 // Every entry must resolve once before the run starts: a typo should fail
@@ -149,7 +146,8 @@ int Main() {
                  std::string(st.message()).c_str());
     return 2;
   }
-  if (absl::Status st = CheckListenAddress(absl::GetFlag(FLAGS_listen));
+  if (absl::Status st =
+          CheckHostPort(absl::GetFlag(FLAGS_listen), "--listen", 0);
       !st.ok()) {
     std::fprintf(stderr, "mlin_coordinator: %s\n",
                  std::string(st.message()).c_str());

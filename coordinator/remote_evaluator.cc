@@ -7,7 +7,6 @@
 #include <algorithm>
 #include <cmath>
 
-#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "common/experiment_config.h"
@@ -17,39 +16,12 @@
 
 namespace mlin {
 
-absl::Status ParseTarget(const std::string& t, const char* flag) {
-  const size_t colon = t.rfind(':');
-  if (colon == std::string::npos) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        flag, ": entry '", t, "' has no port (expected host:port)"));
-  }
-  const std::string host = t.substr(0, colon);
-  const std::string port = t.substr(colon + 1);
-  if (host.empty() || (host.front() == '[') != (host.back() == ']') ||
-      host == "[]") {
-    return absl::InvalidArgumentError(absl::StrCat(
-        flag, ": entry '", t, "' has no host (expected host:port)"));
-  }
-  int value = 0;
-  if (port.empty() || port.size() > 6 ||
-      port.find_first_not_of("0123456789") != std::string::npos ||
-      !absl::SimpleAtoi(port, &value)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        flag, ": entry '", t, "' has port '", port, "', not a number"));
-  }
-  if (value < 1 || value > 65535) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        flag, ": port ", port, " in '", t, "' is out of range [1, 65535]"));
-  }
-  return absl::OkStatus();
-}
-
 std::vector<std::string> ResolveTargets(const std::vector<std::string>& targets,
                                         std::vector<std::string>* unresolved) {
   std::vector<std::string> out;
   for (const std::string& t : targets) {
     const size_t colon = t.rfind(':');
-    if (!ParseTarget(t, "--workers").ok()) {
+    if (!CheckHostPort(t, "--workers", 1).ok()) {
       LOG(ERROR) << "worker target '" << t << "' is not host:port";
       if (unresolved) unresolved->push_back(t);
       continue;
@@ -317,22 +289,19 @@ void RemoteEvaluator::MarkFailed(Worker* w, const std::string& why,
                             std::chrono::duration<double>(backoff));
 }
 
-namespace {
-
-// Entries `gen` wants for job j beyond what is answered, computing or queued.
-template <typename G, typename IsLive>
-void Refill(G* gen, int j, IsLive live) {
-  auto& s = gen->jobs[j];
+// Queues the dispatches job j still wants: its need, less its answers, its
+// calls on workers not quarantined, and its entries already queued.
+void RemoteEvaluator::Refill(Generation* gen, int j) {
+  Generation::Job& s = gen->jobs[j];
   if (s.settled) return;
   int computing = 0;
-  for (auto* w : s.busy_on) computing += live(w);
+  for (const Worker* w : s.busy_on)
+    computing += w->state != State::kQuarantined;
   const int want =
       s.need - static_cast<int>(s.answers.size()) - computing - s.queued;
   for (int k = 0; k < want; ++k) gen->pending.push_front(j);
   if (want > 0) s.queued += want;
 }
-
-}  // namespace
 
 void RemoteEvaluator::Quarantine(Worker* w, const std::string& why,
                                  Generation* gen) {
@@ -357,7 +326,6 @@ void RemoteEvaluator::Quarantine(Worker* w, const std::string& why,
 }
 
 void RemoteEvaluator::DropAnswers(Worker* w, Generation* gen) {
-  auto live = [](Worker* x) { return x->state != State::kQuarantined; };
   for (size_t j = 0; j < gen->jobs.size(); ++j) {
     Generation::Job& s = gen->jobs[j];
     const size_t before = s.answers.size();
@@ -365,7 +333,7 @@ void RemoteEvaluator::DropAnswers(Worker* w, Generation* gen) {
                                    [&](const auto& a) { return a.first == w; }),
                     s.answers.end());
     if (s.answers.size() == before) {
-      if (!s.settled) Refill(gen, static_cast<int>(j), live);
+      if (!s.settled) Refill(gen, static_cast<int>(j));
       continue;
     }
     // The coordinator's own answer is the arbiter's: a job it computed
@@ -378,7 +346,7 @@ void RemoteEvaluator::DropAnswers(Worker* w, Generation* gen) {
       s.settled = false;
       --gen->done;
     }
-    Refill(gen, static_cast<int>(j), live);
+    Refill(gen, static_cast<int>(j));
   }
 }
 
@@ -517,7 +485,7 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
     }
     settle();
   } else {
-    Refill(gen, j, [](Worker* x) { return x->state != State::kQuarantined; });
+    Refill(gen, j);
   }
   return absl::OkStatus();
 }
@@ -549,7 +517,6 @@ absl::Status RemoteEvaluator::EvaluateAll(
   Clock::time_point last_none_log = Clock::now();
   const int total = static_cast<int>(jobs.size());
   int reported = -1;
-  auto live = [](Worker* x) { return x->state != State::kQuarantined; };
   while (true) {
     {
       absl::MutexLock lock(&mu_);
@@ -746,7 +713,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
     auto busy = std::find(s.busy_on.begin(), s.busy_on.end(), w);
     if (busy != s.busy_on.end()) s.busy_on.erase(busy);
     if (w->state == State::kQuarantined) {
-      Refill(&gen, j, live);  // its answers are not wanted any more
+      Refill(&gen, j);  // its answers are not wanted any more
       continue;
     }
     if (s.settled && !c->status.ok()) continue;  // a redundant call failed
@@ -759,7 +726,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
                                 "coordinator's validation: ",
                                 c->status.error_message()),
                    &gen);
-        Refill(&gen, j, live);
+        Refill(&gen, j);
       } else if (code == grpc::StatusCode::RESOURCE_EXHAUSTED) {
         // Back-pressure, not a failure: try it again shortly, without
         // counting an attempt or growing the back-off.
@@ -769,7 +736,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
           w->note = absl::StrCat("busy: ", c->status.error_message());
           w->next_probe = t + std::chrono::milliseconds(250);
         }
-        Refill(&gen, j, live);
+        Refill(&gen, j);
       } else {
         ++retries_;
         if (++s.attempts >= options_.max_attempts) {
@@ -783,7 +750,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
                 code == grpc::StatusCode::RESOURCE_EXHAUSTED ? "busy: " : "",
                 code, " ", c->status.error_message()),
             t);
-        Refill(&gen, j, live);
+        Refill(&gen, j);
       }
     } else {
       absl::Status fault;
@@ -805,7 +772,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
                    absl::StrCat("impossible answer for genome ", j, ": ",
                                 fault.message()),
                    &gen);
-        Refill(&gen, j, live);
+        Refill(&gen, j);
       } else {
         latencies_ms_.push_back(
             std::chrono::duration<double, std::milli>(t - c->started).count());

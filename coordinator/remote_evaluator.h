@@ -50,15 +50,11 @@
 namespace mlin {
 
 // host:port entries -> concrete addresses (IPv4 preferred; IPv6 as [a]:p).
-// Entries that do not parse or resolve are skipped (ParseTarget and
-// `unresolved` say which).
+// Entries that do not parse (CheckHostPort) or resolve are skipped and, with
+// `unresolved`, listed there.
 std::vector<std::string> ResolveTargets(
     const std::vector<std::string>& targets,
     std::vector<std::string>* unresolved = nullptr);
-
-// Checks one --workers entry: "host:port" or "[v6]:port" with a port in
-// [1, 65535]. The error names `flag` and the entry.
-absl::Status ParseTarget(const std::string& entry, const char* flag);
 
 class RemoteEvaluator : public PopulationEvaluator {
  public:
@@ -120,6 +116,7 @@ class RemoteEvaluator : public PopulationEvaluator {
   // Quarantines `w` for the run and drops every answer it gave in `gen`.
   void Quarantine(Worker* w, const std::string& why, Generation* gen)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void Refill(Generation* gen, int job) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // Drops every answer `w` gave in `gen` (its jobs are queued again).
   void DropAnswers(Worker* w, Generation* gen)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

@@ -148,23 +148,31 @@ absl::Status FromGrpcStatus(const grpc::Status& s) {
                       s.error_message());
 }
 
-absl::Status CheckListenAddress(const std::string& listen) {
-  const size_t colon = listen.rfind(':');
-  if (colon == std::string::npos || colon == 0) {
+absl::Status CheckHostPort(const std::string& entry, const char* flag,
+                           int min_port) {
+  const size_t colon = entry.rfind(':');
+  if (colon == std::string::npos) {
     return absl::InvalidArgumentError(absl::StrCat(
-        "--listen=", listen, ": expected host:port (e.g. 127.0.0.1:50051)"));
+        flag, ": entry '", entry, "' has no port (expected host:port)"));
   }
-  const std::string port = listen.substr(colon + 1);
+  const std::string host = entry.substr(0, colon);
+  const std::string port = entry.substr(colon + 1);
+  if (host.empty() || (host.front() == '[') != (host.back() == ']') ||
+      host == "[]") {
+    return absl::InvalidArgumentError(absl::StrCat(
+        flag, ": entry '", entry, "' has no host (expected host:port)"));
+  }
   int value = -1;
   if (port.empty() || port.size() > 6 ||
       port.find_first_not_of("0123456789") != std::string::npos ||
       !absl::SimpleAtoi(port, &value)) {
     return absl::InvalidArgumentError(absl::StrCat(
-        "--listen=", listen, ": port '", port, "' is not a number"));
+        flag, ": entry '", entry, "' has port '", port, "', not a number"));
   }
-  if (value < 0 || value > 65535) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "--listen=", listen, ": port ", port, " is out of range [0, 65535]"));
+  if (value < min_port || value > 65535) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(flag, ": port ", port, " in '", entry,
+                     "' is out of range [", min_port, ", 65535]"));
   }
   return absl::OkStatus();
 }
@@ -172,7 +180,8 @@ absl::Status CheckListenAddress(const std::string& listen) {
 absl::StatusOr<ServerHandle> StartServer(
     const std::string& listen, const std::vector<grpc::Service*>& services,
     int max_message_bytes, const ServerOptions& options) {
-  if (absl::Status st = CheckListenAddress(listen); !st.ok()) return st;
+  if (absl::Status st = CheckHostPort(listen, "--listen", 0); !st.ok())
+    return st;
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;

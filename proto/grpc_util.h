@@ -28,8 +28,10 @@ struct ServerOptions {
   int64_t max_memory_bytes = 0;  // resource quota: memory (0: unbounded)
 };
 
-// host:port with a port in [0, 65535]; the error names --listen.
-absl::Status CheckListenAddress(const std::string& listen);
+// `entry` is host:port (or [v6]:port) with a port in [min_port, 65535]; the
+// error names `flag` and the entry (--listen takes port 0, --workers not).
+absl::Status CheckHostPort(const std::string& entry, const char* flag,
+                           int min_port);
 
 // Starts a server on `listen` (host:port; port 0 picks a free one) with the
 // given services, the default health service (SERVING) and v1alpha

@@ -36,6 +36,7 @@ CRASH_EXIT = 86  # --testonly_crash_at's exit code
 
 # worker_bounded_under_flood: --threads=2, 50 concurrent Evaluate calls of 64
 # full-size genomes each (docs/DEPLOY.md states the worker's bound).
+FLOOD_STEPS = 1000
 FLOOD_MAX_RSS_MIB = 256  # docs/DEPLOY.md states this bound
 FLOOD_MAX_THREADS = 20
 FLOOD_CALLS = 50
@@ -680,6 +681,36 @@ class IntegrationTest(unittest.TestCase):
                 finally:
                     self.cluster.kill(procs)
 
+    def run_fakes_only(self, mode, copies, extra, name):
+        """A tiny run on `copies` fakes of `mode` (each before its own real
+        worker) and nothing else; it must stop with an error within 60 s and
+        never finish. Returns the coordinator's whole log."""
+        procs = []
+        try:
+            ports = []
+            for _ in range(copies):
+                backend_p, backend = self.cluster.worker()
+                fake_p, fake = self.cluster.fake(backend, mode)
+                procs += [backend_p, fake_p]
+                ports.append(fake)
+            run_dir = os.path.join(self.tmp, "run_" + name)
+            p, _ = self.cluster.coordinator(self.config("tiny"), run_dir, ports,
+                                            extra=extra, name=name)
+            procs.append(p)
+            try:
+                code = p.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.fail("%d %s fake(s) alone: the coordinator still runs after 60 s\n%s"
+                          % (copies, mode, self.coordinator_log(name)))
+            full_log = self.cluster.read_log(name)
+            self.assertNotEqual(code, 0, full_log[-3000:])
+            self.assertNotIn("run finished", full_log)
+            self.assertIn("quarantined", full_log, mode)
+            self.assertLess(generations_done(run_dir), 5)
+            return full_log
+        finally:
+            self.cluster.kill(procs)
+
     def test_fake_worker_alone_fails(self):
         # The fake alone (its backend a real worker): once it is quarantined
         # no worker is left, and the run stops with an error; it never
@@ -687,29 +718,8 @@ class IntegrationTest(unittest.TestCase):
         # re-evaluation (on the coordinator itself: no other worker is up).
         for mode in FAULT_MODES:
             with self.subTest(mode=mode):
-                procs = []
-                try:
-                    backend_p, backend = self.cluster.worker()
-                    fake_p, fake = self.cluster.fake(backend, mode)
-                    procs += [backend_p, fake_p]
-                    log = "coordinator_" + mode
-                    run_dir = os.path.join(self.tmp, "run_alone_" + mode)
-                    extra = ["--verify_fraction=1"] if mode in ("nan", "lie") else []
-                    p, _ = self.cluster.coordinator(self.config("tiny"), run_dir, [fake],
-                                                    extra=extra, name=log)
-                    procs.append(p)
-                    try:
-                        code = p.wait(timeout=60)
-                    except subprocess.TimeoutExpired:
-                        self.fail("the coordinator with only a %s fake still runs after "
-                                  "60 s\n%s" % (mode, self.coordinator_log(log)))
-                    full_log = self.cluster.read_log(log)
-                    self.assertNotEqual(code, 0, full_log[-3000:])
-                    self.assertNotIn("run finished", full_log)
-                    self.assertIn("quarantined", full_log, mode)
-                    self.assertLess(generations_done(run_dir), 5)
-                finally:
-                    self.cluster.kill(procs)
+                extra = ["--verify_fraction=1"] if mode in ("nan", "lie") else []
+                self.run_fakes_only(mode, 1, extra, "coordinator_" + mode)
 
     def test_colluding_fakes_alone_fail(self):
         # Two fakes that tell the same lie (one buggy build on two machines)
@@ -718,45 +728,26 @@ class IntegrationTest(unittest.TestCase):
         # both are quarantined and the run stops.
         for mode, extra in (("lie", ["--verify_fraction=1"]), ("nan", [])):
             with self.subTest(mode=mode):
-                procs = []
-                try:
-                    ports = []
-                    for _ in range(2):
-                        backend_p, backend = self.cluster.worker()
-                        fake_p, fake = self.cluster.fake(backend, mode)
-                        procs += [backend_p, fake_p]
-                        ports.append(fake)
-                    log = "coordinator_pair_" + mode
-                    run_dir = os.path.join(self.tmp, "run_pair_" + mode)
-                    p, _ = self.cluster.coordinator(self.config("tiny"), run_dir, ports,
-                                                    extra=extra, name=log)
-                    procs.append(p)
-                    try:
-                        code = p.wait(timeout=60)
-                    except subprocess.TimeoutExpired:
-                        self.fail("two %s fakes: the coordinator still runs after 60 s\n%s"
-                                  % (mode, self.coordinator_log(log)))
-                    full_log = self.cluster.read_log(log)
-                    self.assertNotEqual(code, 0, full_log[-3000:])
-                    self.assertIn("audit", full_log)
-                    self.assertIn("every worker is quarantined", full_log)
-                    self.assertLess(generations_done(run_dir), 5)
-                finally:
-                    self.cluster.kill(procs)
+                full_log = self.run_fakes_only(mode, 2, extra, "coordinator_pair_" + mode)
+                self.assertIn("audit", full_log)
+                self.assertIn("every worker is quarantined", full_log)
 
     def test_waiting_run_says_why(self):
-        # The only honest worker dies beside a quarantined fake: the run waits
-        # (workers may come back) and its status says why, not just "running".
+        # The only other worker is dead (it served once at that port, then was
+        # killed before the run: no race with the run's speed) and the fake is
+        # quarantined at its first answer: the run waits (workers may come
+        # back) and its status says why, not just "running".
         backend_p, backend = self.cluster.worker()
         fake_p, fake = self.cluster.fake(backend, "badsum")
-        honest_p, honest = self.cluster.worker()
+        dead_p, dead = self.cluster.worker()
+        dead_p.kill()
+        dead_p.wait(timeout=TIMEOUT)
         run_dir = os.path.join(self.tmp, "run_waiting")
-        p, pf = self.cluster.coordinator(self.config("slow"), run_dir, [honest, fake],
+        p, pf = self.cluster.coordinator(self.config("slow"), run_dir, [dead, fake],
                                          name="coordinator_waiting")
         cport = read_port(pf, p)
         wait_for(lambda: "quarantined" in self.cluster.read_log("coordinator_waiting"),
                  "the fake's quarantine", timeout=60)
-        honest_p.kill()
         ctl = [binary("mlinctl"), "--coordinator=127.0.0.1:%d" % cport, "--timeout_s=5"]
 
         def says_waiting():
@@ -802,7 +793,10 @@ class IntegrationTest(unittest.TestCase):
         params = struct.pack("<%df" % GENOME_SIZE,
                              *[((i * 7919) % 201 - 100) * 1e-4 for i in range(GENOME_SIZE)])
         def request(jobs):
-            req = pb.EvaluateRequest(lifetime=config_pb2.LifetimeConfig(exploration_steps=20))
+            # 1,000 steps: each call computes for about a second, far longer
+            # than all 50 take to arrive, so admission is tested, not speed.
+            req = pb.EvaluateRequest(lifetime=config_pb2.LifetimeConfig(
+                exploration_steps=FLOOD_STEPS))
             for j in range(jobs):
                 job = req.jobs.add(id=j + 1)
                 job.genome.layout_version = LAYOUT_VERSION
