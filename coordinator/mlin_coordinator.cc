@@ -154,17 +154,16 @@ int Main() {
     return 2;
   }
   const double verify_fraction = absl::GetFlag(FLAGS_verify_fraction);
-  if (!(verify_fraction >= 0 && verify_fraction <= 1)) {
-    std::fprintf(stderr,
-                 "mlin_coordinator: --verify_fraction=%g is out of range [0, "
-                 "1]\n",
-                 verify_fraction);
-    return 2;
-  }
+  const double startup_resolve_s = absl::GetFlag(FLAGS_startup_resolve_s);
+  const int threads_flag = absl::GetFlag(FLAGS_threads);
+  // Every numeric flag in its range (NaN fails every comparison).
   struct {
     const char* flag;
     double value, lo, hi;
   } ranges[] = {
+      {"--verify_fraction", verify_fraction, 0, 1},
+      {"--startup_resolve_s", startup_resolve_s, 0, 86400},
+      {"--threads", static_cast<double>(threads_flag), 0, 1024},
       {"--min_deadline_s", absl::GetFlag(FLAGS_min_deadline_s), 0.1, 86400},
       {"--resolve_interval", absl::GetFlag(FLAGS_resolve_interval), 0.1, 86400},
       {"--linger_s", absl::GetFlag(FLAGS_linger_s), 0, 864000},
@@ -175,21 +174,6 @@ int Main() {
                    r.flag, r.value, r.lo, r.hi);
       return 2;
     }
-  }
-  const int threads_flag = absl::GetFlag(FLAGS_threads);
-  if (threads_flag < 0 || threads_flag > 1024) {
-    std::fprintf(stderr,
-                 "mlin_coordinator: --threads=%d is out of range [0, 1024]\n",
-                 threads_flag);
-    return 2;
-  }
-  const double startup_resolve_s = absl::GetFlag(FLAGS_startup_resolve_s);
-  if (!(startup_resolve_s >= 0 && startup_resolve_s <= 86400)) {
-    std::fprintf(stderr,
-                 "mlin_coordinator: --startup_resolve_s=%g is out of range "
-                 "[0, 86400]\n",
-                 startup_resolve_s);
-    return 2;
   }
   if (const std::string c = absl::GetFlag(FLAGS_testonly_crash_at);
       !c.empty()) {
