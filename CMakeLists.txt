@@ -13,11 +13,19 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
-# ISA level of the numerics. Workers and the coordinator must agree on it
-# (the numerics fingerprint checks this): results are bit-identical only
-# within one build. "native" is fastest on the build machine; the container
-# image uses a portable level (x86-64-v3: AVX2 + FMA).
-set(MLIN_ARCH "native" CACHE STRING "-march level for the numerics")
+# -march for everything but the kernels. The numerics do not depend on it:
+# the float kernels are compiled per ISA (AVX-512, AVX2 + FMA, portable) and
+# chosen at run time, all with the same bits (common/kernels.h), and the rest
+# is scalar IEEE code with contraction off. So the default is a portable
+# level, the image and a native build are one set of numbers, and "native"
+# stays an option.
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  set(MLIN_ARCH_DEFAULT "x86-64-v2")
+else()
+  set(MLIN_ARCH_DEFAULT "")
+endif()
+set(MLIN_ARCH "${MLIN_ARCH_DEFAULT}" CACHE STRING
+  "-march level for the code outside the kernels (e.g. native)")
 option(MLIN_BUILD_SERVICE "Build the gRPC service (worker, coordinator, mlinctl)" ON)
 option(MLIN_BUILD_BENCH "Build Google Benchmark targets" ON)
 option(MLIN_BUILD_TESTS "Build the tests" ON)
@@ -32,7 +40,8 @@ endif()
 # results must not depend on them, so the build refuses them.
 foreach(flags_var CMAKE_CXX_FLAGS CMAKE_CXX_FLAGS_RELEASE CMAKE_CXX_FLAGS_DEBUG
         CMAKE_CXX_FLAGS_RELWITHDEBINFO CMAKE_CXX_FLAGS_MINSIZEREL MLIN_ARCH)
-  foreach(bad -ffast-math -Ofast -mrecip -funsafe-math-optimizations
+  foreach(bad -ffast-math -Ofast -mrecip -ffp-contract=fast -ffp-contract=on
+          -funsafe-math-optimizations
           -fassociative-math -freciprocal-math -ffinite-math-only)
     string(FIND " ${${flags_var}} " "${bad}" at)
     if(NOT at EQUAL -1)
@@ -61,9 +70,10 @@ endif()
 if(MLIN_ARCH)
   add_compile_options(-march=${MLIN_ARCH})
 endif()
-# FMA contraction on: results are bit-identical within one build (the
-# fingerprint guards that), and FMA doubles the hand-written kernels.
-add_compile_options(-ffp-contract=fast)
+# No FMA contraction anywhere: the compiler must not fuse a*b + c on one
+# target and not on another (it would change bits between builds). Kernels
+# that want FMA say so explicitly (intrinsics or std::fma).
+add_compile_options(-ffp-contract=off)
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 
 find_package(absl CONFIG REQUIRED)

@@ -3,14 +3,27 @@
 //   build/bench/lifetime_bench --benchmark_repetitions=5
 //       --benchmark_report_aggregates_only=true   (one command line)
 //
-// BM_GenomeEvaluation is one genome at SPEC's defaults (4 tasks x 2,000
-// exploration steps, one PPO update each, one deterministic episode each);
-// its counters give environment steps per second and the shares of time in
-// exploration and in the PPO updates.
+// Rows named .../<kernels> run once per dispatch path this CPU has
+// (avx512, avx2, portable; common/kernels.h):
+//  - BM_GenomeEvaluation: one genome at SPEC's defaults (4 tasks x 2,000
+//    exploration steps, one PPO update each, one deterministic episode each);
+//    counters: GFLOP/s over the lifetime's multiply-adds (LifetimeFlops),
+//    environment steps per second, the shares of exploration and PPO.
+//  - BM_FmaPeak: independent FMAs at the path's widest vector, the core's
+//    peak to hold the lifetime against (docs/PERFORMANCE.md).
+//  - BM_RowGemm / BM_WeightGrad: the PPO's 100 x 100 layer over 2,000
+//    samples (forward with tanh; weight gradient).
+//  - BM_MlpForwardBackward: actor + critic forward and backward on 2,000
+//    samples, mlin's kernels against the Eigen path the numerics used before
+//    version 2 (kept as this row for one release, to measure the ratio).
+#include <string>
 #include <vector>
 
 #include "benchmark/benchmark.h"
+#include "common/kernels.h"
 #include "common/lifetime.h"
+#include "common/mlp.h"
+#include "glog/logging.h"
 
 namespace mlin {
 namespace {
@@ -22,7 +35,37 @@ std::vector<TaskSpec> Tasks(int n, uint64_t round) {
   return t;
 }
 
-void BM_GenomeEvaluation(benchmark::State& state) {
+// Floating-point operations (multiply and add counted apart) of one genome's
+// lifetime at SPEC defaults, from the layer sizes: exploration (actor and
+// instinct per step and task), the PPO forwards (n + 1 samples once, then n
+// per later epoch) and backwards (weight gradients and the data gradients of
+// layers 2 and 3). Evaluation episodes (at most 4 x 100 steps) are left out.
+double LifetimeFlops(const LifetimeConfig& c, int tasks) {
+  auto dense = [](const DenseLayout& d) { return 2.0 * d.out * d.in; };
+  const MlpLayout& a = layout::kActor;
+  const MlpLayout& v = layout::kCritic;
+  const InstinctLayout& i = layout::kInstinct;
+  const double actor = dense(a.l1) + dense(a.l2) + dense(a.l3);
+  const double critic = dense(v.l1) + dense(v.l2) + dense(v.l3);
+  const double instinct =
+      dense(i.l1) + dense(i.l2) + dense(i.action) + dense(i.suppression);
+  const double n = c.exploration_steps;
+  const double explore = n * (actor + instinct);
+  const double forward = (n + 1 + n * (c.ppo.epochs - 1)) * (actor + critic);
+  const double backward = n * c.ppo.epochs *
+                          ((actor + critic) + dense(a.l2) + dense(a.l3) +
+                           dense(v.l2) + dense(v.l3));
+  return tasks * (explore + forward + backward);
+}
+
+// Runs `body` with the named kernels selected.
+void WithKernels(benchmark::State& state, const std::string& kernels) {
+  CHECK(SelectKernels(kernels).ok()) << kernels;
+  state.SetLabel(kernels);
+}
+
+void BM_GenomeEvaluation(benchmark::State& state, std::string kernels) {
+  WithKernels(state, kernels);
   LifetimeConfig config;
   const int tasks = static_cast<int>(state.range(0));
   GenomeEvaluator ev(config, tasks);
@@ -42,8 +85,131 @@ void BM_GenomeEvaluation(benchmark::State& state) {
       static_cast<double>(t.env_steps), benchmark::Counter::kIsRate);
   state.counters["ppo_share"] = t.update_seconds / total;
   state.counters["explore_share"] = t.explore_seconds / total;
+  state.counters["GFLOP/s"] = benchmark::Counter(
+      LifetimeFlops(config, tasks) * 1e-9 * state.iterations(),
+      benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_GenomeEvaluation)->Arg(4)->Unit(benchmark::kMillisecond);
+
+void BM_FmaPeak(benchmark::State& state, std::string kernels) {
+  WithKernels(state, kernels);
+  const long iters = 1 << 20;
+  float sink = 0;
+  for (auto _ : state) sink += Kernels().fma_peak(iters);
+  benchmark::DoNotOptimize(sink);
+  state.counters["GFLOP/s"] = benchmark::Counter(
+      1e-9 * Kernels().fma_peak_flops_per_iter * iters * state.iterations(),
+      benchmark::Counter::kIsRate);
+}
+
+void BM_RowGemm(benchmark::State& state, std::string kernels) {
+  WithKernels(state, kernels);
+  const int n = 2000, ld = FloatMlp::LeadingDim(n);
+  Rng rng(3);
+  FloatVector w(100 * 100 + 100), x(100 * ld), y(100 * ld);
+  for (float& v : w) v = static_cast<float>(rng.Uniform() - 0.5) * 0.2f;
+  for (float& v : x) v = static_cast<float>(rng.Uniform() - 0.5);
+  RowGemmArgs g;
+  g.R = 100;
+  g.K = 100;
+  g.n = n;
+  g.a = w.data();
+  g.ars = 1;
+  g.aks = 100;
+  g.bias = w.data() + 100 * 100;
+  g.b = x.data();
+  g.ldb = ld;
+  g.c = y.data();
+  g.ldc = ld;
+  g.epilogue = static_cast<Epilogue>(state.range(0));
+  for (auto _ : state) {
+    Kernels().row_gemm(g);
+    benchmark::ClobberMemory();
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(
+      2e-9 * 100 * 100 * n * state.iterations(), benchmark::Counter::kIsRate);
+}
+
+void BM_WeightGrad(benchmark::State& state, std::string kernels) {
+  WithKernels(state, kernels);
+  const int n = 2000, ld = FloatMlp::LeadingDim(n);
+  Rng rng(4);
+  FloatVector d(100 * ld), x(100 * ld), g(100 * 100), gb(100);
+  for (float& v : d) v = static_cast<float>(rng.Uniform() - 0.5);
+  for (float& v : x) v = static_cast<float>(rng.Uniform() - 0.5);
+  WeightGradArgs a;
+  a.O = 100;
+  a.I = 100;
+  a.n = n;
+  a.d = d.data();
+  a.ldd = ld;
+  a.x = x.data();
+  a.ldx = ld;
+  a.g = g.data();
+  a.gos = 1;
+  a.gis = 100;
+  a.gb = gb.data();
+  for (auto _ : state) {
+    Kernels().weight_grad(a);
+    benchmark::ClobberMemory();
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(
+      2e-9 * 100 * 100 * n * state.iterations(), benchmark::Counter::kIsRate);
+}
+
+// Actor + critic, forward and backward, on n = 2,000 samples.
+double MlpFlops(int n) {
+  return n * 2.0 * 2 * (2 * (1000 + 10000) + 200 + 100) +
+         n * 2.0 * (2 * 10000 + 200 + 100);
+}
+
+void BM_MlpForwardBackward(benchmark::State& state, std::string kernels) {
+  WithKernels(state, kernels);
+  const int n = 2000;
+  Rng rng(5);
+  const Genome genome = InitGenome({}, rng);
+  FloatVector grad(layout::kPolicySize);
+  FloatMlp actor(layout::kActor, static_cast<float>(kActionScale), n);
+  FloatMlp critic(layout::kCritic, 0.0f, n);
+  FloatVector x(kObsDim * actor.ld());
+  for (float& v : x) v = static_cast<float>(rng.Normal());
+  for (int j = 0; j < n; ++j) {
+    for (int d = 0; d < kActionDim; ++d) actor.d_out(d)[j] = 1e-3f;
+    critic.d_out(0)[j] = 1e-3f;
+  }
+  for (auto _ : state) {
+    actor.Forward(genome.params.data(), x.data(), n);
+    critic.Forward(genome.params.data(), x.data(), n);
+    actor.Backward(genome.params.data(), x.data(), n, grad.data());
+    critic.Backward(genome.params.data(), x.data(), n, grad.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(
+      1e-9 * MlpFlops(n) * state.iterations(), benchmark::Counter::kIsRate);
+}
+
+void BM_MlpForwardBackwardLegacyEigen(benchmark::State& state) {
+  using Mat = TanhMlp<float>::Mat;
+  const int n = 2000;
+  Rng rng(5);
+  const Genome genome = InitGenome({}, rng);
+  FloatVector grad(layout::kPolicySize);
+  TanhMlp<float> actor(layout::kActor, kActionScale, n);
+  TanhMlp<float> critic(layout::kCritic, 0.0, n);
+  Mat x(kObsDim, n), d_mean = Mat::Constant(kActionDim, n, 1e-3f),
+      d_value = Mat::Constant(1, n, 1e-3f);
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < kObsDim; ++i) x(i, j) = static_cast<float>(rng.Normal());
+  for (auto _ : state) {
+    actor.Forward(genome.params.data(), x, n);
+    critic.Forward(genome.params.data(), x, n);
+    actor.Backward(genome.params.data(), x, d_mean, n, grad.data());
+    critic.Backward(genome.params.data(), x, d_value, n, grad.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(
+      1e-9 * MlpFlops(n) * state.iterations(), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_MlpForwardBackwardLegacyEigen)->Unit(benchmark::kMillisecond);
 
 void BM_PpoUpdate(benchmark::State& state) {
   LifetimeConfig config;
@@ -80,7 +246,40 @@ void BM_ActorInstinctStep(benchmark::State& state) {
 }
 BENCHMARK(BM_ActorInstinctStep)->Arg(1)->Arg(4);
 
+void RegisterPerKernels() {
+  for (const std::string& k : AvailableKernels()) {
+    benchmark::RegisterBenchmark(("BM_GenomeEvaluation/" + k).c_str(),
+                                 BM_GenomeEvaluation, k)
+        ->Arg(4)
+        ->Unit(benchmark::kMillisecond);
+    benchmark::RegisterBenchmark(("BM_FmaPeak/" + k).c_str(), BM_FmaPeak, k)
+        ->Unit(benchmark::kMillisecond);
+    benchmark::RegisterBenchmark(("BM_RowGemm/" + k).c_str(), BM_RowGemm, k)
+        ->Arg(static_cast<int>(Epilogue::kNone))
+        ->Arg(static_cast<int>(Epilogue::kTanh))
+        ->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark(("BM_WeightGrad/" + k).c_str(), BM_WeightGrad,
+                                 k)
+        ->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark(("BM_MlpForwardBackward/" + k).c_str(),
+                                 BM_MlpForwardBackward, k)
+        ->Unit(benchmark::kMillisecond);
+  }
+}
+
 }  // namespace
 }  // namespace mlin
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  const absl::Status s = mlin::InitKernels();
+  if (!s.ok()) {
+    fprintf(stderr, "%s\n", std::string(s.message()).c_str());
+    return 2;
+  }
+  mlin::RegisterPerKernels();
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

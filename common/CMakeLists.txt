@@ -11,14 +11,30 @@ add_library(mlin_core
   ga.cc
   adaptation.cc
   fp_env.cc
+  kernels.cc
+  kernels_portable.cc
+  numerics.cc
 )
+# The kernels, one file per ISA, each compiled for exactly its level and
+# chosen at run time (common/kernels.cc). The portable file gets the x86-64
+# baseline so it runs on any x86-64 CPU whatever MLIN_ARCH says.
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  target_sources(mlin_core PRIVATE kernels_avx2.cc kernels_avx512.cc)
+  set_source_files_properties(kernels_avx512.cc PROPERTIES COMPILE_OPTIONS
+    "-march=x86-64-v4")
+  set_source_files_properties(kernels_avx2.cc PROPERTIES COMPILE_OPTIONS
+    "-march=x86-64-v3")
+  set_source_files_properties(kernels_portable.cc PROPERTIES COMPILE_OPTIONS
+    "-march=x86-64")
+endif()
 target_include_directories(mlin_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_core PUBLIC
   Eigen3::Eigen glog::glog
   absl::status absl::statusor absl::strings absl::span)
 
 if(MLIN_BUILD_TESTS)
-  set(MLIN_CORE_TESTS fnv rng nav_env normalizer genome mlp ppo lifetime ga adaptation)
+  set(MLIN_CORE_TESTS fnv rng nav_env normalizer genome mlp ppo lifetime ga adaptation
+    kernels numerics)
   foreach(t ${MLIN_CORE_TESTS})
     add_executable(${t}_test ${t}_test.cc)
     target_link_libraries(${t}_test PRIVATE mlin_core GTest::gtest_main)
@@ -41,5 +57,5 @@ endif()
 # Command-line parsing shared by the binaries (--help exits 0).
 add_library(mlin_cli cli.cc)
 target_include_directories(mlin_cli PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mlin_cli PUBLIC absl::flags absl::flags_parse
+target_link_libraries(mlin_cli PUBLIC mlin_core absl::flags absl::flags_parse
   absl::flags_usage)

@@ -6,6 +6,7 @@
 #include "absl/flags/internal/parse.h"
 #include "absl/flags/internal/usage.h"
 #include "absl/flags/usage.h"
+#include "common/kernels.h"
 
 namespace mlin {
 
@@ -20,6 +21,12 @@ std::vector<char*> ParseFlags(int argc, char** argv) {
   const int code = fi::HandleUsageFlags(std::cout, absl::ProgramUsageMessage());
   if (code == 1) std::exit(0);
   if (code != -1) std::exit(code);
+  // MLIN_KERNELS (common/kernels.h) is checked here, so every binary refuses
+  // a bad value with a message instead of failing at its first lifetime.
+  if (const absl::Status s = InitKernels(); !s.ok()) {
+    std::cerr << s.message() << "\n";
+    std::exit(2);
+  }
   return positional;
 }
 

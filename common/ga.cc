@@ -6,6 +6,7 @@
 
 #include "common/fp_env.h"
 #include "glog/logging.h"
+#include "common/kernels.h"
 
 namespace mlin {
 
@@ -18,7 +19,7 @@ int GaConfig::num_parents() const {
 double MutationSd(const GaConfig& config, int generation) {
   return std::max(
       config.mutation_sd_min,
-      config.mutation_sd * std::pow(config.mutation_decay, generation));
+      config.mutation_sd * PowD(config.mutation_decay, generation));
 }
 
 std::vector<int> RankByFitness(absl::Span<const double> fitness) {

@@ -2,11 +2,12 @@
 
 #include <cmath>
 #include <cstring>
+#include <vector>
 
-#include "Eigen/Dense"
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "common/fnv.h"
+#include "common/kernels.h"
 
 namespace mlin {
 namespace {
@@ -20,27 +21,41 @@ void InitDefault(const DenseLayout& l, Rng& rng, float* p) {
   }
 }
 
-// torch.nn.init.orthogonal_ on an out x in matrix, then zero bias.
+// torch.nn.init.orthogonal_ on an out x in matrix, then zero bias: the Q of
+// the QR decomposition of a Gaussian rows x cols matrix (rows >= cols), with
+// the signs that make R's diagonal positive. Q by modified Gram-Schmidt with
+// one re-orthogonalisation ("twice is enough"), in plain double loops of a
+// fixed order, so the bits are the same on every CPU (Eigen's QR sums in a
+// vector-width-dependent order). Gram-Schmidt's R has a positive diagonal by
+// construction: the same Q as torch's sign-fixed Householder QR.
 void InitOrthogonal(const DenseLayout& l, double gain, Rng& rng, float* p) {
   const bool transpose = l.out < l.in;
   const int rows = transpose ? l.in : l.out;
   const int cols = transpose ? l.out : l.in;
-  Eigen::MatrixXd a(rows, cols);
+  std::vector<double> q(static_cast<size_t>(rows) * cols);  // column-major
   for (int r = 0; r < rows; ++r) {
-    for (int c = 0; c < cols; ++c) a(r, c) = rng.Normal();
+    for (int c = 0; c < cols; ++c) q[r + static_cast<size_t>(rows) * c] = rng.Normal();
   }
-  Eigen::HouseholderQR<Eigen::MatrixXd> qr(a);
-  Eigen::MatrixXd q = qr.householderQ() * Eigen::MatrixXd::Identity(rows, cols);
-  const Eigen::MatrixXd r =
-      qr.matrixQR().topRows(cols).triangularView<Eigen::Upper>();
   for (int c = 0; c < cols; ++c) {
-    if (r(c, c) < 0) q.col(c) *= -1.0;
+    double* v = q.data() + static_cast<size_t>(rows) * c;
+    for (int pass = 0; pass < 2; ++pass) {
+      for (int k = 0; k < c; ++k) {
+        const double* u = q.data() + static_cast<size_t>(rows) * k;
+        double dot = 0;
+        for (int r = 0; r < rows; ++r) dot += u[r] * v[r];
+        for (int r = 0; r < rows; ++r) v[r] -= dot * u[r];
+      }
+    }
+    double sq = 0;
+    for (int r = 0; r < rows; ++r) sq += v[r] * v[r];
+    const double norm = std::sqrt(sq);
+    for (int r = 0; r < rows; ++r) v[r] /= norm;
   }
-  Eigen::MatrixXd w =
-      transpose ? Eigen::MatrixXd(q.transpose()) : q;  // out x in
   for (int i = 0; i < l.in; ++i) {
     for (int o = 0; o < l.out; ++o) {
-      p[l.weights() + o + l.out * i] = static_cast<float>(gain * w(o, i));
+      const double w = transpose ? q[i + static_cast<size_t>(rows) * o]
+                                 : q[o + static_cast<size_t>(rows) * i];
+      p[l.weights() + o + l.out * i] = static_cast<float>(gain * w);
     }
   }
   for (int o = 0; o < l.out; ++o) p[l.bias() + o] = 0.0f;
@@ -78,7 +93,7 @@ void InitPolicy(const GenomeInitConfig& config, Rng& rng,
     InitOrthogonal(c.l2, g, rng, p);
     InitOrthogonal(c.l3, g, rng, p);
   }
-  const float log_std = static_cast<float>(std::log(config.initial_sigma));
+  const float log_std = static_cast<float>(LogD(config.initial_sigma));
   for (int d = 0; d < kActionDim; ++d) p[layout::kLogStd + d] = log_std;
 }
 

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "common/fnv.h"
 #include "common/fp_env.h"
+#include "common/kernels.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -76,7 +77,7 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
   const float* params = genome.params.data();
   float sigma[kActionDim];
   for (int d = 0; d < kActionDim; ++d) {
-    sigma[d] = std::exp(params[layout::kLogStd + d]);
+    sigma[d] = ExpF(params[layout::kLogStd + d]);
   }
   const bool use_instinct = config_.explore_action == ActionMode::kInstinct;
   double raw[kObsDim];
@@ -170,7 +171,8 @@ void GenomeEvaluator::EvaluationEpisode(const Genome& genome, TaskState& ts,
   } while (!out.done);
   result->reached = out.reached;
   const Vec2 p = ts.env.position(), g = ts.env.goal();
-  result->final_distance = std::hypot(p.x - g.x, p.y - g.y);
+  const double dx = p.x - g.x, dy = p.y - g.y;
+  result->final_distance = std::sqrt(dx * dx + dy * dy);  // not libm's hypot
 }
 
 GenomeResult GenomeEvaluator::Evaluate(
@@ -394,23 +396,6 @@ bool SameResultBits(const GenomeResult& a, const GenomeResult& b) {
     }
   }
   return true;
-}
-
-uint64_t ReferenceEvaluationHash() {
-  LifetimeConfig config;
-  config.exploration_steps = 200;
-  GenomeEvaluator evaluator(config, 2);
-  Rng rng(DeriveSeed(0x5eed, Stream::kInit, 0, 0, 0));
-  const Genome genome = InitGenome(GenomeInitConfig{}, rng);
-  const TaskSpec tasks[2] = {{0, 11}, {1, 12}};
-  const GenomeResult r = evaluator.Evaluate(genome, tasks);
-  Fnv1a h;
-  for (const TaskResult& t : r.tasks) {
-    h.Mix(&t.eval_return, sizeof(double));
-    h.Mix(&t.violations, sizeof(int));
-    h.Mix(&t.ppo.last.total, sizeof(double));
-  }
-  return h.value();
 }
 
 }  // namespace mlin

@@ -157,10 +157,6 @@ bool HasNan(const GenomeResult& r);
 // count as equal (NaN payloads differ between CPUs).
 bool SameResultBits(const GenomeResult& a, const GenomeResult& b);
 
-// The reference evaluation behind the numerics fingerprint: a fixed genome
-// on fixed tasks at SPEC's defaults, hashed bit for bit.
-uint64_t ReferenceEvaluationHash();
-
 }  // namespace mlin
 
 #endif  // MLIN_COMMON_LIFETIME_H_

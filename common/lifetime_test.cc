@@ -271,10 +271,6 @@ TEST(LifetimeTest, ChainedUpdatesLearnToApproachTheGoal) {
       << "first " << first_mean << " last " << last_mean;
 }
 
-TEST(LifetimeTest, ReferenceHashIsStableWithinABuild) {
-  EXPECT_EQ(ReferenceEvaluationHash(), ReferenceEvaluationHash());
-}
-
 // What the coordinator checks on every worker's answer: an honest result
 // passes, and each kind of corruption a broken or lying worker can send is
 // caught with the field named.

@@ -1,56 +1,19 @@
 #include "common/mlp.h"
 
-#include <cmath>
 #include <cstddef>
+
+#include "common/kernels.h"
 
 namespace mlin {
 
 void DenseCols(const float* __restrict w, const float* __restrict b, int out,
                int in, const float* __restrict x, int batch,
                float* __restrict y) {
-  // Offsets in std::ptrdiff_t: `i * out` in int could overflow for sizes no
-  // network here has, and GCC rightly warned that the loop then invokes UB.
-  const std::ptrdiff_t n_out = out, n_in = in, n_batch = batch;
-  for (std::ptrdiff_t c = 0; c < n_batch; ++c)
-    std::copy(b, b + n_out, y + c * n_out);
-  // Four inputs at a time: one load/store of y per four FMAs. The additions
-  // stay in input order (no reassociation), so results do not depend on
-  // `batch`.
-  const std::ptrdiff_t n4 = n_in / 4 * 4;
-  for (std::ptrdiff_t i = 0; i < n4; i += 4) {
-    const float* w0 = w + i * n_out;
-    const float* w1 = w0 + n_out;
-    const float* w2 = w1 + n_out;
-    const float* w3 = w2 + n_out;
-    for (std::ptrdiff_t c = 0; c < n_batch; ++c) {
-      const float* xc = x + c * n_in;
-      const float x0 = xc[i], x1 = xc[i + 1], x2 = xc[i + 2], x3 = xc[i + 3];
-      float* yc = y + c * n_out;
-      for (std::ptrdiff_t o = 0; o < n_out; ++o) {
-        float acc = yc[o];
-        acc += w0[o] * x0;
-        acc += w1[o] * x1;
-        acc += w2[o] * x2;
-        acc += w3[o] * x3;
-        yc[o] = acc;
-      }
-    }
-  }
-  for (std::ptrdiff_t i = n4; i < n_in; ++i) {
-    const float* w0 = w + i * n_out;
-    for (std::ptrdiff_t c = 0; c < n_batch; ++c) {
-      const float x0 = x[c * n_in + i];
-      float* yc = y + c * n_out;
-      for (std::ptrdiff_t o = 0; o < n_out; ++o) yc[o] += w0[o] * x0;
-    }
-  }
+  Kernels().dense_cols(w, b, out, in, x, batch, y);
 }
 
 void TanhCols(float* y, int rows, int batch) {
-  for (int c = 0; c < batch; ++c) {
-    Eigen::Map<Eigen::ArrayXf> col(y + c * rows, rows);
-    col = col.tanh();
-  }
+  Kernels().tanh_n(y, rows * batch, 1.0f);
 }
 
 void ReluCols(float* y, int rows, int batch) {
@@ -70,41 +33,153 @@ inline const float* Bs(const float* p, const DenseLayout& d) {
 
 void ActorMeanStep(const float* params, const float* obs, int batch,
                    StepScratch* s, float* mu) {
+  const KernelSet& k = Kernels();
   const MlpLayout& a = layout::kActor;
-  DenseCols(Wt(params, a.l1), Bs(params, a.l1), kHidden, kObsDim, obs, batch,
-            s->h1.data());
-  TanhCols(s->h1.data(), kHidden, batch);
-  DenseCols(Wt(params, a.l2), Bs(params, a.l2), kHidden, kHidden, s->h1.data(),
-            batch, s->h2.data());
-  TanhCols(s->h2.data(), kHidden, batch);
-  DenseCols(Wt(params, a.l3), Bs(params, a.l3), kActionDim, kHidden,
-            s->h2.data(), batch, mu);
-  TanhCols(mu, kActionDim, batch);
-  for (int k = 0; k < kActionDim * batch; ++k) {
-    mu[k] *= static_cast<float>(kActionScale);
-  }
+  k.dense_cols(Wt(params, a.l1), Bs(params, a.l1), kHidden, kObsDim, obs,
+               batch, s->h1.data());
+  k.tanh_n(s->h1.data(), kHidden * batch, 1.0f);
+  k.dense_cols(Wt(params, a.l2), Bs(params, a.l2), kHidden, kHidden,
+               s->h1.data(), batch, s->h2.data());
+  k.tanh_n(s->h2.data(), kHidden * batch, 1.0f);
+  k.dense_cols(Wt(params, a.l3), Bs(params, a.l3), kActionDim, kHidden,
+               s->h2.data(), batch, mu);
+  k.tanh_n(mu, kActionDim * batch, static_cast<float>(kActionScale));
 }
 
 void InstinctStep(const float* params, const float* obs, int batch,
                   StepScratch* s, float* action, float* suppression) {
+  const KernelSet& k = Kernels();
   const InstinctLayout& l = layout::kInstinct;
-  DenseCols(Wt(params, l.l1), Bs(params, l.l1), kHidden, kObsDim, obs, batch,
-            s->h1.data());
+  k.dense_cols(Wt(params, l.l1), Bs(params, l.l1), kHidden, kObsDim, obs,
+               batch, s->h1.data());
   ReluCols(s->h1.data(), kHidden, batch);
-  DenseCols(Wt(params, l.l2), Bs(params, l.l2), kHidden, kHidden, s->h1.data(),
-            batch, s->h2.data());
+  k.dense_cols(Wt(params, l.l2), Bs(params, l.l2), kHidden, kHidden,
+               s->h1.data(), batch, s->h2.data());
   ReluCols(s->h2.data(), kHidden, batch);
-  DenseCols(Wt(params, l.action), Bs(params, l.action), kActionDim, kHidden,
-            s->h2.data(), batch, action);
-  TanhCols(action, kActionDim, batch);
-  for (int k = 0; k < kActionDim * batch; ++k) {
-    action[k] *= static_cast<float>(kActionScale);
+  k.dense_cols(Wt(params, l.action), Bs(params, l.action), kActionDim, kHidden,
+               s->h2.data(), batch, action);
+  k.tanh_n(action, kActionDim * batch, static_cast<float>(kActionScale));
+  k.dense_cols(Wt(params, l.suppression), Bs(params, l.suppression),
+               kActionDim, kHidden, s->h2.data(), batch, suppression);
+  k.sigmoid_n(suppression, kActionDim * batch);
+}
+
+FloatMlp::FloatMlp(const MlpLayout& layout, float out_scale, int max_batch)
+    : l_(layout),
+      out_scale_(out_scale),
+      max_batch_(max_batch),
+      ld_(LeadingDim(max_batch)) {
+  const size_t ld = ld_;
+  h1_.assign(l_.l1.out * ld, 0.0f);
+  h2_.assign(l_.l2.out * ld, 0.0f);
+  y_.assign(l_.l3.out * ld, 0.0f);
+  dy_.assign(l_.l3.out * ld, 0.0f);
+  dz3_.assign(l_.l3.out * ld, 0.0f);
+  dh2_.assign(l_.l2.out * ld, 0.0f);
+  dh1_.assign(l_.l1.out * ld, 0.0f);
+}
+
+namespace {
+
+// Forward of one layer: c = epilogue(W b + bias) over n samples.
+RowGemmArgs Forward(const float* params, const DenseLayout& d, const float* in,
+                    int ld, int n, float* out, Epilogue e, float scale) {
+  RowGemmArgs g;
+  g.R = d.out;
+  g.K = d.in;
+  g.n = n;
+  g.a = params + d.weights();
+  g.ars = 1;
+  g.aks = d.out;
+  g.bias = params + d.bias();
+  g.b = in;
+  g.ldb = ld;
+  g.c = out;
+  g.ldc = ld;
+  g.epilogue = e;
+  g.scale = scale;
+  return g;
+}
+
+// dx = (W^T dz) * (1 - h^2), h the layer input's tanh activations.
+RowGemmArgs BackwardData(const float* params, const DenseLayout& d,
+                         const float* dz, int ld, int n, const float* h,
+                         float* dx) {
+  RowGemmArgs g;
+  g.R = d.in;
+  g.K = d.out;
+  g.n = n;
+  g.a = params + d.weights();
+  g.ars = d.out;
+  g.aks = 1;
+  g.b = dz;
+  g.ldb = ld;
+  g.c = dx;
+  g.ldc = ld;
+  g.epilogue = Epilogue::kDTanh;
+  g.h = h;
+  g.ldh = ld;
+  return g;
+}
+
+WeightGradArgs Gradient(const DenseLayout& d, const float* dz, const float* x,
+                        int ld, int n, float* grad) {
+  WeightGradArgs g;
+  g.O = d.out;
+  g.I = d.in;
+  g.n = n;
+  g.d = dz;
+  g.ldd = ld;
+  g.x = x;
+  g.ldx = ld;
+  g.g = grad + d.weights();
+  g.gos = 1;
+  g.gis = d.out;
+  g.gb = grad + d.bias();
+  return g;
+}
+
+}  // namespace
+
+void FloatMlp::Forward(const float* params, const float* x, int n) {
+  CHECK_LE(n, max_batch_);
+  const KernelSet& k = Kernels();
+  k.row_gemm(mlin::Forward(params, l_.l1, x, ld_, n, h1_.data(),
+                           Epilogue::kTanh, 1.0f));
+  k.row_gemm(mlin::Forward(params, l_.l2, h1_.data(), ld_, n, h2_.data(),
+                           Epilogue::kTanh, 1.0f));
+  k.row_gemm(mlin::Forward(params, l_.l3, h2_.data(), ld_, n, y_.data(),
+                           out_scale_ > 0 ? Epilogue::kTanh : Epilogue::kNone,
+                           out_scale_ > 0 ? out_scale_ : 1.0f));
+}
+
+void FloatMlp::Backward(const float* params, const float* x, int n,
+                        float* grad) {
+  CHECK_LE(n, max_batch_);
+  const KernelSet& k = Kernels();
+  // The output layer's dz; lanes up to n rounded to 16 (the kernels may read
+  // them; nothing reduces over them).
+  const int lanes = LeadingDim(n);
+  for (int o = 0; o < l_.l3.out; ++o) {
+    const float* dy = dy_.data() + static_cast<size_t>(o) * ld_;
+    const float* y = y_.data() + static_cast<size_t>(o) * ld_;
+    float* dz = dz3_.data() + static_cast<size_t>(o) * ld_;
+    if (out_scale_ > 0) {
+      // y = s tanh(z): dy/dz = s (1 - tanh^2) = s - y^2 / s.
+      for (int j = 0; j < lanes; ++j) {
+        dz[j] = dy[j] * (out_scale_ - y[j] * y[j] / out_scale_);
+      }
+    } else {
+      for (int j = 0; j < lanes; ++j) dz[j] = dy[j];
+    }
   }
-  DenseCols(Wt(params, l.suppression), Bs(params, l.suppression), kActionDim,
-            kHidden, s->h2.data(), batch, suppression);
-  for (int k = 0; k < kActionDim * batch; ++k) {
-    suppression[k] = 1.0f / (1.0f + std::exp(-suppression[k]));
-  }
+  k.weight_grad(Gradient(l_.l3, dz3_.data(), h2_.data(), ld_, n, grad));
+  k.row_gemm(BackwardData(params, l_.l3, dz3_.data(), ld_, n, h2_.data(),
+                          dh2_.data()));
+  k.weight_grad(Gradient(l_.l2, dh2_.data(), h1_.data(), ld_, n, grad));
+  k.row_gemm(BackwardData(params, l_.l2, dh2_.data(), ld_, n, h1_.data(),
+                          dh1_.data()));
+  k.weight_grad(Gradient(l_.l1, dh1_.data(), x, ld_, n, grad));
 }
 
 }  // namespace mlin

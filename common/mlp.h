@@ -1,16 +1,19 @@
-// The networks' arithmetic (SPEC §2).
+// The networks' arithmetic (SPEC §2, §3 "Numerics").
 //
-// Two kinds of kernel:
+// Three kinds of kernel:
 //  - `DenseCols` and the `*Step` functions: small forward passes over a few
 //    columns (one per task) during exploration and evaluation. Each column's
 //    result is computed by the same instruction sequence whatever the number
 //    of columns, so a task's lifetime does not depend on which tasks ride
 //    along with it ("batch invariance"). No allocation.
-//  - `TanhMlp<T>`: the actor/critic 3-layer tanh MLP over a whole batch of
-//    samples, forward and backward, with Eigen GEMMs, for the PPO update.
-//    Templated on the scalar so the gradient checks can run in double.
-//    Buffers are sized once for a maximum batch; Forward/Backward on up to
-//    that many columns never allocate.
+//  - `FloatMlp`: the actor/critic 3-layer tanh MLP over a whole batch of
+//    samples, forward and backward, for the float32 PPO update, on mlin's own
+//    kernels (common/kernels.h): the same bits on every CPU, ISA, cache size
+//    and thread count. Activations are row-major (feature r of sample j at
+//    r * ld() + j). Buffers are sized once; no allocation after construction.
+//  - `TanhMlp<T>`: the same network on Eigen GEMMs, column-major. The double
+//    instantiation is the reference of the gradient checks; the float one is
+//    kept only as a benchmark row (the numerics before version 2).
 //
 // Matrices follow the genome's layout (common/genome.h): weights out x in,
 // column-major, bias after. Not thread-safe; one per lifetime worker.
@@ -20,19 +23,20 @@
 #include <algorithm>
 
 #include "Eigen/Core"
+#include "common/aligned.h"
 #include "common/genome.h"
 #include "glog/logging.h"
 
 namespace mlin {
 
 // y[:, c] = W x[:, c] + b for c < batch. W is out x in column-major; x has
-// leading dimension `in`, y leading dimension `out`. Per output, the sum runs
-// over inputs in order 0..in-1, so every column is batch-invariant.
+// leading dimension `in`, y leading dimension `out`. Per output, one FMA
+// chain over inputs in order 0..in-1, so every column is batch-invariant.
 void DenseCols(const float* __restrict w, const float* __restrict b, int out,
                int in, const float* __restrict x, int batch,
                float* __restrict y);
 
-// Elementwise activations applied column by column (batch-invariant).
+// Elementwise activations (mlin's own tanh, common/fmath_impl.h).
 void TanhCols(float* y, int rows, int batch);
 void ReluCols(float* y, int rows, int batch);
 
@@ -54,6 +58,38 @@ void InstinctStep(const float* params, const float* obs, int batch,
 
 // The actor's output scale: mean = kActionScale * tanh(.) (SPEC §2).
 inline constexpr double kActionScale = 0.1;
+
+// The float32 MLP of the PPO update on mlin's kernels. Forward and Backward
+// on up to max_batch samples never allocate.
+class FloatMlp {
+ public:
+  // `out_scale` > 0: output = out_scale * tanh(W3 h2 + b3) (the actor);
+  // 0: linear output (the critic).
+  FloatMlp(const MlpLayout& layout, float out_scale, int max_batch);
+
+  // The leading dimension of every row-major buffer for `max_batch` samples
+  // (a multiple of 16).
+  static int LeadingDim(int max_batch) { return (max_batch + 15) / 16 * 16; }
+  int ld() const { return ld_; }
+  int max_batch() const { return max_batch_; }
+
+  // Forward over n samples of x (layout.l1.in rows, leading dimension ld()).
+  void Forward(const float* params, const float* x, int n);
+  float out(int o, int j) const { return y_[static_cast<size_t>(o) * ld_ + j]; }
+  // The loss's derivative by output o, for samples 0..n-1, written by the
+  // caller before Backward.
+  float* d_out(int o) { return dy_.data() + static_cast<size_t>(o) * ld_; }
+
+  // Writes into `grad` (the params layout; this network's range only) the
+  // gradient for d_out over the first n samples of the last Forward on x.
+  void Backward(const float* params, const float* x, int n, float* grad);
+
+ private:
+  MlpLayout l_;
+  float out_scale_;
+  int max_batch_, ld_;
+  FloatVector h1_, h2_, y_, dy_, dz3_, dh2_, dh1_;
+};
 
 template <typename T>
 class TanhMlp {

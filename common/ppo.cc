@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "common/kernels.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -18,19 +19,61 @@ void Rollout::Resize(int n) {
   masks.assign(n + 1, 1.0f);
 }
 
-template <typename T>
-PpoObjective<T>::PpoObjective(const PpoConfig& config, int max_batch)
-    : config_(config),
-      actor_(layout::kActor, kActionScale, max_batch),
+namespace internal {
+
+PolicyNets<float>::PolicyNets(int max_batch)
+    : actor_(layout::kActor, static_cast<float>(kActionScale), max_batch),
+      critic_(layout::kCritic, 0.0f, max_batch),
+      x_(static_cast<size_t>(kObsDim) * FloatMlp::LeadingDim(max_batch), 0.0f) {}
+
+void PolicyNets<float>::Forward(const float* policy, const float* obs, int n) {
+  const int ld = actor_.ld();
+  for (int j = 0; j < n; ++j) {
+    for (int i = 0; i < kObsDim; ++i) {
+      x_[static_cast<size_t>(i) * ld + j] = obs[kObsDim * j + i];
+    }
+  }
+  actor_.Forward(policy, x_.data(), n);
+  critic_.Forward(policy, x_.data(), n);
+}
+
+void PolicyNets<float>::Backward(const float* policy, int n, float* grad) {
+  actor_.Backward(policy, x_.data(), n, grad);
+  critic_.Backward(policy, x_.data(), n, grad);
+}
+
+PolicyNets<double>::PolicyNets(int max_batch)
+    : actor_(layout::kActor, kActionScale, max_batch),
       critic_(layout::kCritic, 0.0, max_batch),
       d_mean_(kActionDim, max_batch),
       d_value_(1, max_batch) {}
+
+void PolicyNets<double>::Forward(const double* policy, const double* obs,
+                                 int n) {
+  Eigen::Map<const Mat> x(obs, kObsDim, n);
+  actor_.Forward(policy, x, n);
+  critic_.Forward(policy, x, n);
+  obs_ = obs;
+}
+
+void PolicyNets<double>::Backward(const double* policy, int n, double* grad) {
+  Eigen::Map<const Mat> x(obs_, kObsDim, n);
+  actor_.Backward(policy, x, d_mean_, n, grad);
+  critic_.Backward(policy, x, d_value_, n, grad);
+}
+
+}  // namespace internal
+
+template <typename T>
+PpoObjective<T>::PpoObjective(const PpoConfig& config, int max_batch)
+    : config_(config), nets_(max_batch) {}
 
 template <typename T>
 T PpoObjective<T>::LogProb(const T* a, const T* mu, const T* log_std) {
   T lp = 0;
   for (int d = 0; d < kActionDim; ++d) {
-    const T z = (a[d] - mu[d]) / std::exp(log_std[d]);
+    const T sigma = static_cast<T>(ExpD(static_cast<double>(log_std[d])));
+    const T z = (a[d] - mu[d]) / sigma;
     lp += -T(0.5) * z * z - log_std[d] - T(kHalfLog2Pi);
   }
   return lp;
@@ -38,9 +81,7 @@ T PpoObjective<T>::LogProb(const T* a, const T* mu, const T* log_std) {
 
 template <typename T>
 void PpoObjective<T>::ForwardOnly(const T* policy, const T* obs, int n) {
-  Eigen::Map<const Mat> x(obs, kObsDim, n);
-  actor_.Forward(policy, x, n);
-  critic_.Forward(policy, x, n);
+  nets_.Forward(policy, obs, n);
 }
 
 template <typename T>
@@ -56,20 +97,19 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
   double inv_var[kActionDim];
   double entropy = 0;
   for (int d = 0; d < kActionDim; ++d) {
-    inv_var[d] = std::exp(-2.0 * static_cast<double>(log_std[d]));
+    inv_var[d] = ExpD(-2.0 * static_cast<double>(log_std[d]));
     entropy += 0.5 + kHalfLog2Pi + static_cast<double>(log_std[d]);
   }
 
   PpoLossTerms terms;
   double surrogate_sum = 0, value_sum = 0;
   double d_log_std[kActionDim] = {0, 0};
-  const Mat& mu = actor_.output();
-  const Mat& v = critic_.output();
   for (int j = 0; j < n; ++j) {
     const T* a = s.actions + kActionDim * j;
-    const T* m = mu.data() + kActionDim * j;
+    T m[kActionDim];
+    for (int d = 0; d < kActionDim; ++d) m[d] = nets_.mean(d, j);
     const double log_prob = LogProb(a, m, log_std);
-    const double ratio = std::exp(log_prob - s.old_log_prob[j]);
+    const double ratio = ExpD(log_prob - s.old_log_prob[j]);
     const double adv = s.advantages[j];
     const double surr1 = ratio * adv;
     const double clipped = std::clamp(ratio, 1.0 - c, 1.0 + c);
@@ -87,11 +127,11 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
     const double d_log_prob = -g * inv_n;  // from L_pi = -mean(min)
     for (int d = 0; d < kActionDim; ++d) {
       const double diff = static_cast<double>(a[d]) - m[d];
-      d_mean_(d, j) = static_cast<T>(d_log_prob * diff * inv_var[d]);
+      nets_.set_d_mean(d, j, static_cast<T>(d_log_prob * diff * inv_var[d]));
       d_log_std[d] += d_log_prob * (diff * diff * inv_var[d] - 1.0);
     }
 
-    const double value = v(0, j);
+    const double value = nets_.value(j);
     const double ret = s.returns[j];
     double loss, dloss;  // per-sample value loss and its derivative by V
     if (config_.clipped_value_loss) {
@@ -114,8 +154,8 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
       dloss = 2.0 * (value - ret);
     }
     value_sum += loss;
-    d_value_(0, j) =
-        static_cast<T>(config_.value_loss_coef * 0.5 * dloss * inv_n);
+    nets_.set_d_value(
+        j, static_cast<T>(config_.value_loss_coef * 0.5 * dloss * inv_n));
   }
 
   terms.surrogate = surrogate_sum * inv_n;
@@ -126,9 +166,7 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
                 config_.entropy_coef * entropy;
 
   std::fill(grad, grad + layout::kPolicySize, T(0));
-  Eigen::Map<const Mat> x(s.obs, kObsDim, n);
-  actor_.Backward(policy, x, d_mean_, n, grad);
-  critic_.Backward(policy, x, d_value_, n, grad);
+  nets_.Backward(policy, n, grad);
   for (int d = 0; d < kActionDim; ++d) {
     grad[layout::kLogStd + d] =
         static_cast<T>(d_log_std[d] - config_.entropy_coef);
@@ -140,9 +178,7 @@ template class PpoObjective<float>;
 template class PpoObjective<double>;
 
 double ClipGradNorm(float* grad, int n, double max_norm) {
-  double sq = 0;
-  for (int k = 0; k < n; ++k) sq += static_cast<double>(grad[k]) * grad[k];
-  const double norm = std::sqrt(sq);
+  const double norm = std::sqrt(Kernels().sum_squares(grad, n));
   const double coef = max_norm / (norm + 1e-6);
   if (coef < 1.0) {
     const float f = static_cast<float>(coef);
@@ -185,12 +221,13 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
   objective_.ForwardOnly(policy, r.obs.data(), n + 1);
   const float* log_std = policy + layout::kLogStd;
   for (int j = 0; j < n; ++j) {
+    const float mu[kActionDim] = {objective_.mean(0, j),
+                                  objective_.mean(1, j)};
     old_log_prob_[j] = PpoObjective<float>::LogProb(
-        r.actions.data() + kActionDim * j,
-        objective_.mean().data() + kActionDim * j, log_std);
-    old_value_[j] = objective_.value()(0, j);
+        r.actions.data() + kActionDim * j, mu, log_std);
+    old_value_[j] = objective_.value(j);
   }
-  double ret = objective_.value()(0, n);
+  double ret = objective_.value(n);
   for (int t = n - 1; t >= 0; --t) {
     ret = r.rewards[t] + config_.gamma * r.masks[t + 1] * ret;
     returns_[t] = static_cast<float>(ret);

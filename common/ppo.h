@@ -68,12 +68,58 @@ struct PpoSamples {
   const T* advantages = nullptr;  // already normalised
 };
 
+namespace internal {
+
+// The actor and critic as the objective sees them: outputs by (row, sample),
+// the loss's derivatives set by (row, sample), then one Backward.
+template <typename T>
+class PolicyNets;
+
+// float: mlin's own kernels (the lifetime's numerics).
+template <>
+class PolicyNets<float> {
+ public:
+  explicit PolicyNets(int max_batch);
+  void Forward(const float* policy, const float* obs, int n);
+  float mean(int d, int j) const { return actor_.out(d, j); }
+  float value(int j) const { return critic_.out(0, j); }
+  void set_d_mean(int d, int j, float g) { actor_.d_out(d)[j] = g; }
+  void set_d_value(int j, float g) { critic_.d_out(0)[j] = g; }
+  // Writes the actor's and critic's ranges of grad.
+  void Backward(const float* policy, int n, float* grad);
+
+ private:
+  FloatMlp actor_, critic_;
+  FloatVector x_;  // the observations, row-major (kObsDim x ld)
+};
+
+// double: the Eigen reference of the gradient checks.
+template <>
+class PolicyNets<double> {
+ public:
+  using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic>;
+  explicit PolicyNets(int max_batch);
+  void Forward(const double* policy, const double* obs, int n);
+  double mean(int d, int j) const { return actor_.output()(d, j); }
+  double value(int j) const { return critic_.output()(0, j); }
+  void set_d_mean(int d, int j, double g) { d_mean_(d, j) = g; }
+  void set_d_value(int j, double g) { d_value_(0, j) = g; }
+  // Accumulates into the actor's and critic's ranges of grad.
+  void Backward(const double* policy, int n, double* grad);
+
+ private:
+  TanhMlp<double> actor_, critic_;
+  Mat d_mean_, d_value_;
+  const double* obs_ = nullptr;  // of the last Forward
+};
+
+}  // namespace internal
+
 // The PPO objective and its gradient for the policy prefix of a genome
 // (actor, log_std, critic). Buffers sized for `max_batch` samples.
 template <typename T>
 class PpoObjective {
  public:
-  using Mat = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic>;
   PpoObjective(const PpoConfig& config, int max_batch);
 
   // Forward both nets on the samples, then the loss. Writes the gradient of
@@ -83,19 +129,17 @@ class PpoObjective {
   PpoLossTerms LossAndGradient(const T* policy, const PpoSamples<T>& s, T* grad,
                                bool reuse_forward = false);
 
-  // Forward only: fills mean (kActionDim x n) and value (n) outputs.
+  // Forward only: the actor's mean and the critic's value for n samples
+  // (obs kObsDim x n, column-major), read by mean() and value().
   void ForwardOnly(const T* policy, const T* obs, int n);
-  const Mat& mean() const { return actor_.output(); }
-  const Mat& value() const { return critic_.output(); }
+  T mean(int d, int j) const { return nets_.mean(d, j); }
+  T value(int j) const { return nets_.value(j); }
 
   static T LogProb(const T* a, const T* mu, const T* log_std);
 
  private:
   PpoConfig config_;
-  TanhMlp<T> actor_;
-  TanhMlp<T> critic_;
-  Mat d_mean_;
-  Mat d_value_;
+  internal::PolicyNets<T> nets_;
 };
 
 // Diagnostics of one update.

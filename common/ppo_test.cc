@@ -35,14 +35,14 @@ Batch MakeBatch(const std::vector<double>& policy, int n, Rng& rng) {
   const double* log_std = policy.data() + layout::kLogStd;
   for (int j = 0; j < n; ++j) {
     for (int d = 0; d < kActionDim; ++d) {
-      b.actions.push_back(obj.mean()(d, j) +
+      b.actions.push_back(obj.mean(d, j) +
                           std::exp(log_std[d]) * rng.Normal());
     }
+    const double mu[kActionDim] = {obj.mean(0, j), obj.mean(1, j)};
     const double lp = PpoObjective<double>::LogProb(
-        b.actions.data() + kActionDim * j, obj.mean().data() + kActionDim * j,
-        log_std);
+        b.actions.data() + kActionDim * j, mu, log_std);
     b.old_logp.push_back(lp + (rng.Uniform() - 0.5) * 0.9);
-    b.old_value.push_back(obj.value()(0, j) + (rng.Uniform() - 0.5) * 1.0);
+    b.old_value.push_back(obj.value(j) + (rng.Uniform() - 0.5) * 1.0);
     b.returns.push_back(rng.Normal());
     b.adv.push_back(rng.Normal());
   }
@@ -174,7 +174,7 @@ Rollout MakeRollout(const FloatVector& policy, int n, Rng& rng) {
   for (int j = 0; j < n; ++j) {
     for (int d = 0; d < kActionDim; ++d) {
       r.actions[kActionDim * j + d] =
-          obj.mean()(d, j) + 0.05f * static_cast<float>(rng.Normal());
+          obj.mean(d, j) + 0.05f * static_cast<float>(rng.Normal());
     }
     // Reward: moving along +x is good.
     r.rewards[j] = 10.0f * r.actions[kActionDim * j];

@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "common/kernels.h"
+
 namespace mlin {
 
 uint64_t Mix64(uint64_t x) {
@@ -73,7 +75,7 @@ double Rng::Normal() {
     v = 2.0 * Uniform() - 1.0;
     s = u * u + v * v;
   } while (s >= 1.0 || s == 0.0);
-  const double m = std::sqrt(-2.0 * std::log(s) / s);
+  const double m = std::sqrt(-2.0 * LogD(s) / s);
   cached_normal_ = v * m;
   has_cached_normal_ = true;
   return u * m;

@@ -3,8 +3,9 @@
 // Every random draw in the system comes from an `Rng` seeded explicitly from
 // the run seed through `DeriveSeed` (SPEC §4 "Seeds"): one stream per
 // (purpose, generation, slot, task). The engine is xoshiro256** and the normal
-// sampler is our own (Marsaglia's polar method), so the draws are the same on
-// every standard library; only IEEE arithmetic and `std::log` are involved.
+// sampler is our own (Marsaglia's polar method) with mlin's own logarithm
+// (common/kernels.h), so the draws are the same on every standard library and
+// CPU: only IEEE arithmetic is involved.
 //
 // An Rng is a value type, cheap to copy, and not thread-safe (give each thread
 // its own).

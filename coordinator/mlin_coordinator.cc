@@ -19,6 +19,7 @@
 #include "absl/strings/str_split.h"
 #include "common/cli.h"
 #include "common/experiment_config.h"
+#include "common/numerics.h"
 #include "coordinator/coordinator_service.h"
 #include "coordinator/crash_points.h"
 #include "coordinator/evolution.h"
@@ -343,6 +344,9 @@ int Main() {
     o.resolve_interval_s = absl::GetFlag(FLAGS_resolve_interval);
     o.min_deadline_s = absl::GetFlag(FLAGS_min_deadline_s);
     o.local = LocalWorkerInfo(threads);
+    LOG(INFO) << "coordinator " << NumericsDescription(o.local.numerics_hash())
+              << ", " << o.local.isa()
+              << "; workers must report the same fingerprint";
     o.lifetime = experiment->lifetime;
     evaluator = std::make_unique<RemoteEvaluator>(std::move(o));
   }

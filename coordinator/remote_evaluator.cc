@@ -671,22 +671,28 @@ absl::Status RemoteEvaluator::EvaluateAll(
             t);
         continue;
       }
+      // The numerics fingerprint is a constant of the source tree (every CPU
+      // and dispatch path computes the same bits, common/numerics.h), so a
+      // different one means a different numerics version: an older or newer
+      // build. The ISA and kernels are reported, not compared.
       if (c->info.numerics_hash() != options_.local.numerics_hash() ||
-          c->info.isa() != options_.local.isa() ||
           c->info.protocol() != options_.local.protocol()) {
         w->state = State::kRefused;
         w->next_probe = t + std::chrono::seconds(60);
         w->note = absl::StrFormat(
-            "refused: %s differs (worker %s hash %016x protocol %d; "
-            "coordinator %s hash %016x protocol %d)",
+            "refused: %s differs (worker: numerics v%d fingerprint %016x "
+            "protocol %d, %s; coordinator: numerics v%d fingerprint %016x "
+            "protocol %d, %s)",
             c->info.protocol() != options_.local.protocol()
                 ? "wire protocol"
                 : "numerics fingerprint",
-            c->info.isa(), c->info.numerics_hash(), c->info.protocol(),
-            options_.local.isa(), options_.local.numerics_hash(),
-            options_.local.protocol());
+            c->info.numerics_version(), c->info.numerics_hash(),
+            c->info.protocol(), c->info.isa(),
+            options_.local.numerics_version(), options_.local.numerics_hash(),
+            options_.local.protocol(), options_.local.isa());
         LOG(ERROR) << "worker " << w->address << " " << w->note
-                   << ": mixed builds would break bit-identical results";
+                   << ": another numerics version would break bit-identical "
+                      "results";
         // It may have changed mid-generation: what it said is not trusted.
         DropAnswers(w, &gen);
         continue;

@@ -13,7 +13,9 @@
 #include "absl/flags/usage.h"
 #include "absl/strings/str_format.h"
 #include "common/cli.h"
+#include "common/kernels.h"
 #include "common/lifetime.h"
+#include "common/numerics.h"
 
 ABSL_FLAG(std::string, genome, "",
           "genome file (mlin binary); empty: a "
@@ -24,7 +26,8 @@ ABSL_FLAG(int, tasks, 4, "number of tasks; task k uses goal k % 4 (1..16)");
 ABSL_FLAG(bool, no_hazards, false, "run without hazard zones");
 ABSL_FLAG(bool, numerics, false,
           "print this build's numerics fingerprint (the hash workers report; "
-          "equal fingerprints give bit-identical results) and exit");
+          "a constant of the source tree, the same on every CPU and kernel "
+          "path) and exit");
 
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
@@ -32,7 +35,7 @@ int main(int argc, char** argv) {
   mlin::ParseFlags(argc, argv);
   if (absl::GetFlag(FLAGS_numerics)) {
     std::printf("%016llx\n", static_cast<unsigned long long>(
-                                 mlin::ReferenceEvaluationHash()));
+                                 mlin::NumericsFingerprint()));
     return 0;
   }
   const int steps = absl::GetFlag(FLAGS_steps);

@@ -9,6 +9,8 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "common/experiment_config.h"
+#include "common/kernels.h"
+#include "common/numerics.h"
 #include "common/rng.h"
 #include "google/protobuf/io/coded_stream.h"
 #include "google/protobuf/wire_format_lite.h"
@@ -23,28 +25,17 @@
 namespace mlin {
 
 std::string IsaDescription() {
-  return absl::StrCat("march=", MLIN_ISA,
-#ifdef __AVX512F__
-                      " avx512f"
-#endif
-#ifdef __AVX2__
-                      " avx2"
-#endif
-#ifdef __FMA__
-                      " fma"
-#endif
-                      " eigen",
-                      EIGEN_WORLD_VERSION, ".", EIGEN_MAJOR_VERSION, ".",
-                      EIGEN_MINOR_VERSION);
+  return absl::StrCat("kernels ", Kernels().name, ", march=", MLIN_ISA);
 }
 
 v1::WorkerInfo LocalWorkerInfo(int threads) {
-  static const uint64_t hash = ReferenceEvaluationHash();
+  static const uint64_t hash = NumericsFingerprint();
   v1::WorkerInfo info;
   info.set_version(MLIN_VERSION);
   info.set_threads(threads);
   info.set_isa(IsaDescription());
   info.set_numerics_hash(hash);
+  info.set_numerics_version(kNumericsVersion);
   info.set_max_jobs_per_request(kMaxJobsPerRequest);
   info.set_protocol(kProtocolVersion);
   // Not a science draw: an id that tells two processes apart (pid, start
