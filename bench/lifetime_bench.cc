@@ -131,7 +131,7 @@ void BM_RowGemm(benchmark::State& state, std::string kernels) {
 
 void BM_WeightGrad(benchmark::State& state, std::string kernels) {
   WithKernels(state, kernels);
-  const int n = 2000, ld = FloatMlp::LeadingDim(n);
+  const int n = static_cast<int>(state.range(0)), ld = FloatMlp::LeadingDim(n);
   Rng rng(4);
   FloatVector d(100 * ld), x(100 * ld), g(100 * 100), gb(100);
   for (float& v : d) v = static_cast<float>(rng.Uniform() - 0.5);
@@ -148,6 +148,8 @@ void BM_WeightGrad(benchmark::State& state, std::string kernels) {
   a.gos = 1;
   a.gis = 100;
   a.gb = gb.data();
+  FloatVector scratch(100 * 100 * 16);
+  a.scratch = scratch.data();
   for (auto _ : state) {
     Kernels().weight_grad(a);
     benchmark::ClobberMemory();
@@ -260,6 +262,8 @@ void RegisterPerKernels() {
         ->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark(("BM_WeightGrad/" + k).c_str(), BM_WeightGrad,
                                  k)
+        ->Arg(2000)
+        ->Arg(256)
         ->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark(("BM_MlpForwardBackward/" + k).c_str(),
                                  BM_MlpForwardBackward, k)

@@ -21,11 +21,11 @@ add_library(mlin_core
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   target_sources(mlin_core PRIVATE kernels_avx2.cc kernels_avx512.cc)
   set_source_files_properties(kernels_avx512.cc PROPERTIES COMPILE_OPTIONS
-    "-march=x86-64-v4")
+    "-march=x86-64-v4;-fno-math-errno")
   set_source_files_properties(kernels_avx2.cc PROPERTIES COMPILE_OPTIONS
-    "-march=x86-64-v3")
+    "-march=x86-64-v3;-fno-math-errno")
   set_source_files_properties(kernels_portable.cc PROPERTIES COMPILE_OPTIONS
-    "-march=x86-64")
+    "-march=x86-64;-fno-math-errno")
 endif()
 target_include_directories(mlin_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_core PUBLIC

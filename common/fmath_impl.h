@@ -57,7 +57,7 @@ typename O::D ExpImpl(typename O::D x) {
 
 // tanh in float32 arithmetic, over a float ops type OF (F, a vector of
 // floats; FM its mask) with Set1, Add, Sub, Mul, Div, Fma, Lt, Gt, Select,
-// Abs, CopySign and Pow2(t): for t = k + 0x1.8p23f with integer k in
+// All (every lane of a mask true), Abs, CopySign and Pow2(t): for t = k + 0x1.8p23f with integer k in
 // [-126, 127], the float 2^k.
 //
 // On a = |x|, then the sign of x, so tanh(-0) = -0 and tanh(-x) = -tanh(x):
@@ -81,6 +81,10 @@ typename O::F TanhFloatImpl(typename O::F x) {
   p = O::Fma(p, a2, O::Set1(0.1333311372902087f));
   p = O::Fma(p, a2, O::Set1(-0.3333333200797698f));
   const F small = O::Fma(O::Mul(a, a2), p, a);
+  // Most activations are small: when every lane is, the other branch is not
+  // computed at all (each lane's formula is the same either way).
+  const typename O::FM is_small = O::Lt(a, O::Set1(0.55f));
+  if (O::All(is_small)) return O::CopySign(small, x);
 
   const F ac = O::Select(O::Gt(a, O::Set1(9.5f)), O::Set1(9.5f), a);
   const F y = O::Add(ac, ac);
@@ -100,7 +104,7 @@ typename O::F TanhFloatImpl(typename O::F x) {
   e = O::Mul(e, O::Pow2(t));
   const F big = O::Sub(O::Set1(1.0f),
                        O::Div(O::Set1(2.0f), O::Add(e, O::Set1(1.0f))));
-  return O::CopySign(O::Select(O::Lt(a, O::Set1(0.55f)), small, big), x);
+  return O::CopySign(O::Select(is_small, small, big), x);
 }
 
 // The logistic function 1 / (1 + e^-x) of a float value, in double.
@@ -124,6 +128,7 @@ struct FloatScalarOps {
   static FM Lt(F a, F b) { return a < b; }
   static FM Gt(F a, F b) { return a > b; }
   static F Select(FM m, F a, F b) { return m ? a : b; }
+  static bool All(FM m) { return m; }
   static F Abs(F a) {
     uint32_t u;
     std::memcpy(&u, &a, 4);

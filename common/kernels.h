@@ -68,6 +68,26 @@ struct WeightGradArgs {
   float* g = nullptr;
   int gos = 0, gis = 0;
   float* gb = nullptr;
+  // Optional, O * I * 16 floats: lets the kernel walk the samples in chunks
+  // that stay in cache, keeping the 16 partials here between chunks (the
+  // order of every partial's chain is unchanged).
+  float* scratch = nullptr;
+};
+
+// One Adam step with the gradient clip folded in (torch's clip_grad_norm_
+// then Adam, SPEC §3): per k, g = clip ? float(grad[k] * clip_factor) :
+// grad[k]; m = b1 m + (1 - b1) g; v = b2 v + ((1 - b2) g) g;
+// params[k] = float(params[k] - (step_size m) / (sqrt(v) / bc2_sqrt + eps)).
+// Elementwise, so vectorising it changes no bits.
+struct AdamArgs {
+  int n = 0;
+  const float* grad = nullptr;
+  bool clip = false;
+  float clip_factor = 1.0f;
+  double b1 = 0, b2 = 0, step_size = 0, bc2_sqrt = 0, eps = 0;
+  double* m = nullptr;
+  double* v = nullptr;
+  float* params = nullptr;
 };
 
 struct KernelSet {
@@ -89,6 +109,7 @@ struct KernelSet {
   void (*weight_grad)(const WeightGradArgs& args);
   // sum_k double(x[k])^2 by 16 fixed partials (k mod 16) and Tree16 (double).
   double (*sum_squares)(const float* x, int n);
+  void (*adam)(const AdamArgs& args);
   // Benchmarks only: `iters` rounds of independent FMAs at this path's
   // widest vector; returns a value to keep the work alive. Counts
   // fma_peak_flops_per_iter floating-point operations per round.

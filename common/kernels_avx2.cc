@@ -117,6 +117,9 @@ struct FO {
   static F Select(FM m, F t, F f) {
     return {_mm256_blendv_ps(f.lo, t.lo, m.lo), _mm256_blendv_ps(f.hi, t.hi, m.hi)};
   }
+  static bool All(FM m) {
+    return (_mm256_movemask_ps(m.lo) & _mm256_movemask_ps(m.hi)) == 0xff;
+  }
   static __m256 AbsMask() {
     return _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
   }
@@ -144,6 +147,14 @@ struct FO {
   }
   static F FmaN(F a, F b, F c, int n) { return Blend(c, Fma(a, b, c), n); }
   static F AddN(F a, F b, int n) { return Blend(a, Add(a, b), n); }
+  // The fixed tree of common/kernels.h: pairs at distance 8, 4, 2, 1.
+  static float Tree16(F v) {
+    const __m256 a = _mm256_add_ps(v.lo, v.hi);
+    const __m128 b =
+        _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps(a, 1));
+    const __m128 c = _mm_add_ps(b, _mm_movehl_ps(b, b));
+    return _mm_cvtss_f32(_mm_add_ss(c, _mm_movehdup_ps(c)));
+  }
   static DO::D Lo(F v) {
     return {_mm256_cvtps_pd(_mm256_castps256_ps128(v.lo)),
             _mm256_cvtps_pd(_mm256_extractf128_ps(v.lo, 1))};

@@ -68,6 +68,7 @@ struct FO {
   static FM Lt(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_LT_OQ); }
   static FM Gt(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_GT_OQ); }
   static F Select(FM m, F a, F b) { return _mm512_mask_blend_ps(m, b, a); }
+  static bool All(FM m) { return m == 0xffff; }
   static F Abs(F a) {
     return _mm512_castsi512_ps(_mm512_and_si512(_mm512_castps_si512(a),
                                                 _mm512_set1_epi32(0x7fffffff)));
@@ -88,6 +89,16 @@ struct FO {
     return _mm512_mask3_fmadd_ps(a, b, c, Mask(n));
   }
   static F AddN(F a, F b, int n) { return _mm512_mask_add_ps(a, Mask(n), a, b); }
+  // The fixed tree of common/kernels.h: pairs at distance 8, 4, 2, 1.
+  static float Tree16(F v) {
+    const __m256 a = _mm256_add_ps(
+        _mm512_castps512_ps256(v),
+        _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(v), 1)));
+    const __m128 b =
+        _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps(a, 1));
+    const __m128 c = _mm_add_ps(b, _mm_movehl_ps(b, b));
+    return _mm_cvtss_f32(_mm_add_ss(c, _mm_movehdup_ps(c)));
+  }
   static DO::D Lo(F v) { return _mm512_cvtps_pd(_mm512_castps512_ps256(v)); }
   static DO::D Hi(F v) {
     return _mm512_cvtps_pd(_mm256_castpd_ps(
@@ -103,7 +114,7 @@ struct FO {
 constexpr const char* kName = "avx512";
 constexpr int kRowTileR = 6, kRowTileJ = 4;
 constexpr int kGradTileO = 5, kGradTileI = 4;
-constexpr int kColsTileV = 4, kColsTileC = 4;
+constexpr int kColsTileV = 3, kColsTileC = 4;
 constexpr int kPeakAcc = 12;
 
 #include "common/fmath_impl.h"

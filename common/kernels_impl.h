@@ -8,7 +8,7 @@
 //   kPeakAcc  the register blocking (it changes speed, never bits);
 // and after including fmath_impl.h. It includes nothing itself.
 //
-// FO provides: Load, LoadN (lanes >= n read as 0), Store, StoreN (lanes < n
+// FO provides: Tree16 (the fixed tree of 16 partials), Load, LoadN (lanes >= n read as 0), Store, StoreN (lanes < n
 // only), Set1, Zero, Add, Sub, Mul, Div, Fma(a, b, c) = a*b + c rounded once,
 // FmaN / AddN (lanes >= n keep the accumulator), Lo / Hi (the lower and upper
 // 8 floats widened to D), Narrow(lo, hi) (round to float), and for
@@ -53,16 +53,16 @@ void SigmoidN(float* y, int n) {
   if (k < n) FO::StoreN(y + k, SigmoidVec(FO::LoadN(y + k, n - k)), n - k);
 }
 
-// ---- dense_cols: OV output vectors x CB columns per tile.
-template <int OV, int CB>
+// ---- dense_cols: OV output vectors x CB columns per tile. Full vectors
+// and the last partial one (kMasked, OV = 1) are separate tiles: a masked
+// load inside the loop made GCC keep every accumulator in memory.
+template <int OV, int CB, bool kMasked>
 void ColsTile(const float* w, const float* b, int out, int in, const float* x,
-              float* y, int o0, int c0) {
-  const int tail = MinInt(16, out - (o0 + 16 * (OV - 1)));  // last vector
+              float* y, int o0, int c0, int tail) {
   FO::F acc[OV][CB];
   for (int v = 0; v < OV; ++v) {
-    const FO::F init = (v == OV - 1 && tail < 16)
-                           ? FO::LoadN(b + o0 + 16 * v, tail)
-                           : FO::Load(b + o0 + 16 * v);
+    const FO::F init = kMasked ? FO::LoadN(b + o0, tail)
+                               : FO::Load(b + o0 + 16 * v);
     for (int c = 0; c < CB; ++c) acc[v][c] = init;
   }
   const std::ptrdiff_t ld = out;
@@ -71,16 +71,15 @@ void ColsTile(const float* w, const float* b, int out, int in, const float* x,
     FO::F xv[CB];
     for (int c = 0; c < CB; ++c) xv[c] = FO::Set1(x[i + in * (c0 + c)]);
     for (int v = 0; v < OV; ++v) {
-      const FO::F wv = (v == OV - 1 && tail < 16) ? FO::LoadN(wc + 16 * v, tail)
-                                                  : FO::Load(wc + 16 * v);
+      const FO::F wv = kMasked ? FO::LoadN(wc, tail) : FO::Load(wc + 16 * v);
       for (int c = 0; c < CB; ++c) acc[v][c] = FO::Fma(wv, xv[c], acc[v][c]);
     }
   }
   for (int c = 0; c < CB; ++c) {
     float* yc = y + ld * (c0 + c) + o0;
     for (int v = 0; v < OV; ++v) {
-      if (v == OV - 1 && tail < 16) {
-        FO::StoreN(yc + 16 * v, acc[v][c], tail);
+      if (kMasked) {
+        FO::StoreN(yc, acc[v][c], tail);
       } else {
         FO::Store(yc + 16 * v, acc[v][c]);
       }
@@ -88,26 +87,37 @@ void ColsTile(const float* w, const float* b, int out, int in, const float* x,
   }
 }
 
-template <int OV, int CB>
+template <int OV, int CB, bool kMasked>
 void ColsDispatch(int ov, int cb, const float* w, const float* b, int out,
-                  int in, const float* x, float* y, int o0, int c0) {
+                  int in, const float* x, float* y, int o0, int c0, int tail) {
   if constexpr (OV > 1) {
-    if (ov < OV) return ColsDispatch<OV - 1, CB>(ov, cb, w, b, out, in, x, y, o0, c0);
+    if (ov < OV) {
+      return ColsDispatch<OV - 1, CB, kMasked>(ov, cb, w, b, out, in, x, y, o0,
+                                               c0, tail);
+    }
   }
   if constexpr (CB > 1) {
-    if (cb < CB) return ColsDispatch<OV, CB - 1>(ov, cb, w, b, out, in, x, y, o0, c0);
+    if (cb < CB) {
+      return ColsDispatch<OV, CB - 1, kMasked>(ov, cb, w, b, out, in, x, y, o0,
+                                               c0, tail);
+    }
   }
-  ColsTile<OV, CB>(w, b, out, in, x, y, o0, c0);
+  ColsTile<OV, CB, kMasked>(w, b, out, in, x, y, o0, c0, tail);
 }
 
 void DenseCols(const float* w, const float* b, int out, int in, const float* x,
                int batch, float* y) {
-  const int vecs = (out + 15) / 16;
+  const int full = out / 16, tail = out % 16;
   for (int c0 = 0; c0 < batch; c0 += kColsTileC) {
     const int cb = MinInt(kColsTileC, batch - c0);
-    for (int v0 = 0; v0 < vecs; v0 += kColsTileV) {
-      const int ov = MinInt(kColsTileV, vecs - v0);
-      ColsDispatch<kColsTileV, kColsTileC>(ov, cb, w, b, out, in, x, y, 16 * v0, c0);
+    for (int v0 = 0; v0 < full; v0 += kColsTileV) {
+      ColsDispatch<kColsTileV, kColsTileC, false>(
+          MinInt(kColsTileV, full - v0), cb, w, b, out, in, x, y, 16 * v0, c0,
+          16);
+    }
+    if (tail > 0) {
+      ColsDispatch<1, kColsTileC, true>(1, cb, w, b, out, in, x, y, 16 * full,
+                                        c0, tail);
     }
   }
 }
@@ -173,23 +183,30 @@ void RowGemm(const RowGemmArgs& g) {
 // ---- weight_grad: TO output rows x TI input rows per tile; the 16 lanes
 // of each accumulator are the 16 fixed partials.
 template <int TO, int TI>
-void GradTile(const WeightGradArgs& g, int o0, int i0) {
+void GradTile(const WeightGradArgs& g, int o0, int i0, int j0, int j1,
+              bool first, bool last) {
   FO::F acc[TO][TI];
-  for (int o = 0; o < TO; ++o)
-    for (int i = 0; i < TI; ++i) acc[o][i] = FO::Zero();
+  const std::ptrdiff_t I = g.I;
+  float* part = g.scratch;  // partial (o, i) at 16 * (o * I + i)
+  for (int o = 0; o < TO; ++o) {
+    for (int i = 0; i < TI; ++i) {
+      acc[o][i] = first ? FO::Zero()
+                        : FO::Load(part + 16 * ((o0 + o) * I + i0 + i));
+    }
+  }
   const std::ptrdiff_t ldd = g.ldd, ldx = g.ldx;
   const float* d = g.d + ldd * o0;
   const float* x = g.x + ldx * i0;
-  const int full = g.n / 16 * 16;
-  for (int j = 0; j < full; j += 16) {
+  const int full = j0 + (j1 - j0) / 16 * 16;
+  for (int j = j0; j < full; j += 16) {
     FO::F dv[TO], xv[TI];
     for (int o = 0; o < TO; ++o) dv[o] = FO::Load(d + ldd * o + j);
     for (int i = 0; i < TI; ++i) xv[i] = FO::Load(x + ldx * i + j);
     for (int o = 0; o < TO; ++o)
       for (int i = 0; i < TI; ++i) acc[o][i] = FO::Fma(dv[o], xv[i], acc[o][i]);
   }
-  if (full < g.n) {
-    const int rem = g.n - full;
+  if (full < j1) {
+    const int rem = j1 - full;
     FO::F dv[TO], xv[TI];
     for (int o = 0; o < TO; ++o) dv[o] = FO::LoadN(d + ldd * o + full, rem);
     for (int i = 0; i < TI; ++i) xv[i] = FO::LoadN(x + ldx * i + full, rem);
@@ -197,46 +214,65 @@ void GradTile(const WeightGradArgs& g, int o0, int i0) {
       for (int i = 0; i < TI; ++i)
         acc[o][i] = FO::FmaN(dv[o], xv[i], acc[o][i], rem);
   }
+  if (!last) {
+    for (int o = 0; o < TO; ++o)
+      for (int i = 0; i < TI; ++i)
+        FO::Store(part + 16 * ((o0 + o) * I + i0 + i), acc[o][i]);
+    return;
+  }
   const std::ptrdiff_t gos = g.gos, gis = g.gis;
-  alignas(64) float p[16];
   for (int o = 0; o < TO; ++o) {
     for (int i = 0; i < TI; ++i) {
-      FO::Store(p, acc[o][i]);
-      g.g[gos * (o0 + o) + gis * (i0 + i)] = Tree16Impl(p);
+      g.g[gos * (o0 + o) + gis * (i0 + i)] = FO::Tree16(acc[o][i]);
     }
   }
 }
 
 template <int TO, int TI>
-void GradDispatch(int to, int ti, const WeightGradArgs& g, int o0, int i0) {
+void GradDispatch(int to, int ti, const WeightGradArgs& g, int o0, int i0,
+                  int j0, int j1, bool first, bool last) {
   if constexpr (TO > 1) {
-    if (to < TO) return GradDispatch<TO - 1, TI>(to, ti, g, o0, i0);
+    if (to < TO) {
+      return GradDispatch<TO - 1, TI>(to, ti, g, o0, i0, j0, j1, first, last);
+    }
   }
   if constexpr (TI > 1) {
-    if (ti < TI) return GradDispatch<TO, TI - 1>(to, ti, g, o0, i0);
+    if (ti < TI) {
+      return GradDispatch<TO, TI - 1>(to, ti, g, o0, i0, j0, j1, first, last);
+    }
   }
-  GradTile<TO, TI>(g, o0, i0);
+  GradTile<TO, TI>(g, o0, i0, j0, j1, first, last);
 }
 
+// Samples per chunk when the caller gives scratch: a tile's rows of one
+// chunk (2 KB each) stay in L1 while the tiles sweep over them.
+constexpr int kGradChunk = 512;
+
 void WeightGrad(const WeightGradArgs& g) {
-  for (int o0 = 0; o0 < g.O; o0 += kGradTileO) {
-    const int to = MinInt(kGradTileO, g.O - o0);
-    for (int i0 = 0; i0 < g.I; i0 += kGradTileI) {
-      GradDispatch<kGradTileO, kGradTileI>(to, MinInt(kGradTileI, g.I - i0), g,
-                                           o0, i0);
+  // Chunks of samples (all at once without scratch); within a chunk,
+  // i-tiles outside so a tile's x rows stay in L1 while d rows stream.
+  const int chunk = g.scratch != nullptr ? kGradChunk : (g.n > 0 ? g.n : 1);
+  for (int j0 = 0; j0 < g.n || j0 == 0; j0 += chunk) {
+    const int j1 = MinInt(g.n, j0 + chunk);
+    const bool first = j0 == 0, last = j1 == g.n;
+    for (int o0 = 0; o0 < g.O; o0 += kGradTileO) {
+      const int to = MinInt(kGradTileO, g.O - o0);
+      for (int i0 = 0; i0 < g.I; i0 += kGradTileI) {
+        GradDispatch<kGradTileO, kGradTileI>(to, MinInt(kGradTileI, g.I - i0),
+                                             g, o0, i0, j0, j1, first, last);
+      }
     }
+    if (last) break;
   }
   if (g.gb == nullptr) return;
   const std::ptrdiff_t ldd = g.ldd;
   const int full = g.n / 16 * 16;
-  alignas(64) float p[16];
   for (int o = 0; o < g.O; ++o) {
     const float* d = g.d + ldd * o;
     FO::F acc = FO::Zero();
     for (int j = 0; j < full; j += 16) acc = FO::Add(acc, FO::Load(d + j));
     if (full < g.n) acc = FO::AddN(acc, FO::LoadN(d + full, g.n - full), g.n - full);
-    FO::Store(p, acc);
-    g.gb[o] = Tree16Impl(p);
+    g.gb[o] = FO::Tree16(acc);
   }
 }
 
@@ -261,6 +297,25 @@ double SumSquares(const float* x, int n) {
   return Tree16Impl(p);
 }
 
+void Adam(const AdamArgs& a) {
+  const double b1 = a.b1, b2 = a.b2, c1 = 1.0 - a.b1, c2 = 1.0 - a.b2;
+  const double step = a.step_size, bc2 = a.bc2_sqrt, eps = a.eps;
+  const float f = a.clip_factor;
+  const bool clip = a.clip;
+  double* __restrict m = a.m;
+  double* __restrict v = a.v;
+  float* __restrict p = a.params;
+  const float* __restrict grad = a.grad;
+  for (int k = 0; k < a.n; ++k) {
+    const float gf = clip ? grad[k] * f : grad[k];
+    const double g = gf;
+    m[k] = b1 * m[k] + c1 * g;
+    v[k] = b2 * v[k] + c2 * g * g;
+    const double denom = std::sqrt(v[k]) / bc2 + eps;
+    p[k] = static_cast<float>(p[k] - step * m[k] / denom);
+  }
+}
+
 float FmaPeak(long iters) {
   FO::F acc[kPeakAcc];
   for (int i = 0; i < kPeakAcc; ++i) acc[i] = FO::Set1(1.0f + 0.01f * i);
@@ -278,5 +333,5 @@ float FmaPeak(long iters) {
 const KernelSet kSet = {
     kName,      &ExpScalar, &LogScalarFn, &TanhScalar, &SigmoidScalar,
     &TanhN,     &SigmoidN,  &DenseCols,   &RowGemm,    &WeightGrad,
-    &SumSquares, &FmaPeak,  kPeakAcc * 32,
+    &SumSquares, &Adam,     &FmaPeak,     kPeakAcc * 32,
 };

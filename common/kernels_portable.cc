@@ -126,6 +126,12 @@ struct FO {
     for (int i = 0; i < 16; ++i) a.v[i] = m.v[i] ? a.v[i] : b.v[i];
     return a;
   }
+  static bool All(FM m) {
+    for (bool b : m.v) {
+      if (!b) return false;
+    }
+    return true;
+  }
   static F Abs(F a) {
     for (float& e : a.v) e = FloatScalarOps::Abs(e);
     return a;
@@ -150,6 +156,7 @@ struct FO {
     for (int i = 0; i < n; ++i) a.v[i] = a.v[i] + b.v[i];
     return a;
   }
+  static float Tree16(F a);  // defined after Tree16Impl (kernels_impl.h)
   static DO::D Lo(F a) {
     DO::D r;
     for (int i = 0; i < 8; ++i) r.v[i] = a.v[i];
@@ -177,6 +184,8 @@ constexpr int kColsTileV = 2, kColsTileC = 2;
 constexpr int kPeakAcc = 4;
 
 #include "common/kernels_impl.h"
+
+float FO::Tree16(F a) { return Tree16Impl(a.v); }
 
 }  // namespace kernels_portable
 

@@ -246,6 +246,7 @@ TEST(KernelsTest, RowGemmIsTheDocumentedChainOnEveryPath) {
 TEST(KernelsTest, WeightGradIsSixteenFixedPartialsOnEveryPath) {
   Restore restore;
   for (const GemmCase& c : {GemmCase{100, 100, 2000}, GemmCase{100, 10, 2001},
+                            GemmCase{3, 5, 1043}, GemmCase{4, 4, 0},
                             GemmCase{2, 100, 2000}, GemmCase{1, 100, 7},
                             GemmCase{7, 3, 16}, GemmCase{16, 5, 31}}) {
     const int O = c.R, I = c.K, n = c.n, ld = (n + 15) / 16 * 16;
@@ -291,6 +292,16 @@ TEST(KernelsTest, WeightGradIsSixteenFixedPartialsOnEveryPath) {
       w.gis = 1;
       w.gb = gb.data();
       Kernels().weight_grad(w);
+      // In chunks (with scratch): the same bits.
+      std::vector<float> g2(O * I + 3, -1.0f), gb2(O, -1.0f);
+      FloatVector scratch(static_cast<size_t>(O) * I * 16, 123.0f);
+      WeightGradArgs w2 = w;
+      w2.g = g2.data();
+      w2.gb = gb2.data();
+      w2.scratch = scratch.data();
+      Kernels().weight_grad(w2);
+      ASSERT_EQ(0, std::memcmp(g.data(), g2.data(), sizeof(float) * g.size()));
+      ASSERT_EQ(0, std::memcmp(gb.data(), gb2.data(), sizeof(float) * O));
       for (int k = 0; k < O * I; ++k) {
         ASSERT_EQ(Bits(g[k]), Bits(want[k])) << path << " O=" << O << " I=" << I
                                              << " n=" << n << " k=" << k;

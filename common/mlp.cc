@@ -1,5 +1,6 @@
 #include "common/mlp.h"
 
+#include <algorithm>
 #include <cstddef>
 
 #include "common/kernels.h"
@@ -77,6 +78,11 @@ FloatMlp::FloatMlp(const MlpLayout& layout, float out_scale, int max_batch)
   dz3_.assign(l_.l3.out * ld, 0.0f);
   dh2_.assign(l_.l2.out * ld, 0.0f);
   dh1_.assign(l_.l1.out * ld, 0.0f);
+  size_t most = 0;
+  for (const DenseLayout* d : {&l_.l1, &l_.l2, &l_.l3}) {
+    most = std::max(most, static_cast<size_t>(d->out) * d->in * 16);
+  }
+  grad_scratch_.assign(most, 0.0f);
 }
 
 namespace {
@@ -123,7 +129,7 @@ RowGemmArgs BackwardData(const float* params, const DenseLayout& d,
 }
 
 WeightGradArgs Gradient(const DenseLayout& d, const float* dz, const float* x,
-                        int ld, int n, float* grad) {
+                        int ld, int n, float* grad, float* scratch) {
   WeightGradArgs g;
   g.O = d.out;
   g.I = d.in;
@@ -136,6 +142,7 @@ WeightGradArgs Gradient(const DenseLayout& d, const float* dz, const float* x,
   g.gos = 1;
   g.gis = d.out;
   g.gb = grad + d.bias();
+  g.scratch = scratch;
   return g;
 }
 
@@ -173,13 +180,14 @@ void FloatMlp::Backward(const float* params, const float* x, int n,
       for (int j = 0; j < lanes; ++j) dz[j] = dy[j];
     }
   }
-  k.weight_grad(Gradient(l_.l3, dz3_.data(), h2_.data(), ld_, n, grad));
+  float* scratch = grad_scratch_.data();
+  k.weight_grad(Gradient(l_.l3, dz3_.data(), h2_.data(), ld_, n, grad, scratch));
   k.row_gemm(BackwardData(params, l_.l3, dz3_.data(), ld_, n, h2_.data(),
                           dh2_.data()));
-  k.weight_grad(Gradient(l_.l2, dh2_.data(), h1_.data(), ld_, n, grad));
+  k.weight_grad(Gradient(l_.l2, dh2_.data(), h1_.data(), ld_, n, grad, scratch));
   k.row_gemm(BackwardData(params, l_.l2, dh2_.data(), ld_, n, h1_.data(),
                           dh1_.data()));
-  k.weight_grad(Gradient(l_.l1, dh1_.data(), x, ld_, n, grad));
+  k.weight_grad(Gradient(l_.l1, dh1_.data(), x, ld_, n, grad, scratch));
 }
 
 }  // namespace mlin

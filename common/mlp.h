@@ -89,6 +89,7 @@ class FloatMlp {
   float out_scale_;
   int max_batch_, ld_;
   FloatVector h1_, h2_, y_, dy_, dz3_, dh2_, dh1_;
+  FloatVector grad_scratch_;  // the weight gradients' partials (kernels.h)
 };
 
 template <typename T>

@@ -69,14 +69,23 @@ PpoObjective<T>::PpoObjective(const PpoConfig& config, int max_batch)
     : config_(config), nets_(max_batch) {}
 
 template <typename T>
-T PpoObjective<T>::LogProb(const T* a, const T* mu, const T* log_std) {
+T PpoObjective<T>::LogProb(const T* a, const T* mu, const T* log_std,
+                           const T* sigma) {
   T lp = 0;
   for (int d = 0; d < kActionDim; ++d) {
-    const T sigma = static_cast<T>(ExpD(static_cast<double>(log_std[d])));
-    const T z = (a[d] - mu[d]) / sigma;
+    const T z = (a[d] - mu[d]) / sigma[d];
     lp += -T(0.5) * z * z - log_std[d] - T(kHalfLog2Pi);
   }
   return lp;
+}
+
+template <typename T>
+T PpoObjective<T>::LogProb(const T* a, const T* mu, const T* log_std) {
+  T sigma[kActionDim];
+  for (int d = 0; d < kActionDim; ++d) {
+    sigma[d] = static_cast<T>(ExpD(static_cast<double>(log_std[d])));
+  }
+  return LogProb(a, mu, log_std, sigma);
 }
 
 template <typename T>
@@ -95,8 +104,10 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
   const double c = config_.clip_param;
   const double inv_n = 1.0 / n;
   double inv_var[kActionDim];
+  T sigma[kActionDim];
   double entropy = 0;
   for (int d = 0; d < kActionDim; ++d) {
+    sigma[d] = static_cast<T>(ExpD(static_cast<double>(log_std[d])));
     inv_var[d] = ExpD(-2.0 * static_cast<double>(log_std[d]));
     entropy += 0.5 + kHalfLog2Pi + static_cast<double>(log_std[d]);
   }
@@ -108,7 +119,7 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
     const T* a = s.actions + kActionDim * j;
     T m[kActionDim];
     for (int d = 0; d < kActionDim; ++d) m[d] = nets_.mean(d, j);
-    const double log_prob = LogProb(a, m, log_std);
+    const double log_prob = LogProb(a, m, log_std, sigma);
     const double ratio = ExpD(log_prob - s.old_log_prob[j]);
     const double adv = s.advantages[j];
     const double surr1 = ratio * adv;
@@ -220,11 +231,13 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
   // extra column is the bootstrap observation.
   objective_.ForwardOnly(policy, r.obs.data(), n + 1);
   const float* log_std = policy + layout::kLogStd;
+  float sigma[kActionDim];
+  for (int d = 0; d < kActionDim; ++d) sigma[d] = ExpF(log_std[d]);
   for (int j = 0; j < n; ++j) {
     const float mu[kActionDim] = {objective_.mean(0, j),
                                   objective_.mean(1, j)};
     old_log_prob_[j] = PpoObjective<float>::LogProb(
-        r.actions.data() + kActionDim * j, mu, log_std);
+        r.actions.data() + kActionDim * j, mu, log_std, sigma);
     old_value_[j] = objective_.value(j);
   }
   double ret = objective_.value(n);
@@ -255,8 +268,10 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
   auto step = [&](const PpoSamples<float>& s, bool reuse) {
     const PpoLossTerms terms =
         objective_.LossAndGradient(policy, s, grad_.data(), reuse);
+    // The clip (ClipGradNorm's arithmetic) is applied inside the Adam pass.
     const double norm =
-        ClipGradNorm(grad_.data(), layout::kPolicySize, config_.max_grad_norm);
+        std::sqrt(Kernels().sum_squares(grad_.data(), layout::kPolicySize));
+    const double coef = config_.max_grad_norm / (norm + 1e-6);
     if (first) {
       stats.first = terms;
       stats.grad_norm_first = norm;
@@ -265,16 +280,20 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
     stats.last = terms;
     b1t *= b1;
     b2t *= b2;
-    const double step_size = learning_rate / (1.0 - b1t);
-    const double bc2_sqrt = std::sqrt(1.0 - b2t);
-    for (int k = 0; k < layout::kPolicySize; ++k) {
-      const double g = grad_[k];
-      adam_m_[k] = b1 * adam_m_[k] + (1.0 - b1) * g;
-      adam_v_[k] = b2 * adam_v_[k] + (1.0 - b2) * g * g;
-      const double denom = std::sqrt(adam_v_[k]) / bc2_sqrt + config_.adam_eps;
-      policy[k] =
-          static_cast<float>(policy[k] - step_size * adam_m_[k] / denom);
-    }
+    AdamArgs adam;
+    adam.n = layout::kPolicySize;
+    adam.grad = grad_.data();
+    adam.clip = coef < 1.0;
+    adam.clip_factor = static_cast<float>(coef);
+    adam.b1 = b1;
+    adam.b2 = b2;
+    adam.step_size = learning_rate / (1.0 - b1t);
+    adam.bc2_sqrt = std::sqrt(1.0 - b2t);
+    adam.eps = config_.adam_eps;
+    adam.m = adam_m_.data();
+    adam.v = adam_v_.data();
+    adam.params = policy;
+    Kernels().adam(adam);
   };
 
   for (int epoch = 0; epoch < config_.epochs; ++epoch) {

@@ -136,6 +136,8 @@ class PpoObjective {
   T value(int j) const { return nets_.value(j); }
 
   static T LogProb(const T* a, const T* mu, const T* log_std);
+  // The same with sigma = e^log_std already computed (the same bits).
+  static T LogProb(const T* a, const T* mu, const T* log_std, const T* sigma);
 
  private:
   PpoConfig config_;
