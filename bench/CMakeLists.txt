@@ -6,3 +6,8 @@ if(MLIN_BUILD_SERVICE)
   target_link_libraries(dispatch_bench PRIVATE mlin_coordinator_rpc mlin_worker_rpc
     benchmark::benchmark)
 endif()
+
+# Exhaustive accuracy of the float tanh and logistic function (not a Google
+# Benchmark: a checker, run by hand; docs/PERFORMANCE.md).
+add_executable(fmath_accuracy fmath_accuracy.cc)
+target_link_libraries(fmath_accuracy PRIVATE mlin_core)

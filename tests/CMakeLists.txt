@@ -9,6 +9,7 @@ set(MLIN_INTEGRATION_CASES
   coordinator_killed_at_ten_moments
   coordinator_killed_and_resumed
   mismatched_worker_is_refused
+  workers_on_other_kernel_paths_match
   partitioned_worker
   mutual_tls_admits_only_the_runs_ca
   tls_flags_must_come_together
@@ -58,11 +59,12 @@ add_executable(remote_evaluator_test remote_evaluator_test.cc)
 target_link_libraries(remote_evaluator_test PRIVATE mlin_coordinator_rpc GTest::gtest_main)
 gtest_discover_tests(remote_evaluator_test DISCOVERY_TIMEOUT 60)
 
-# The committed runs replay bit for bit (skipped on another ISA/compiler).
+# The golden runs (tests/golden/) replay bit for bit on every machine and
+# kernel path (numerics version 2).
 add_test(NAME golden_runs
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/golden_runs_test.py
     --build_dir=${CMAKE_BINARY_DIR})
-set_tests_properties(golden_runs PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+set_tests_properties(golden_runs PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE)
 
 # Every "SPEC §n" in the tree resolves to a section of docs/SPEC.md.
 add_test(NAME spec_references

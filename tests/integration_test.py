@@ -236,13 +236,17 @@ class Cluster:
         with open(os.path.join(self.tmp, name + ".log"), errors="replace") as f:
             return f.read()
 
-    def worker(self, threads=1, extra=()):
+    def worker(self, threads=1, extra=(), kernels=None):
+        """A worker; `kernels` forces its kernel path (MLIN_KERNELS)."""
         self.n += 1
         pf = os.path.join(self.tmp, "worker%d.port" % self.n)
+        env = dict(os.environ)
+        if kernels:
+            env["MLIN_KERNELS"] = kernels
         p = subprocess.Popen(
             [binary("mlin_worker"), "--listen=127.0.0.1:0", "--port_file=" + pf,
              "--threads=%d" % threads] + list(extra),
-            stdout=subprocess.DEVNULL, stderr=self.log("worker%d" % self.n))
+            stdout=subprocess.DEVNULL, stderr=self.log("worker%d" % self.n), env=env)
         self.procs.append(p)
         return p, read_port(pf, p)
 
@@ -558,6 +562,26 @@ class IntegrationTest(unittest.TestCase):
         _, bad = self.cluster.worker(extra=["--testonly_numerics_hash=12345"])
         run_dir = self.run_to_end("tiny", [good, bad])
         self.assertIn("numerics fingerprint differs", self.coordinator_log())
+        self.assert_same_run("tiny", run_dir)
+
+    def test_workers_on_other_kernel_paths_match(self):
+        # Numerics version 2: a worker forced onto the AVX2 path (and, where
+        # the CPU has it, one on AVX-512) serves a coordinator on the best
+        # path; every genome is replicated between them (--verify_fraction=1)
+        # and the run is bit-identical to local threads.
+        paths = subprocess.run([binary("mlin_eval"), "--steps=2", "--tasks=1"],
+                               env=dict(os.environ, MLIN_KERNELS="avx2"),
+                               capture_output=True)
+        if paths.returncode != 0:
+            self.skipTest("this CPU has no AVX2 + FMA path")
+        _, a = self.cluster.worker(threads=2, kernels="avx2")
+        _, b = self.cluster.worker(threads=2)
+        run_dir = self.run_to_end("tiny", [a, b], extra=["--verify_fraction=1"])
+        last = raw_metrics(run_dir)[-1]
+        self.assertGreaterEqual(last["verifications"], 8 * 4)
+        self.assertEqual(last["mismatches"], 0)
+        self.assertIn("kernels avx2", self.cluster.read_log("worker1"))
+        self.assertIn("numerics v2", self.coordinator_log())
         self.assert_same_run("tiny", run_dir)
 
     def test_mlinctl_against_live_coordinator(self):
