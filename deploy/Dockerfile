@@ -4,13 +4,14 @@
 #
 #   docker build -t mlin -f deploy/Dockerfile .
 #
-# MLIN_ARCH is the ISA level of the numerics: x86-64-v3 (AVX2 + FMA, any
-# x86-64 machine since ~2015) runs everywhere a user is likely to be;
-# `native` is faster on the build machine but its image only runs on the same
-# CPU family. Every container of a run must use the same image: the
-# coordinator refuses workers whose numerics fingerprint differs.
+# MLIN_ARCH is -march for the code outside the kernels (x86-64-v2 runs on any
+# x86-64 machine since ~2009). It does not change the numbers: the float
+# kernels are compiled for AVX-512, AVX2 + FMA and portable C++ inside every
+# build and chosen at run time, all with the same bits (numerics version 2,
+# common/numerics.h), so this image, a `native` build and any other build of
+# the same source serve one run together.
 FROM debian:bookworm-slim AS build
-ARG MLIN_ARCH=x86-64-v3
+ARG MLIN_ARCH=x86-64-v2
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y \
       --no-install-recommends build-essential cmake pkg-config \
       libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler \

@@ -84,6 +84,15 @@ DOCKER_BUILDKIT=0 docker build -q -t "$IMAGE" -f deploy/Dockerfile . >"$TMPD/bui
 log "image $IMAGE built"
 deadline_check
 
+# ---- numerics: the image computes the host build's bits (numerics v2: the
+# fingerprint is a constant of the source tree, whatever -march or CPU)
+IMG_FP=$(docker run --rm "$IMAGE" mlin_eval --numerics) || fail "mlin_eval in the image"
+if [ -x "$ROOT/build/tools/mlin_eval" ]; then
+  HOST_FP=$("$ROOT/build/tools/mlin_eval" --numerics)
+  [ "$IMG_FP" = "$HOST_FP" ] || fail "image fingerprint $IMG_FP != host build's $HOST_FP"
+  log "image and host build: one numerics fingerprint ($IMG_FP)"
+fi
+
 # ---- reference: local threads inside the same image (same build, same numerics)
 docker run --rm "$IMAGE" sh -c 'mlin_coordinator --config=/opt/mlin/configs/smoke.textproto \
     --run_dir=/tmp/ref --listen=127.0.0.1:0 --linger_s=0 >/dev/null 2>&1 \
