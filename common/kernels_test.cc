@@ -225,6 +225,15 @@ TEST(KernelsTest, RowGemmIsTheDocumentedChainOnEveryPath) {
               const float hv = h[r * ld + j];
               want = want * (1.0f - hv * hv);
             }
+            if (e == Epilogue::kNone) {  // and close to the double sum
+              double exact = g.bias ? g.bias[r] : 0.0, mag = std::abs(exact);
+              for (int k = 0; k < c.K; ++k) {
+                const double t = double(g.a[r * g.ars + k * g.aks]) * g.b[k * g.ldb + j];
+                exact += t;
+                mag += std::abs(t);
+              }
+              ASSERT_NEAR(out[r * ld + j], exact, 1e-6 * mag + 1e-30);
+            }
             ASSERT_EQ(Bits(out[r * ld + j]), Bits(want))
                 << path << " R=" << c.R << " K=" << c.K << " n=" << c.n
                 << " r=" << r << " j=" << j;
@@ -316,7 +325,7 @@ TEST(KernelsTest, DenseColsIsTheDocumentedChainOnEveryPath) {
   Restore restore;
   for (int out : {1, 2, 4, 16, 17, 100}) {
     for (int in : {1, 10, 100}) {
-      for (int batch : {1, 3, 4, 5}) {
+      for (int batch : {1, 3, 4, 5, 16}) {
         const FloatVector w = RandomFloats(out * in, 7);
         const FloatVector b = RandomFloats(out, 8);
         const FloatVector x = RandomFloats(in * batch, 9);

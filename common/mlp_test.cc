@@ -1,5 +1,6 @@
 #include "common/mlp.h"
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -63,6 +64,54 @@ void CheckMlpGradient(const MlpLayout& l, double out_scale) {
     ++checked;
   }
   EXPECT_GT(checked, 60);
+}
+
+// mlin's float kernels (FloatMlp) against the double reference (TanhMlp,
+// itself checked by finite differences above) at awkward sizes: a forward
+// and a backward with outputs and every gradient entry within float
+// rounding of the double result.
+void CheckFloatAgainstDouble(const MlpLayout& l, double out_scale, int n) {
+  Rng rng(21 + n);
+  const Genome g = InitGenome({}, rng);
+  const std::vector<double> pd = ToDouble(g.params);
+  MatD x(kObsDim, n);
+  for (int k = 0; k < x.size(); ++k) x.data()[k] = static_cast<float>(rng.Normal());
+  MatD c(l.l3.out, n);
+  for (int k = 0; k < c.size(); ++k) c.data()[k] = static_cast<float>(rng.Normal());
+
+  TanhMlp<double> ref(l, out_scale, n);
+  ref.Forward(pd.data(), x, n);
+  std::vector<double> gd(pd.size(), 0.0);
+  ref.Backward(pd.data(), x, c, n, gd.data());
+
+  FloatMlp net(l, static_cast<float>(out_scale), n);
+  FloatVector xf(static_cast<size_t>(kObsDim) * net.ld());
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < kObsDim; ++i) xf[i * net.ld() + j] = static_cast<float>(x(i, j));
+  net.Forward(g.params.data(), xf.data(), n);
+  for (int o = 0; o < l.l3.out; ++o)
+    for (int j = 0; j < n; ++j) net.d_out(o)[j] = static_cast<float>(c(o, j));
+  FloatVector gf(g.params.size(), 0.0f);
+  net.Backward(g.params.data(), xf.data(), n, gf.data());
+
+  for (int o = 0; o < l.l3.out; ++o) {
+    for (int j = 0; j < n; ++j) {
+      ASSERT_NEAR(net.out(o, j), ref.output()(o, j), 1e-6 + 1e-5 * std::abs(ref.output()(o, j)))
+          << "n=" << n << " output (" << o << ", " << j << ")";
+    }
+  }
+  double scale = 0;
+  for (int k = l.offset(); k < l.end(); ++k) scale = std::max(scale, std::abs(gd[k]));
+  for (int k = l.offset(); k < l.end(); ++k) {
+    ASSERT_NEAR(gf[k], gd[k], 1e-5 * scale) << "n=" << n << " parameter " << k;
+  }
+}
+
+TEST(FloatMlpTest, MatchesTheDoubleReferenceAtAwkwardSizes) {
+  for (int n : {1, 15, 17, 2001}) {
+    CheckFloatAgainstDouble(layout::kActor, kActionScale, n);
+    CheckFloatAgainstDouble(layout::kCritic, 0.0, n);
+  }
 }
 
 TEST(TanhMlpGradientTest, ActorMatchesFiniteDifferences) {
