@@ -172,7 +172,7 @@ struct FO {
 
 constexpr const char* kName = "avx2";
 constexpr int kRowTileR = 3, kRowTileJ = 2;
-constexpr int kGradTileO = 2, kGradTileI = 3;
+constexpr int kGradTileO = 3, kGradTileI = 2;
 constexpr int kColsTileV = 3, kColsTileC = 2;
 constexpr int kPeakAcc = 6;
 

@@ -113,7 +113,7 @@ struct FO {
 
 constexpr const char* kName = "avx512";
 constexpr int kRowTileR = 6, kRowTileJ = 4;
-constexpr int kGradTileO = 5, kGradTileI = 4;
+constexpr int kGradTileO = 4, kGradTileI = 5;
 constexpr int kColsTileV = 3, kColsTileC = 4;
 constexpr int kPeakAcc = 12;
 
