@@ -71,7 +71,8 @@ typename O::D ExpImpl(typename O::D x) {
 // Saturation as the correctly rounded function: 0.99999994f up to
 // |x| ~ 9.01, exactly 1 beyond (Eigen's fast tanh reached 1 at 7.9988).
 template <class O>
-typename O::F TanhFloatImpl(typename O::F x) {
+inline __attribute__((always_inline)) typename O::F TanhFloatImpl(
+    typename O::F x) {
   using F = typename O::F;
   const F a = O::Abs(x);
   const F a2 = O::Mul(a, a);

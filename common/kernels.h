@@ -109,6 +109,8 @@ struct KernelSet {
   void (*weight_grad)(const WeightGradArgs& args);
   // sum_k double(x[k])^2 by 16 fixed partials (k mod 16) and Tree16 (double).
   double (*sum_squares)(const float* x, int n);
+  // x[k] = e^x[k] for k < n (the same bits as exp).
+  void (*exp_n)(double* x, int n);
   void (*adam)(const AdamArgs& args);
   // Benchmarks only: `iters` rounds of independent FMAs at this path's
   // widest vector; returns a value to keep the work alive. Counts

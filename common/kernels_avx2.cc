@@ -63,6 +63,9 @@ struct DO {
         _mm256_slli_epi64(_mm256_add_epi64(k, _mm256_set1_epi64x(1022)), 52));
   }
   static D Exp2Km1(D t) { return {Exp2Km1One(t.a), Exp2Km1One(t.b)}; }
+  static D Load(const double* p) {
+    return {_mm256_loadu_pd(p), _mm256_loadu_pd(p + 4)};
+  }
   static void Store(double* p, D v) {
     _mm256_storeu_pd(p, v.a);
     _mm256_storeu_pd(p + 4, v.b);

@@ -42,6 +42,7 @@ struct DO {
         _mm512_slli_epi64(_mm512_add_epi64(k, _mm512_set1_epi64(1022)), 52));
   }
   static void Store(double* p, D v) { _mm512_storeu_pd(p, v); }
+  static D Load(const double* p) { return _mm512_loadu_pd(p); }
 };
 
 struct FO {

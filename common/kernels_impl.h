@@ -297,6 +297,12 @@ double SumSquares(const float* x, int n) {
   return Tree16Impl(p);
 }
 
+void ExpN(double* x, int n) {
+  int k = 0;
+  for (; k + 8 <= n; k += 8) DO::Store(x + k, ExpImpl<DO>(DO::Load(x + k)));
+  for (; k < n; ++k) x[k] = ExpImpl<ScalarOps>(x[k]);
+}
+
 void Adam(const AdamArgs& a) {
   const double b1 = a.b1, b2 = a.b2, c1 = 1.0 - a.b1, c2 = 1.0 - a.b2;
   const double step = a.step_size, bc2 = a.bc2_sqrt, eps = a.eps;
@@ -333,5 +339,5 @@ float FmaPeak(long iters) {
 const KernelSet kSet = {
     kName,      &ExpScalar, &LogScalarFn, &TanhScalar, &SigmoidScalar,
     &TanhN,     &SigmoidN,  &DenseCols,   &RowGemm,    &WeightGrad,
-    &SumSquares, &Adam,     &FmaPeak,     kPeakAcc * 32,
+    &SumSquares, &ExpN,     &Adam,     &FmaPeak,     kPeakAcc * 32,
 };

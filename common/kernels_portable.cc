@@ -67,6 +67,11 @@ struct DO {
     return a;
   }
   static void Store(double* p, D a) { std::memcpy(p, a.v, sizeof a.v); }
+  static D Load(const double* p) {
+    D a;
+    std::memcpy(a.v, p, sizeof a.v);
+    return a;
+  }
 };
 
 struct FO {

@@ -156,6 +156,14 @@ TEST(KernelsTest, ExpAndLogAreAccurate) {
                                       1e-300)
           << path << " log " << y;
     }
+    std::vector<double> xs(1003);
+    for (size_t k = 0; k < xs.size(); ++k) xs[k] = -800 + 1.6 * k + 0.001 * k * k;
+    std::vector<double> es = xs;
+    Kernels().exp_n(es.data(), static_cast<int>(es.size()));
+    for (size_t k = 0; k < xs.size(); ++k) {
+      const double e = ExpD(xs[k]);
+      ASSERT_EQ(0, std::memcmp(&e, &es[k], 8)) << path << " exp_n at " << xs[k];
+    }
     EXPECT_EQ(ExpD(0.0), 1.0);
     EXPECT_EQ(LogD(1.0), 0.0);
     EXPECT_EQ(ExpD(-800.0), 0.0);

@@ -66,7 +66,7 @@ void PolicyNets<double>::Backward(const double* policy, int n, double* grad) {
 
 template <typename T>
 PpoObjective<T>::PpoObjective(const PpoConfig& config, int max_batch)
-    : config_(config), nets_(max_batch) {}
+    : config_(config), nets_(max_batch), ratio_(max_batch) {}
 
 template <typename T>
 T PpoObjective<T>::LogProb(const T* a, const T* mu, const T* log_std,
@@ -112,6 +112,15 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
     entropy += 0.5 + kHalfLog2Pi + static_cast<double>(log_std[d]);
   }
 
+  // The ratios, e^(log pi - log pi_old), in one vector pass.
+  for (int j = 0; j < n; ++j) {
+    T m[kActionDim];
+    for (int d = 0; d < kActionDim; ++d) m[d] = nets_.mean(d, j);
+    const double log_prob = LogProb(s.actions + kActionDim * j, m, log_std, sigma);
+    ratio_[j] = log_prob - s.old_log_prob[j];
+  }
+  Kernels().exp_n(ratio_.data(), n);
+
   PpoLossTerms terms;
   double surrogate_sum = 0, value_sum = 0;
   double d_log_std[kActionDim] = {0, 0};
@@ -119,8 +128,7 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
     const T* a = s.actions + kActionDim * j;
     T m[kActionDim];
     for (int d = 0; d < kActionDim; ++d) m[d] = nets_.mean(d, j);
-    const double log_prob = LogProb(a, m, log_std, sigma);
-    const double ratio = ExpD(log_prob - s.old_log_prob[j]);
+    const double ratio = ratio_[j];
     const double adv = s.advantages[j];
     const double surr1 = ratio * adv;
     const double clipped = std::clamp(ratio, 1.0 - c, 1.0 + c);

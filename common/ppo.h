@@ -142,6 +142,7 @@ class PpoObjective {
  private:
   PpoConfig config_;
   internal::PolicyNets<T> nets_;
+  std::vector<double> ratio_;  // per sample: log pi - log pi_old, then e^that
 };
 
 // Diagnostics of one update.
