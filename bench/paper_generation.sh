@@ -9,7 +9,9 @@ BUILD=${1:-build}
 GENS=${2:-2}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-bench="$BUILD/bench/lifetime_bench --benchmark_filter=BM_GenomeEvaluation --benchmark_repetitions=5 --benchmark_report_aggregates_only=true --benchmark_format=json"
+# The best kernel path this CPU has (rows are registered best first; the
+# portable path is left out: it is the fallback, ~100x slower without FMA).
+bench="$BUILD/bench/lifetime_bench --benchmark_filter=BM_GenomeEvaluation/avx --benchmark_repetitions=5 --benchmark_report_aggregates_only=true --benchmark_format=json"
 $bench > "$tmp/a.json" & $bench > "$tmp/b.json" & wait
 median() { /usr/bin/python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print([b['real_time'] for b in d['benchmarks'] if b['name'].endswith('_median')][0])" "$1"; }
 ma=$(median "$tmp/a.json"); mb=$(median "$tmp/b.json")

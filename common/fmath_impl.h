@@ -15,10 +15,11 @@
 //   CopySign(magnitude, sign), and Exp2Km1(t): for t = k + 0x1.8p52 with
 //   integer k in [-1021, 1024], the double 2^(k-1) (built from the bits).
 
-// e^x for double x. Error: below 1 ulp of the correctly rounded result over
-// [-708, 709.78] (measured: bench/fmath_accuracy, docs/PERFORMANCE.md).
-// Below -708 it returns +0 (the true value is under 3.3e-308); above
-// 709.782712893384 it returns +inf; NaN gives NaN.
+// e^x for double x. Error: within 2 ulp of the C library's exp over
+// [-700, 709] (common/kernels_test.cc, 100,000 samples per path; measured
+// at most 1 ulp, docs/PERFORMANCE.md). Below -708 it returns +0 (the true
+// value is under 3.3e-308); above 709.782712893384 it returns +inf; NaN
+// gives NaN.
 template <class O>
 typename O::D ExpImpl(typename O::D x) {
   using D = typename O::D;
