@@ -53,10 +53,15 @@ ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
 ABSL_FLAG(double, linger_s, 2, "keep serving this long after the run ends");
 ABSL_FLAG(bool, check, false,
           "validate --config, print its resolved summary, exit");
-ABSL_FLAG(double, verify_fraction, 0,
+// Since numerics version 2 every worker computes the same bits whatever its
+// CPU or build, so replication is meaningful on any fleet: a small default
+// spot check (plus the coordinator's audit of one replica per generation).
+constexpr double kDefaultVerifyFraction = 0.02;
+ABSL_FLAG(double, verify_fraction, kDefaultVerifyFraction,
           "spot-check replication: the fraction [0, 1] of each generation's "
           "genomes evaluated a second time on a different worker and compared "
-          "bit for bit (remote workers only; not counted in evaluations)");
+          "bit for bit (remote workers only; not counted in evaluations; 0 "
+          "turns it and the coordinator's audit off)");
 ABSL_FLAG(double, startup_resolve_s, 120,
           "at start, how long every --workers name may take to resolve before "
           "the coordinator gives up");
@@ -335,7 +340,7 @@ int Main() {
     evaluator = std::make_unique<LocalEvaluator>(
         experiment->lifetime, threads, experiment->ga.tasks_per_genome);
     LOG(INFO) << "evaluating on " << threads << " local threads";
-    if (verify_fraction > 0) {
+    if (verify_fraction != kDefaultVerifyFraction) {
       LOG(INFO) << "--verify_fraction has no effect on local threads";
     }
   } else {

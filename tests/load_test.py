@@ -75,7 +75,10 @@ def main():
         coord = subprocess.Popen(
             [os.path.join(build, "coordinator", "mlin_coordinator"), "--config=" + config,
              "--run_dir=" + run, "--listen=127.0.0.1:0", "--port_file=" + cpf,
-             "--linger_s=20", "--workers=" + ",".join("127.0.0.1:%d" % p for p in ports)],
+             "--linger_s=20", "--workers=" + ",".join("127.0.0.1:%d" % p for p in ports),
+             # Dispatch accounting: every genome evaluated exactly once, so
+             # no spot-check replicas (they are tested in integration_test).
+             "--verify_fraction=0"],
             stdout=subprocess.DEVNULL, stderr=log)
         procs.append(coord)
         cport = wait_port(cpf, coord, deadline)
