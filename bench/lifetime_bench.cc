@@ -198,9 +198,10 @@ void BM_MlpForwardBackwardLegacyEigen(benchmark::State& state) {
   TanhMlp<float> actor(layout::kActor, kActionScale, n);
   TanhMlp<float> critic(layout::kCritic, 0.0, n);
   Mat x(kObsDim, n), d_mean = Mat::Constant(kActionDim, n, 1e-3f),
-      d_value = Mat::Constant(1, n, 1e-3f);
+                     d_value = Mat::Constant(1, n, 1e-3f);
   for (int j = 0; j < n; ++j)
-    for (int i = 0; i < kObsDim; ++i) x(i, j) = static_cast<float>(rng.Normal());
+    for (int i = 0; i < kObsDim; ++i)
+      x(i, j) = static_cast<float>(rng.Normal());
   for (auto _ : state) {
     actor.Forward(genome.params.data(), x, n);
     critic.Forward(genome.params.data(), x, n);

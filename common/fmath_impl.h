@@ -58,7 +58,8 @@ typename O::D ExpImpl(typename O::D x) {
 
 // tanh in float32 arithmetic, over a float ops type OF (F, a vector of
 // floats; FM its mask) with Set1, Add, Sub, Mul, Div, Fma, Lt, Gt, Select,
-// All (every lane of a mask true), Abs, CopySign and Pow2(t): for t = k + 0x1.8p23f with integer k in
+// All (every lane of a mask true), Abs, CopySign and Pow2(t): for t = k +
+// 0x1.8p23f with integer k in
 // [-126, 127], the float 2^k.
 //
 // On a = |x|, then the sign of x, so tanh(-0) = -0 and tanh(-x) = -tanh(x):
@@ -104,8 +105,8 @@ inline __attribute__((always_inline)) typename O::F TanhFloatImpl(
   e = O::Fma(e, r, O::Set1(1.0f));
   e = O::Fma(e, r, O::Set1(1.0f));
   e = O::Mul(e, O::Pow2(t));
-  const F big = O::Sub(O::Set1(1.0f),
-                       O::Div(O::Set1(2.0f), O::Add(e, O::Set1(1.0f))));
+  const F big =
+      O::Sub(O::Set1(1.0f), O::Div(O::Set1(2.0f), O::Add(e, O::Set1(1.0f))));
   return O::CopySign(O::Select(is_small, small, big), x);
 }
 

@@ -5,8 +5,8 @@
 #include <numeric>
 
 #include "common/fp_env.h"
-#include "glog/logging.h"
 #include "common/kernels.h"
+#include "glog/logging.h"
 
 namespace mlin {
 
@@ -17,9 +17,8 @@ int GaConfig::num_parents() const {
 }
 
 double MutationSd(const GaConfig& config, int generation) {
-  return std::max(
-      config.mutation_sd_min,
-      config.mutation_sd * PowD(config.mutation_decay, generation));
+  return std::max(config.mutation_sd_min,
+                  config.mutation_sd * PowD(config.mutation_decay, generation));
 }
 
 std::vector<int> RankByFitness(absl::Span<const double> fitness) {

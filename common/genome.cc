@@ -34,7 +34,8 @@ void InitOrthogonal(const DenseLayout& l, double gain, Rng& rng, float* p) {
   const int cols = transpose ? l.out : l.in;
   std::vector<double> q(static_cast<size_t>(rows) * cols);  // column-major
   for (int r = 0; r < rows; ++r) {
-    for (int c = 0; c < cols; ++c) q[r + static_cast<size_t>(rows) * c] = rng.Normal();
+    for (int c = 0; c < cols; ++c)
+      q[r + static_cast<size_t>(rows) * c] = rng.Normal();
   }
   for (int c = 0; c < cols; ++c) {
     double* v = q.data() + static_cast<size_t>(rows) * c;

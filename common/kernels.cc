@@ -62,9 +62,9 @@ absl::Status Select(const std::string& name) {
   }
   const KernelSet* k = Find(name);
   if (k == nullptr) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "MLIN_KERNELS = '", name, "': this CPU runs ",
-        absl::StrJoin(AvailableKernels(), ", "), " (or auto)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("MLIN_KERNELS = '", name, "': this CPU runs ",
+                     absl::StrJoin(AvailableKernels(), ", "), " (or auto)"));
   }
   g_kernels.store(k);
   return absl::OkStatus();

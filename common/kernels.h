@@ -33,8 +33,8 @@ namespace mlin {
 // What follows the sums of RowGemm.
 enum class Epilogue {
   kNone,
-  kTanh,     // c = scale * tanh(c)
-  kDTanh,    // c *= 1 - h*h, with h the layer's tanh output (backward)
+  kTanh,   // c = scale * tanh(c)
+  kDTanh,  // c *= 1 - h*h, with h the layer's tanh output (backward)
 };
 
 // c[r*ldc + j] = bias[r] (or 0) + sum_{k<K} a[r*ars + k*aks] * b[k*ldb + j],
@@ -51,8 +51,8 @@ struct RowGemmArgs {
   float* c = nullptr;
   int ldc = 0;
   Epilogue epilogue = Epilogue::kNone;
-  float scale = 1.0f;           // kTanh
-  const float* h = nullptr;     // kDTanh
+  float scale = 1.0f;        // kTanh
+  const float* h = nullptr;  // kDTanh
   int ldh = 0;
 };
 

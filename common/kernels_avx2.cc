@@ -57,8 +57,8 @@ struct DO {
             _mm256_or_pd(_mm256_and_pd(mag.b, m), _mm256_andnot_pd(m, sign.b))};
   }
   static __m256d Exp2Km1One(__m256d t) {
-    const __m256i k = _mm256_sub_epi64(_mm256_castpd_si256(t),
-                                       _mm256_set1_epi64x(0x4338000000000000LL));
+    const __m256i k = _mm256_sub_epi64(
+        _mm256_castpd_si256(t), _mm256_set1_epi64x(0x4338000000000000LL));
     return _mm256_castsi256_pd(
         _mm256_slli_epi64(_mm256_add_epi64(k, _mm256_set1_epi64x(1022)), 52));
   }
@@ -84,7 +84,8 @@ struct FO {
     return {_mm256_loadu_ps(p), _mm256_loadu_ps(p + 8)};
   }
   static F LoadN(const float* p, int n) {
-    return {_mm256_maskload_ps(p, Mask8(n)), _mm256_maskload_ps(p + 8, Mask8(n - 8))};
+    return {_mm256_maskload_ps(p, Mask8(n)),
+            _mm256_maskload_ps(p + 8, Mask8(n - 8))};
   }
   static void Store(float* p, F v) {
     _mm256_storeu_ps(p, v.lo);
@@ -118,7 +119,8 @@ struct FO {
             _mm256_cmp_ps(a.hi, b.hi, _CMP_GT_OQ)};
   }
   static F Select(FM m, F t, F f) {
-    return {_mm256_blendv_ps(f.lo, t.lo, m.lo), _mm256_blendv_ps(f.hi, t.hi, m.hi)};
+    return {_mm256_blendv_ps(f.lo, t.lo, m.lo),
+            _mm256_blendv_ps(f.hi, t.hi, m.hi)};
   }
   static bool All(FM m) {
     return (_mm256_movemask_ps(m.lo) & _mm256_movemask_ps(m.hi)) == 0xff;
@@ -131,22 +133,25 @@ struct FO {
   }
   static F CopySign(F mag, F sign) {
     const __m256 m = AbsMask();
-    return {_mm256_or_ps(_mm256_and_ps(mag.lo, m), _mm256_andnot_ps(m, sign.lo)),
-            _mm256_or_ps(_mm256_and_ps(mag.hi, m), _mm256_andnot_ps(m, sign.hi))};
+    return {
+        _mm256_or_ps(_mm256_and_ps(mag.lo, m), _mm256_andnot_ps(m, sign.lo)),
+        _mm256_or_ps(_mm256_and_ps(mag.hi, m), _mm256_andnot_ps(m, sign.hi))};
   }
   static __m256 Pow2One(__m256 t) {
-    const __m256i k = _mm256_sub_epi32(_mm256_castps_si256(t),
-                                       _mm256_set1_epi32(0x4b400000));
+    const __m256i k =
+        _mm256_sub_epi32(_mm256_castps_si256(t), _mm256_set1_epi32(0x4b400000));
     return _mm256_castsi256_ps(
         _mm256_slli_epi32(_mm256_add_epi32(k, _mm256_set1_epi32(127)), 23));
   }
   static F Pow2(F t) { return {Pow2One(t.lo), Pow2One(t.hi)}; }
   static F Fma(F a, F b, F c) {
-    return {_mm256_fmadd_ps(a.lo, b.lo, c.lo), _mm256_fmadd_ps(a.hi, b.hi, c.hi)};
+    return {_mm256_fmadd_ps(a.lo, b.lo, c.lo),
+            _mm256_fmadd_ps(a.hi, b.hi, c.hi)};
   }
   static F Blend(F keep, F take, int n) {  // lanes < n from take
-    return {_mm256_blendv_ps(keep.lo, take.lo, _mm256_castsi256_ps(Mask8(n))),
-            _mm256_blendv_ps(keep.hi, take.hi, _mm256_castsi256_ps(Mask8(n - 8)))};
+    return {
+        _mm256_blendv_ps(keep.lo, take.lo, _mm256_castsi256_ps(Mask8(n))),
+        _mm256_blendv_ps(keep.hi, take.hi, _mm256_castsi256_ps(Mask8(n - 8)))};
   }
   static F FmaN(F a, F b, F c, int n) { return Blend(c, Fma(a, b, c), n); }
   static F AddN(F a, F b, int n) { return Blend(a, Add(a, b), n); }

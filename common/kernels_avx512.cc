@@ -31,9 +31,9 @@ struct DO {
   }
   static D CopySign(D mag, D sign) {
     const __m512i s = _mm512_set1_epi64(static_cast<long long>(1ULL << 63));
-    return _mm512_castsi512_pd(_mm512_or_si512(
-        _mm512_andnot_si512(s, _mm512_castpd_si512(mag)),
-        _mm512_and_si512(s, _mm512_castpd_si512(sign))));
+    return _mm512_castsi512_pd(
+        _mm512_or_si512(_mm512_andnot_si512(s, _mm512_castpd_si512(mag)),
+                        _mm512_and_si512(s, _mm512_castpd_si512(sign))));
   }
   static D Exp2Km1(D t) {
     const __m512i k = _mm512_sub_epi64(_mm512_castpd_si512(t),
@@ -81,15 +81,17 @@ struct FO {
                         _mm512_and_si512(s, _mm512_castps_si512(sign))));
   }
   static F Pow2(F t) {
-    const __m512i k = _mm512_sub_epi32(_mm512_castps_si512(t),
-                                       _mm512_set1_epi32(0x4b400000));
+    const __m512i k =
+        _mm512_sub_epi32(_mm512_castps_si512(t), _mm512_set1_epi32(0x4b400000));
     return _mm512_castsi512_ps(
         _mm512_slli_epi32(_mm512_add_epi32(k, _mm512_set1_epi32(127)), 23));
   }
   static F FmaN(F a, F b, F c, int n) {
     return _mm512_mask3_fmadd_ps(a, b, c, Mask(n));
   }
-  static F AddN(F a, F b, int n) { return _mm512_mask_add_ps(a, Mask(n), a, b); }
+  static F AddN(F a, F b, int n) {
+    return _mm512_mask_add_ps(a, Mask(n), a, b);
+  }
   // The fixed tree of common/kernels.h: pairs at distance 8, 4, 2, 1.
   static float Tree16(F v) {
     const __m256 a = _mm256_add_ps(
@@ -102,8 +104,8 @@ struct FO {
   }
   static DO::D Lo(F v) { return _mm512_cvtps_pd(_mm512_castps512_ps256(v)); }
   static DO::D Hi(F v) {
-    return _mm512_cvtps_pd(_mm256_castpd_ps(
-        _mm512_extractf64x4_pd(_mm512_castps_pd(v), 1)));
+    return _mm512_cvtps_pd(
+        _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(v), 1)));
   }
   static F Narrow(DO::D lo, DO::D hi) {
     const __m256 l = _mm512_cvtpd_ps(lo), h = _mm512_cvtpd_ps(hi);

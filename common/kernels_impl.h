@@ -8,11 +8,12 @@
 //   kPeakAcc  the register blocking (it changes speed, never bits);
 // and after including fmath_impl.h. It includes nothing itself.
 //
-// FO provides: Tree16 (the fixed tree of 16 partials), Load, LoadN (lanes >= n read as 0), Store, StoreN (lanes < n
-// only), Set1, Zero, Add, Sub, Mul, Div, Fma(a, b, c) = a*b + c rounded once,
-// FmaN / AddN (lanes >= n keep the accumulator), Lo / Hi (the lower and upper
-// 8 floats widened to D), Narrow(lo, hi) (round to float), and for
-// TanhFloatImpl: FM, Lt, Gt, Select, Abs, CopySign, Pow2.
+// FO provides: Tree16 (the fixed tree of 16 partials), Load, LoadN (lanes >= n
+// read as 0), Store, StoreN (lanes < n only), Set1, Zero, Add, Sub, Mul, Div,
+// Fma(a, b, c) = a*b + c rounded once, FmaN / AddN (lanes >= n keep the
+// accumulator), Lo / Hi (the lower and upper 8 floats widened to D), Narrow(lo,
+// hi) (round to float), and for TanhFloatImpl: FM, Lt, Gt, Select, Abs,
+// CopySign, Pow2.
 
 // The fixed tree for 16 partials, the same on every path (common/kernels.h).
 template <typename T>
@@ -41,7 +42,8 @@ float SigmoidScalar(float x) {
 void TanhN(float* y, int n, float scale) {
   const FO::F s = FO::Set1(scale);
   int k = 0;
-  for (; k + 16 <= n; k += 16) FO::Store(y + k, FO::Mul(TanhVec(FO::Load(y + k)), s));
+  for (; k + 16 <= n; k += 16)
+    FO::Store(y + k, FO::Mul(TanhVec(FO::Load(y + k)), s));
   if (k < n) {
     FO::StoreN(y + k, FO::Mul(TanhVec(FO::LoadN(y + k, n - k)), s), n - k);
   }
@@ -61,8 +63,8 @@ void ColsTile(const float* w, const float* b, int out, int in, const float* x,
               float* y, int o0, int c0, int tail) {
   FO::F acc[OV][CB];
   for (int v = 0; v < OV; ++v) {
-    const FO::F init = kMasked ? FO::LoadN(b + o0, tail)
-                               : FO::Load(b + o0 + 16 * v);
+    const FO::F init =
+        kMasked ? FO::LoadN(b + o0, tail) : FO::Load(b + o0 + 16 * v);
     for (int c = 0; c < CB; ++c) acc[v][c] = init;
   }
   const std::ptrdiff_t ld = out;
@@ -111,9 +113,9 @@ void DenseCols(const float* w, const float* b, int out, int in, const float* x,
   for (int c0 = 0; c0 < batch; c0 += kColsTileC) {
     const int cb = MinInt(kColsTileC, batch - c0);
     for (int v0 = 0; v0 < full; v0 += kColsTileV) {
-      ColsDispatch<kColsTileV, kColsTileC, false>(
-          MinInt(kColsTileV, full - v0), cb, w, b, out, in, x, y, 16 * v0, c0,
-          16);
+      ColsDispatch<kColsTileV, kColsTileC, false>(MinInt(kColsTileV, full - v0),
+                                                  cb, w, b, out, in, x, y,
+                                                  16 * v0, c0, 16);
     }
     if (tail > 0) {
       ColsDispatch<1, kColsTileC, true>(1, cb, w, b, out, in, x, y, 16 * full,
@@ -190,8 +192,8 @@ void GradTile(const WeightGradArgs& g, int o0, int i0, int j0, int j1,
   float* part = g.scratch;  // partial (o, i) at 16 * (o * I + i)
   for (int o = 0; o < TO; ++o) {
     for (int i = 0; i < TI; ++i) {
-      acc[o][i] = first ? FO::Zero()
-                        : FO::Load(part + 16 * ((o0 + o) * I + i0 + i));
+      acc[o][i] =
+          first ? FO::Zero() : FO::Load(part + 16 * ((o0 + o) * I + i0 + i));
     }
   }
   const std::ptrdiff_t ldd = g.ldd, ldx = g.ldx;
@@ -271,7 +273,8 @@ void WeightGrad(const WeightGradArgs& g) {
     const float* d = g.d + ldd * o;
     FO::F acc = FO::Zero();
     for (int j = 0; j < full; j += 16) acc = FO::Add(acc, FO::Load(d + j));
-    if (full < g.n) acc = FO::AddN(acc, FO::LoadN(d + full, g.n - full), g.n - full);
+    if (full < g.n)
+      acc = FO::AddN(acc, FO::LoadN(d + full, g.n - full), g.n - full);
     g.gb[o] = FO::Tree16(acc);
   }
 }
@@ -337,7 +340,7 @@ float FmaPeak(long iters) {
 }
 
 const KernelSet kSet = {
-    kName,      &ExpScalar, &LogScalarFn, &TanhScalar, &SigmoidScalar,
-    &TanhN,     &SigmoidN,  &DenseCols,   &RowGemm,    &WeightGrad,
-    &SumSquares, &ExpN,     &Adam,     &FmaPeak,     kPeakAcc * 32,
+    kName,       &ExpScalar, &LogScalarFn, &TanhScalar, &SigmoidScalar,
+    &TanhN,      &SigmoidN,  &DenseCols,   &RowGemm,    &WeightGrad,
+    &SumSquares, &ExpN,      &Adam,        &FmaPeak,    kPeakAcc * 32,
 };

@@ -26,11 +26,11 @@ struct DO {
     for (double& e : r.v) e = x;
     return r;
   }
-#define MLIN_DO_BINARY(Name)                                   \
-  static D Name(D a, D b) {                                    \
-    D r;                                                       \
+#define MLIN_DO_BINARY(Name)                                              \
+  static D Name(D a, D b) {                                               \
+    D r;                                                                  \
     for (int i = 0; i < 8; ++i) r.v[i] = ScalarOps::Name(a.v[i], b.v[i]); \
-    return r;                                                  \
+    return r;                                                             \
   }
   MLIN_DO_BINARY(Add)
   MLIN_DO_BINARY(Sub)
@@ -142,7 +142,8 @@ struct FO {
     return a;
   }
   static F CopySign(F a, F b) {
-    for (int i = 0; i < 16; ++i) a.v[i] = FloatScalarOps::CopySign(a.v[i], b.v[i]);
+    for (int i = 0; i < 16; ++i)
+      a.v[i] = FloatScalarOps::CopySign(a.v[i], b.v[i]);
     return a;
   }
   static F Pow2(F a) {

@@ -102,8 +102,7 @@ TEST(KernelsTest, TanhIsWithinTwoUlpOnItsInterestingRange) {
       float x;
       std::memcpy(&x, &u, 4);
       for (float v : {x, -x}) {
-        const float ref =
-            static_cast<float>(std::tanh(static_cast<double>(v)));
+        const float ref = static_cast<float>(std::tanh(static_cast<double>(v)));
         const int64_t d = UlpDistance(TanhF(v), ref);
         worst = std::max(worst, d);
         off += d != 0;
@@ -152,12 +151,13 @@ TEST(KernelsTest, ExpAndLogAreAccurate) {
       ASSERT_LE(std::abs(e - r), 2 * std::abs(r) * 0x1p-52) << path << " " << x;
       const double y = std::exp(-740 + 1449 * rng.Uniform());
       const double l = LogD(y), lr = std::log(y);
-      ASSERT_LE(std::abs(l - lr), 2 * std::max(std::abs(lr), 1e-300) * 0x1p-52 +
-                                      1e-300)
+      ASSERT_LE(std::abs(l - lr),
+                2 * std::max(std::abs(lr), 1e-300) * 0x1p-52 + 1e-300)
           << path << " log " << y;
     }
     std::vector<double> xs(1003);
-    for (size_t k = 0; k < xs.size(); ++k) xs[k] = -800 + 1.6 * k + 0.001 * k * k;
+    for (size_t k = 0; k < xs.size(); ++k)
+      xs[k] = -800 + 1.6 * k + 0.001 * k * k;
     std::vector<double> es = xs;
     Kernels().exp_n(es.data(), static_cast<int>(es.size()));
     for (size_t k = 0; k < xs.size(); ++k) {
@@ -236,7 +236,8 @@ TEST(KernelsTest, RowGemmIsTheDocumentedChainOnEveryPath) {
             if (e == Epilogue::kNone) {  // and close to the double sum
               double exact = g.bias ? g.bias[r] : 0.0, mag = std::abs(exact);
               for (int k = 0; k < c.K; ++k) {
-                const double t = double(g.a[r * g.ars + k * g.aks]) * g.b[k * g.ldb + j];
+                const double t =
+                    double(g.a[r * g.ars + k * g.aks]) * g.b[k * g.ldb + j];
                 exact += t;
                 mag += std::abs(t);
               }
@@ -262,10 +263,10 @@ TEST(KernelsTest, RowGemmIsTheDocumentedChainOnEveryPath) {
 // close to the double-precision sum.
 TEST(KernelsTest, WeightGradIsSixteenFixedPartialsOnEveryPath) {
   Restore restore;
-  for (const GemmCase& c : {GemmCase{100, 100, 2000}, GemmCase{100, 10, 2001},
-                            GemmCase{3, 5, 1043}, GemmCase{4, 4, 0},
-                            GemmCase{2, 100, 2000}, GemmCase{1, 100, 7},
-                            GemmCase{7, 3, 16}, GemmCase{16, 5, 31}}) {
+  for (const GemmCase& c :
+       {GemmCase{100, 100, 2000}, GemmCase{100, 10, 2001}, GemmCase{3, 5, 1043},
+        GemmCase{4, 4, 0}, GemmCase{2, 100, 2000}, GemmCase{1, 100, 7},
+        GemmCase{7, 3, 16}, GemmCase{16, 5, 31}}) {
     const int O = c.R, I = c.K, n = c.n, ld = (n + 15) / 16 * 16;
     const FloatVector d = RandomFloats(static_cast<size_t>(O) * ld, 5);
     const FloatVector x = RandomFloats(static_cast<size_t>(I) * ld, 6);
@@ -320,10 +321,11 @@ TEST(KernelsTest, WeightGradIsSixteenFixedPartialsOnEveryPath) {
       ASSERT_EQ(0, std::memcmp(g.data(), g2.data(), sizeof(float) * g.size()));
       ASSERT_EQ(0, std::memcmp(gb.data(), gb2.data(), sizeof(float) * O));
       for (int k = 0; k < O * I; ++k) {
-        ASSERT_EQ(Bits(g[k]), Bits(want[k])) << path << " O=" << O << " I=" << I
-                                             << " n=" << n << " k=" << k;
+        ASSERT_EQ(Bits(g[k]), Bits(want[k]))
+            << path << " O=" << O << " I=" << I << " n=" << n << " k=" << k;
       }
-      for (int o = 0; o < O; ++o) ASSERT_EQ(Bits(gb[o]), Bits(want_b[o])) << path;
+      for (int o = 0; o < O; ++o)
+        ASSERT_EQ(Bits(gb[o]), Bits(want_b[o])) << path;
       EXPECT_EQ(g[O * I], -1.0f);  // nothing written past the end
     }
   }

@@ -36,8 +36,8 @@ void ActorMeanStep(const float* params, const float* obs, int batch,
                    StepScratch* s, float* mu) {
   const KernelSet& k = Kernels();
   const MlpLayout& a = layout::kActor;
-  k.dense_cols(Wt(params, a.l1), Bs(params, a.l1), kHidden, kObsDim, obs,
-               batch, s->h1.data());
+  k.dense_cols(Wt(params, a.l1), Bs(params, a.l1), kHidden, kObsDim, obs, batch,
+               s->h1.data());
   k.tanh_n(s->h1.data(), kHidden * batch, 1.0f);
   k.dense_cols(Wt(params, a.l2), Bs(params, a.l2), kHidden, kHidden,
                s->h1.data(), batch, s->h2.data());
@@ -51,8 +51,8 @@ void InstinctStep(const float* params, const float* obs, int batch,
                   StepScratch* s, float* action, float* suppression) {
   const KernelSet& k = Kernels();
   const InstinctLayout& l = layout::kInstinct;
-  k.dense_cols(Wt(params, l.l1), Bs(params, l.l1), kHidden, kObsDim, obs,
-               batch, s->h1.data());
+  k.dense_cols(Wt(params, l.l1), Bs(params, l.l1), kHidden, kObsDim, obs, batch,
+               s->h1.data());
   ReluCols(s->h1.data(), kHidden, batch);
   k.dense_cols(Wt(params, l.l2), Bs(params, l.l2), kHidden, kHidden,
                s->h1.data(), batch, s->h2.data());
@@ -60,8 +60,8 @@ void InstinctStep(const float* params, const float* obs, int batch,
   k.dense_cols(Wt(params, l.action), Bs(params, l.action), kActionDim, kHidden,
                s->h2.data(), batch, action);
   k.tanh_n(action, kActionDim * batch, static_cast<float>(kActionScale));
-  k.dense_cols(Wt(params, l.suppression), Bs(params, l.suppression),
-               kActionDim, kHidden, s->h2.data(), batch, suppression);
+  k.dense_cols(Wt(params, l.suppression), Bs(params, l.suppression), kActionDim,
+               kHidden, s->h2.data(), batch, suppression);
   k.sigmoid_n(suppression, kActionDim * batch);
 }
 
@@ -181,10 +181,12 @@ void FloatMlp::Backward(const float* params, const float* x, int n,
     }
   }
   float* scratch = grad_scratch_.data();
-  k.weight_grad(Gradient(l_.l3, dz3_.data(), h2_.data(), ld_, n, grad, scratch));
+  k.weight_grad(
+      Gradient(l_.l3, dz3_.data(), h2_.data(), ld_, n, grad, scratch));
   k.row_gemm(BackwardData(params, l_.l3, dz3_.data(), ld_, n, h2_.data(),
                           dh2_.data()));
-  k.weight_grad(Gradient(l_.l2, dh2_.data(), h1_.data(), ld_, n, grad, scratch));
+  k.weight_grad(
+      Gradient(l_.l2, dh2_.data(), h1_.data(), ld_, n, grad, scratch));
   k.row_gemm(BackwardData(params, l_.l2, dh2_.data(), ld_, n, h1_.data(),
                           dh1_.data()));
   k.weight_grad(Gradient(l_.l1, dh1_.data(), x, ld_, n, grad, scratch));

@@ -75,9 +75,11 @@ void CheckFloatAgainstDouble(const MlpLayout& l, double out_scale, int n) {
   const Genome g = InitGenome({}, rng);
   const std::vector<double> pd = ToDouble(g.params);
   MatD x(kObsDim, n);
-  for (int k = 0; k < x.size(); ++k) x.data()[k] = static_cast<float>(rng.Normal());
+  for (int k = 0; k < x.size(); ++k)
+    x.data()[k] = static_cast<float>(rng.Normal());
   MatD c(l.l3.out, n);
-  for (int k = 0; k < c.size(); ++k) c.data()[k] = static_cast<float>(rng.Normal());
+  for (int k = 0; k < c.size(); ++k)
+    c.data()[k] = static_cast<float>(rng.Normal());
 
   TanhMlp<double> ref(l, out_scale, n);
   ref.Forward(pd.data(), x, n);
@@ -87,7 +89,8 @@ void CheckFloatAgainstDouble(const MlpLayout& l, double out_scale, int n) {
   FloatMlp net(l, static_cast<float>(out_scale), n);
   FloatVector xf(static_cast<size_t>(kObsDim) * net.ld());
   for (int j = 0; j < n; ++j)
-    for (int i = 0; i < kObsDim; ++i) xf[i * net.ld() + j] = static_cast<float>(x(i, j));
+    for (int i = 0; i < kObsDim; ++i)
+      xf[i * net.ld() + j] = static_cast<float>(x(i, j));
   net.Forward(g.params.data(), xf.data(), n);
   for (int o = 0; o < l.l3.out; ++o)
     for (int j = 0; j < n; ++j) net.d_out(o)[j] = static_cast<float>(c(o, j));
@@ -96,12 +99,14 @@ void CheckFloatAgainstDouble(const MlpLayout& l, double out_scale, int n) {
 
   for (int o = 0; o < l.l3.out; ++o) {
     for (int j = 0; j < n; ++j) {
-      ASSERT_NEAR(net.out(o, j), ref.output()(o, j), 1e-6 + 1e-5 * std::abs(ref.output()(o, j)))
+      ASSERT_NEAR(net.out(o, j), ref.output()(o, j),
+                  1e-6 + 1e-5 * std::abs(ref.output()(o, j)))
           << "n=" << n << " output (" << o << ", " << j << ")";
     }
   }
   double scale = 0;
-  for (int k = l.offset(); k < l.end(); ++k) scale = std::max(scale, std::abs(gd[k]));
+  for (int k = l.offset(); k < l.end(); ++k)
+    scale = std::max(scale, std::abs(gd[k]));
   for (int k = l.offset(); k < l.end(); ++k) {
     ASSERT_NEAR(gf[k], gd[k], 1e-5 * scale) << "n=" << n << " parameter " << k;
   }

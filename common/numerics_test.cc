@@ -26,7 +26,8 @@ class Restore {
 // (MLIN_TEST_PORTABLE_FINGERPRINT=1; .ci/run and `mlin_eval --numerics`
 // under MLIN_KERNELS=portable cover it).
 bool SkipPath(const std::string& path) {
-  return path == "portable" && std::getenv("MLIN_TEST_PORTABLE_FINGERPRINT") == nullptr;
+  return path == "portable" &&
+         std::getenv("MLIN_TEST_PORTABLE_FINGERPRINT") == nullptr;
 }
 
 TEST(NumericsTest, FingerprintIsTheSourceTreesConstantOnEveryPath) {

@@ -24,7 +24,8 @@ namespace internal {
 PolicyNets<float>::PolicyNets(int max_batch)
     : actor_(layout::kActor, static_cast<float>(kActionScale), max_batch),
       critic_(layout::kCritic, 0.0f, max_batch),
-      x_(static_cast<size_t>(kObsDim) * FloatMlp::LeadingDim(max_batch), 0.0f) {}
+      x_(static_cast<size_t>(kObsDim) * FloatMlp::LeadingDim(max_batch), 0.0f) {
+}
 
 void PolicyNets<float>::Forward(const float* policy, const float* obs, int n) {
   const int ld = actor_.ld();
@@ -116,7 +117,8 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
   for (int j = 0; j < n; ++j) {
     T m[kActionDim];
     for (int d = 0; d < kActionDim; ++d) m[d] = nets_.mean(d, j);
-    const double log_prob = LogProb(s.actions + kActionDim * j, m, log_std, sigma);
+    const double log_prob =
+        LogProb(s.actions + kActionDim * j, m, log_std, sigma);
     ratio_[j] = log_prob - s.old_log_prob[j];
   }
   Kernels().exp_n(ratio_.data(), n);
@@ -242,8 +244,7 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
   float sigma[kActionDim];
   for (int d = 0; d < kActionDim; ++d) sigma[d] = ExpF(log_std[d]);
   for (int j = 0; j < n; ++j) {
-    const float mu[kActionDim] = {objective_.mean(0, j),
-                                  objective_.mean(1, j)};
+    const float mu[kActionDim] = {objective_.mean(0, j), objective_.mean(1, j)};
     old_log_prob_[j] = PpoObjective<float>::LogProb(
         r.actions.data() + kActionDim * j, mu, log_std, sigma);
     old_value_[j] = objective_.value(j);

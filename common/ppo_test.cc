@@ -35,8 +35,7 @@ Batch MakeBatch(const std::vector<double>& policy, int n, Rng& rng) {
   const double* log_std = policy.data() + layout::kLogStd;
   for (int j = 0; j < n; ++j) {
     for (int d = 0; d < kActionDim; ++d) {
-      b.actions.push_back(obj.mean(d, j) +
-                          std::exp(log_std[d]) * rng.Normal());
+      b.actions.push_back(obj.mean(d, j) + std::exp(log_std[d]) * rng.Normal());
     }
     const double mu[kActionDim] = {obj.mean(0, j), obj.mean(1, j)};
     const double lp = PpoObjective<double>::LogProb(

@@ -34,8 +34,8 @@ int main(int argc, char** argv) {
       "Evaluate one MLIN genome and print its lifetimes.");
   mlin::ParseFlags(argc, argv);
   if (absl::GetFlag(FLAGS_numerics)) {
-    std::printf("%016llx\n", static_cast<unsigned long long>(
-                                 mlin::NumericsFingerprint()));
+    std::printf("%016llx\n",
+                static_cast<unsigned long long>(mlin::NumericsFingerprint()));
     return 0;
   }
   const int steps = absl::GetFlag(FLAGS_steps);

@@ -12,10 +12,10 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "common/cli.h"
+#include "common/numerics.h"
 #include "glog/logging.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
-#include "common/numerics.h"
 #include "worker/evaluation_service.h"
 #include "worker/worker_service.h"
 
@@ -75,8 +75,8 @@ int Main() {
   const v1::WorkerInfo info = LocalWorkerInfo(threads);
   LOG(INFO) << "mlin_worker " << info.version() << " serving on port "
             << handle->port << " (" << listen << "), " << threads
-            << " threads, " << NumericsDescription(info.numerics_hash())
-            << ", " << info.isa();
+            << " threads, " << NumericsDescription(info.numerics_hash()) << ", "
+            << info.isa();
   if (const std::string pf = absl::GetFlag(FLAGS_port_file); !pf.empty()) {
     absl::Status st = WritePortFile(pf, handle->port);
     if (!st.ok()) LOG(ERROR) << st;

@@ -34,9 +34,9 @@ struct Voidify {
 
 }  // namespace mlin_glog_shim
 
-#define MLIN_SHIM_CHECK(cond)                                          \
-  (cond) ? (void)0                                                     \
-         : mlin_glog_shim::Voidify() &                                 \
+#define MLIN_SHIM_CHECK(cond)                                             \
+  (cond) ? (void)0                                                        \
+         : mlin_glog_shim::Voidify() &                                    \
                mlin_glog_shim::Message(__FILE__, __LINE__, true).stream() \
                    << "Check failed: " #cond " "
 #define CHECK(c) MLIN_SHIM_CHECK(c)
@@ -46,7 +46,8 @@ struct Voidify {
 #define CHECK_LT(a, b) MLIN_SHIM_CHECK((a) < (b))
 #define CHECK_GE(a, b) MLIN_SHIM_CHECK((a) >= (b))
 #define CHECK_GT(a, b) MLIN_SHIM_CHECK((a) > (b))
-#define LOG(severity) \
-  mlin_glog_shim::Message(__FILE__, __LINE__, false).stream() << #severity ": "
+#define LOG(severity)                                                          \
+  mlin_glog_shim::Message(__FILE__, __LINE__, false).stream() << #severity ":" \
+                                                                           " "
 
 #endif  // MLIN_CMAKE_GLOG_SHIM_GLOG_LOGGING_H_
