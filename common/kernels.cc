@@ -1,5 +1,9 @@
 #include "common/kernels.h"
 
+#if defined(__x86_64__)
+#include <cpuid.h>
+#endif
+
 #include <atomic>
 #include <cstdlib>
 
@@ -17,28 +21,60 @@ const KernelSet& Avx512Kernels();
 
 namespace {
 
+#if defined(__x86_64__)
+// CPU features from CPUID and the OS's enabled register state (XCR0), the
+// same test for GCC and clang (whose __builtin_cpu_supports names differ).
+struct X86Features {
+  bool v3 = false;  // x86-64-v3: AVX, AVX2, BMI1/2, F16C, FMA, LZCNT, MOVBE
+  bool v4 = false;  // x86-64-v4: v3 + AVX-512 F/BW/CD/DQ/VL
+};
+
+X86Features DetectX86() {
+  X86Features f;
+  unsigned a, b, c, d;
+  if (!__get_cpuid(1, &a, &b, &c, &d)) return f;
+  const bool fma = c & (1u << 12), movbe = c & (1u << 22),
+             osxsave = c & (1u << 27), avx = c & (1u << 28),
+             f16c = c & (1u << 29);
+  if (!osxsave || !avx) return f;
+  unsigned xcr0_lo, xcr0_hi;
+  __asm__ volatile("xgetbv" : "=a"(xcr0_lo), "=d"(xcr0_hi) : "c"(0));
+  const bool os_avx = (xcr0_lo & 0x6) == 0x6;       // XMM and YMM state
+  const bool os_avx512 = (xcr0_lo & 0xe6) == 0xe6;  // + opmask, ZMM
+  if (!__get_cpuid_count(7, 0, &a, &b, &c, &d)) return f;
+  const bool bmi1 = b & (1u << 3), avx2 = b & (1u << 5), bmi2 = b & (1u << 8),
+             avx512f = b & (1u << 16), avx512dq = b & (1u << 17),
+             avx512cd = b & (1u << 28), avx512bw = b & (1u << 30),
+             avx512vl = b & (1u << 31);
+  unsigned ea, eb, ec, ed;
+  const bool lzcnt =
+      __get_cpuid(0x80000001, &ea, &eb, &ec, &ed) && (ec & (1u << 5));
+  f.v3 = os_avx && fma && movbe && f16c && bmi1 && avx2 && bmi2 && lzcnt;
+  f.v4 = f.v3 && os_avx512 && avx512f && avx512dq && avx512cd && avx512bw &&
+         avx512vl;
+  return f;
+}
+
+const X86Features& Features() {
+  static const X86Features f = DetectX86();
+  return f;
+}
+#endif
+
+// x86-64-v4, the level the AVX-512 file is compiled for (it may use any of
+// its instructions), with the OS saving the AVX-512 registers.
 bool CpuHasAvx512() {
 #if defined(__x86_64__)
-  __builtin_cpu_init();
-  // x86-64-v4, the level the AVX-512 file is compiled for (it may use any
-  // of these), and the v3 features below it.
-  return __builtin_cpu_supports("avx512f") &&
-         __builtin_cpu_supports("avx512bw") &&
-         __builtin_cpu_supports("avx512cd") &&
-         __builtin_cpu_supports("avx512dq") &&
-         __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx2") &&
-         __builtin_cpu_supports("fma") && __builtin_cpu_supports("bmi2");
+  return Features().v4;
 #else
   return false;
 #endif
 }
 
+// x86-64-v3, the AVX2 file's level.
 bool CpuHasAvx2() {
 #if defined(__x86_64__)
-  __builtin_cpu_init();
-  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
-         __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") &&
-         __builtin_cpu_supports("f16c") && __builtin_cpu_supports("movbe");
+  return Features().v3;
 #else
   return false;
 #endif
