@@ -3,6 +3,7 @@
 // elementwise functions are accurate (SPEC §3 "Numerics").
 #include "common/kernels.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -61,6 +62,31 @@ TEST(KernelsTest, PortableIsAlwaysAvailableAndBadNamesAreRefused) {
     EXPECT_EQ(Kernels().name, n);
   }
 }
+
+// The CPUID-based detection (common/kernels.cc) agrees with the compiler's
+// own feature test: a wrong bit would not change a result (every path gives
+// the same bits) but would silently fall back to a 2x or 100x slower path.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+TEST(KernelsTest, DetectionAgreesWithTheCompilersFeatureTest) {
+  __builtin_cpu_init();
+  const bool v3 =
+      __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
+      __builtin_cpu_supports("bmi") && __builtin_cpu_supports("bmi2") &&
+      __builtin_cpu_supports("f16c") && __builtin_cpu_supports("movbe");
+  const bool v4 = v3 && __builtin_cpu_supports("avx512f") &&
+                  __builtin_cpu_supports("avx512bw") &&
+                  __builtin_cpu_supports("avx512cd") &&
+                  __builtin_cpu_supports("avx512dq") &&
+                  __builtin_cpu_supports("avx512vl");
+  const std::vector<std::string> names = AvailableKernels();
+  auto has = [&](const char* n) {
+    return std::find(names.begin(), names.end(), n) != names.end();
+  };
+  EXPECT_EQ(has("avx512"), v4);
+  EXPECT_EQ(has("avx2"), v3);
+  EXPECT_EQ(names.front(), v4 ? "avx512" : v3 ? "avx2" : "portable");
+}
+#endif
 
 // The elementwise functions over a sample of all float inputs (exhaustive in
 // bench/fmath_accuracy): tanh and the logistic function within 1 ulp of the
