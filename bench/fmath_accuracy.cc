@@ -7,9 +7,11 @@
 //   build/bench/fmath_accuracy --stride=97  # a sample
 //
 // Prints, per function: the largest error in ulps, how many inputs are off
-// by 1 and by 2 ulps, and any input where two paths disagree. Exit status 1
-// if an error exceeds the documented bound (2 ulp for tanh, 1 for sigmoid)
-// or two paths disagree.
+// by 1 and by 2 ulps, and any input where two paths disagree. Then e^x and
+// ln x (double) against the C library on 2e7 seeded random inputs. Exit
+// status 1 if an error exceeds the documented bound (tanh 2 ulp, sigmoid 1,
+// exp and log 2) or two paths disagree.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -20,6 +22,7 @@
 
 #include "common/aligned.h"
 #include "common/kernels.h"
+#include "common/rng.h"
 
 namespace {
 
@@ -27,6 +30,14 @@ int64_t Key(float f) {
   int32_t i;
   std::memcpy(&i, &f, 4);
   return i < 0 ? int64_t{INT32_MIN} - i : int64_t{i};
+}
+
+// Distance in ulps between two finite doubles of the same sign.
+int64_t UlpsD(double a, double b) {
+  int64_t i, j;
+  std::memcpy(&i, &a, 8);
+  std::memcpy(&j, &b, 8);
+  return i > j ? i - j : j - i;
 }
 
 struct Tally {
@@ -112,6 +123,22 @@ int main(int argc, char** argv) {
         static_cast<long long>(tally->disagree));
     ok = ok && tally->worst <= bound && tally->disagree == 0;
   }
+  // exp on [-708, 709.7] and log over the normal doubles, the selected path
+  // (the scalar functions are the same code on every path).
+  if (!mlin::SelectKernels("auto").ok()) return 2;
+  mlin::Rng rng(5);
+  int64_t exp_worst = 0, log_worst = 0;
+  for (int k = 0; k < 20000000; ++k) {
+    const double x = -708 + 1417.7 * rng.Uniform();
+    exp_worst = std::max(exp_worst, UlpsD(mlin::ExpD(x), std::exp(x)));
+    const double y = std::exp(-744 + 1453 * rng.Uniform());
+    log_worst = std::max(log_worst, UlpsD(mlin::LogD(y), std::log(y)));
+  }
+  std::printf(
+      "exp      max %lld ulp, log max %lld ulp (vs the C library, 2e7 "
+      "samples each)\n",
+      static_cast<long long>(exp_worst), static_cast<long long>(log_worst));
+  ok = ok && exp_worst <= 2 && log_worst <= 2;
   std::printf("paths:");
   for (const std::string& p : paths) std::printf(" %s", p.c_str());
   std::printf("\n");

@@ -58,7 +58,7 @@ double LifetimeFlops(const LifetimeConfig& c, int tasks) {
   return tasks * (explore + forward + backward);
 }
 
-// Runs `body` with the named kernels selected.
+// Selects the named kernels for this benchmark and labels its row.
 void WithKernels(benchmark::State& state, const std::string& kernels) {
   CHECK(SelectKernels(kernels).ok()) << kernels;
   state.SetLabel(kernels);

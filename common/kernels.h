@@ -13,8 +13,8 @@
 // Three implementations of the same operations: AVX-512 (x86-64-v4), AVX2 +
 // FMA (x86-64-v3) and portable C++ (std::fma), each compiled for its ISA in
 // its own translation unit and chosen at run time by CPU features. They give
-// identical bits (tests/kernels_test.cc, `mlin_eval --numerics` under each
-// MLIN_KERNELS). MLIN_KERNELS=avx512|avx2|portable forces one.
+// identical bits (common/kernels_test.cc, scripts/numerics_check.sh).
+// MLIN_KERNELS=avx512|avx2|portable forces one.
 //
 // Layouts: `RowMajor` activations hold feature r of sample j at r * ld + j;
 // ld is a multiple of 16 and a kernel may compute (never reduce over) the

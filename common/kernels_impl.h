@@ -246,15 +246,16 @@ void GradDispatch(int to, int ti, const WeightGradArgs& g, int o0, int i0,
   GradTile<TO, TI>(g, o0, i0, j0, j1, first, last);
 }
 
-// Samples per chunk when the caller gives scratch: a tile's rows of one
-// chunk (2 KB each) stay in L1 while the tiles sweep over them.
+// Samples per chunk when the caller gives scratch (a multiple of 16, so
+// every sample keeps its partial): a tile's d rows of one chunk (2 KB each)
+// stay in L1 while the x rows stream past them.
 constexpr int kGradChunk = 512;
 
 void WeightGrad(const WeightGradArgs& g) {
-  // Chunks of samples (all at once without scratch); within a chunk,
-  // i-tiles outside so a tile's x rows stay in L1 while d rows stream.
+  // Chunks of samples (one chunk of all n without scratch; n = 0 still
+  // writes zero gradients); within a chunk, o-tiles outside.
   const int chunk = g.scratch != nullptr ? kGradChunk : (g.n > 0 ? g.n : 1);
-  for (int j0 = 0; j0 < g.n || j0 == 0; j0 += chunk) {
+  for (int j0 = 0;; j0 += chunk) {
     const int j1 = MinInt(g.n, j0 + chunk);
     const bool first = j0 == 0, last = j1 == g.n;
     for (int o0 = 0; o0 < g.O; o0 += kGradTileO) {
@@ -334,6 +335,8 @@ float FmaPeak(long iters) {
   }
   FO::F s = acc[0];
   for (int i = 1; i < kPeakAcc; ++i) s = FO::Add(s, acc[i]);
+  // Through memory: FO::Tree16 here trips GCC 12's false -Wuninitialized in
+  // its own AVX-512 headers (bug 105593).
   alignas(64) float p[16];
   FO::Store(p, s);
   return Tree16Impl(p);

@@ -136,7 +136,8 @@ TEST(KernelsTest, TanhIsWithinTwoUlpOnItsInterestingRange) {
       }
     }
     EXPECT_LE(worst, 2) << path;
-    EXPECT_LT(off, count / 5) << path;  // measured: about 8% (PERFORMANCE.md)
+    // Exhaustively, 0.15% of all floats are 1 ulp off (bench/fmath_accuracy).
+    EXPECT_LT(off, count / 5) << path;
   }
 }
 

@@ -4,6 +4,7 @@
 // path, on Eigen's cache-size blocking, or on which tasks ride along.
 #include "common/numerics.h"
 
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <vector>

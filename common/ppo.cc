@@ -198,14 +198,20 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
 template class PpoObjective<float>;
 template class PpoObjective<double>;
 
+GradClip ComputeGradClip(const float* grad, int n, double max_norm) {
+  GradClip c;
+  c.norm = std::sqrt(Kernels().sum_squares(grad, n));
+  c.coef = max_norm / (c.norm + 1e-6);
+  return c;
+}
+
 double ClipGradNorm(float* grad, int n, double max_norm) {
-  const double norm = std::sqrt(Kernels().sum_squares(grad, n));
-  const double coef = max_norm / (norm + 1e-6);
-  if (coef < 1.0) {
-    const float f = static_cast<float>(coef);
+  const GradClip c = ComputeGradClip(grad, n, max_norm);
+  if (c.active()) {
+    const float f = static_cast<float>(c.coef);
     for (int k = 0; k < n; ++k) grad[k] *= f;
   }
-  return norm;
+  return c.norm;
 }
 
 PpoUpdater::PpoUpdater(const PpoConfig& config, int rollout_steps)
@@ -277,13 +283,13 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
   auto step = [&](const PpoSamples<float>& s, bool reuse) {
     const PpoLossTerms terms =
         objective_.LossAndGradient(policy, s, grad_.data(), reuse);
-    // The clip (ClipGradNorm's arithmetic) is applied inside the Adam pass.
-    const double norm =
-        std::sqrt(Kernels().sum_squares(grad_.data(), layout::kPolicySize));
-    const double coef = config_.max_grad_norm / (norm + 1e-6);
+    // The clip is applied inside the Adam pass (the same float scaling as
+    // ClipGradNorm).
+    const GradClip clip = ComputeGradClip(grad_.data(), layout::kPolicySize,
+                                          config_.max_grad_norm);
     if (first) {
       stats.first = terms;
-      stats.grad_norm_first = norm;
+      stats.grad_norm_first = clip.norm;
       first = false;
     }
     stats.last = terms;
@@ -292,8 +298,8 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
     AdamArgs adam;
     adam.n = layout::kPolicySize;
     adam.grad = grad_.data();
-    adam.clip = coef < 1.0;
-    adam.clip_factor = static_cast<float>(coef);
+    adam.clip = clip.active();
+    adam.clip_factor = static_cast<float>(clip.coef);
     adam.b1 = b1;
     adam.b2 = b2;
     adam.step_size = learning_rate / (1.0 - b1t);

@@ -194,7 +194,17 @@ class PpoUpdater {
   FloatVector mb_obs_, mb_act_, mb_logp_, mb_val_, mb_ret_, mb_adv_;
 };
 
-// Global L2 norm of a gradient, and the clip (torch's clip_grad_norm_).
+// torch's clip_grad_norm_: the global L2 norm of a gradient and the factor
+// max_norm / (norm + 1e-6) it is scaled by when that is below 1.
+struct GradClip {
+  double norm = 0;
+  double coef = 1;
+  bool active() const { return coef < 1.0; }
+};
+GradClip ComputeGradClip(const float* grad, int n, double max_norm);
+
+// Applies the clip in place (float32: grad[k] *= float(coef)); returns the
+// norm before it. The PPO update folds the same scaling into its Adam pass.
 double ClipGradNorm(float* grad, int n, double max_norm);
 
 }  // namespace mlin
