@@ -9,6 +9,7 @@ add_library(mlin_core
   ppo.cc
   lifetime.cc
   ga.cc
+  lineage.cc
   adaptation.cc
   fp_env.cc
   kernels.cc
@@ -30,11 +31,12 @@ endif()
 target_include_directories(mlin_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_core PUBLIC
   Eigen3::Eigen glog::glog
-  absl::status absl::statusor absl::strings absl::span)
+  absl::status absl::statusor absl::strings absl::span
+  absl::synchronization)
 
 if(MLIN_BUILD_TESTS)
   set(MLIN_CORE_TESTS fnv rng nav_env normalizer genome mlp ppo lifetime ga adaptation
-    kernels numerics)
+    kernels numerics lineage)
   foreach(t ${MLIN_CORE_TESTS})
     add_executable(${t}_test ${t}_test.cc)
     target_link_libraries(${t}_test PRIVATE mlin_core GTest::gtest_main)

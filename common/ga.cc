@@ -6,6 +6,7 @@
 
 #include "common/fp_env.h"
 #include "common/kernels.h"
+#include "common/lineage.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -43,31 +44,13 @@ Genome InitialGenome(const GaConfig& config, uint64_t run_seed, int slot) {
 Genome MakeChild(const GaConfig& config, uint64_t run_seed, int generation,
                  int slot, absl::Span<const Genome* const> parents) {
   CHECK(!parents.empty());
-  CHECK_GE(slot, 1);
-  EnsureIeeeEnvironment();
-  // Draw order within the child's stream: parent, weights, learning rate.
-  Rng rng(DeriveSeed(run_seed, Stream::kSelect, generation, slot, 0));
-  const Genome& parent = *parents[rng.UniformInt(parents.size())];
-  Genome child = parent;
-  const double sd = MutationSd(config, generation);
-  MutateParams(sd, rng, absl::MakeSpan(child.params));
-  const double z = rng.Normal();
-  switch (config.lr_rule) {
-    case LearningRateRule::kInherited:
-      child.learning_rate =
-          std::abs(parent.learning_rate + config.lr_mutation_sd * z);
-      break;
-    case LearningRateRule::kAuthorsCode:
-      child.learning_rate = std::abs(config.init.initial_learning_rate +
-                                     config.lr_mutation_sd * z);
-      break;
-    case LearningRateRule::kPaperText:
-      child.learning_rate = std::abs(parent.learning_rate + sd * z);
-      break;
-  }
-  // One range for every path (common/genome.h): a rate the workers would
-  // refuse is never made.
-  child.learning_rate = std::min(child.learning_rate, kMaxLearningRate);
+  // The lineage path (common/lineage.h) runs the same two halves.
+  int parent = 0;
+  const MutationStep step =
+      PlanChild(config, run_seed, generation, slot,
+                static_cast<int>(parents.size()), &parent);
+  Genome child = *parents[parent];
+  ApplyStep(step, config.init.initial_learning_rate, &child);
   return child;
 }
 

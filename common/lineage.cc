@@ -1,0 +1,286 @@
+#include "common/lineage.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "absl/strings/str_cat.h"
+#include "common/fnv.h"
+#include "common/fp_env.h"
+#include "glog/logging.h"
+
+namespace mlin {
+
+namespace {
+
+// Word-wise FNV-1a: the byte-wise form costs ~0.2 ms over a genome.
+class WordHash {
+ public:
+  void Mix(uint64_t w) { h_ = (h_ ^ w) * 0x100000001b3ULL; }
+  void MixDouble(double d) {
+    uint64_t b;
+    std::memcpy(&b, &d, 8);
+    Mix(b);
+  }
+  uint64_t value() const { return Mix64(h_); }
+
+ private:
+  uint64_t h_ = 0xcbf29ce484222325ULL;
+};
+
+}  // namespace
+
+uint64_t LineageKey(const LineageInit& init) {
+  WordHash h;
+  h.Mix(0x4c494e4954ULL);  // "LINIT"
+  h.Mix(init.seed);
+  h.Mix(static_cast<uint64_t>(init.config.policy_init));
+  h.MixDouble(init.config.initial_sigma);
+  h.MixDouble(init.config.initial_learning_rate);
+  return h.value();
+}
+
+uint64_t LineageKey(uint64_t parent_key, const MutationStep& step) {
+  WordHash h;
+  h.Mix(parent_key);
+  h.Mix(step.seed);
+  h.MixDouble(step.sigma);
+  h.Mix(step.skip);
+  h.Mix(static_cast<uint64_t>(step.lr_rule));
+  h.MixDouble(step.lr_sd);
+  return h.value();
+}
+
+uint64_t ParamHash(const Genome& genome) {
+  WordHash h;
+  h.MixDouble(genome.learning_rate);
+  const size_t n = genome.params.size();
+  const float* p = genome.params.data();
+  size_t k = 0;
+  for (; k + 2 <= n; k += 2) {
+    uint32_t a, b;
+    std::memcpy(&a, p + k, 4);
+    std::memcpy(&b, p + k + 1, 4);
+    h.Mix(static_cast<uint64_t>(a) | (static_cast<uint64_t>(b) << 32));
+  }
+  if (k < n) {
+    uint32_t a;
+    std::memcpy(&a, p + k, 4);
+    h.Mix(a);
+  }
+  h.Mix(n);
+  return h.value();
+}
+
+LineageInit InitOf(const GaConfig& config, uint64_t run_seed, int slot) {
+  LineageInit init;
+  init.seed = DeriveSeed(run_seed, Stream::kInit, 0, slot, 0);
+  init.config = config.init;
+  return init;
+}
+
+Genome BuildInitial(const LineageInit& init) {
+  EnsureIeeeEnvironment();
+  Rng rng(init.seed);
+  return InitGenome(init.config, rng);
+}
+
+MutationStep PlanChild(const GaConfig& config, uint64_t run_seed,
+                       int generation, int slot, int num_parents,
+                       int* parent_index) {
+  CHECK_GE(num_parents, 1);
+  CHECK_GE(slot, 1);
+  EnsureIeeeEnvironment();
+  MutationStep step;
+  step.seed = DeriveSeed(run_seed, Stream::kSelect, generation, slot, 0);
+  // Rng::UniformInt's rejection loop, counted.
+  Rng rng(step.seed);
+  const uint64_t n = static_cast<uint64_t>(num_parents);
+  const uint64_t threshold = (0 - n) % n;
+  uint64_t r;
+  do {
+    r = rng.Next();
+    ++step.skip;
+  } while (r < threshold);
+  *parent_index = static_cast<int>(r % n);
+  step.sigma = MutationSd(config, generation);
+  step.lr_rule = config.lr_rule;
+  step.lr_sd = config.lr_rule == LearningRateRule::kPaperText
+                   ? step.sigma
+                   : config.lr_mutation_sd;
+  return step;
+}
+
+void ApplyStep(const MutationStep& step, double initial_learning_rate,
+               Genome* genome) {
+  EnsureIeeeEnvironment();
+  // Draw order within the child's stream: parent, weights, learning rate.
+  Rng rng(step.seed);
+  for (uint32_t i = 0; i < step.skip; ++i) rng.Next();
+  MutateParams(step.sigma, rng, absl::MakeSpan(genome->params));
+  const double z = rng.Normal();
+  switch (step.lr_rule) {
+    case LearningRateRule::kInherited:
+    case LearningRateRule::kPaperText:
+      genome->learning_rate = std::abs(genome->learning_rate + step.lr_sd * z);
+      break;
+    case LearningRateRule::kAuthorsCode:
+      genome->learning_rate = std::abs(initial_learning_rate + step.lr_sd * z);
+      break;
+  }
+  // One range for every path (common/genome.h): a rate the workers would
+  // refuse is never made.
+  genome->learning_rate = std::min(genome->learning_rate, kMaxLearningRate);
+}
+
+std::shared_ptr<const LineageNode> LineageNode::Root(const LineageInit& init) {
+  auto n = std::make_shared<LineageNode>();
+  n->init = init;
+  n->key = LineageKey(init);
+  return n;
+}
+
+std::shared_ptr<const LineageNode> LineageNode::Child(
+    std::shared_ptr<const LineageNode> parent, const MutationStep& step) {
+  auto n = std::make_shared<LineageNode>();
+  n->init = parent->init;
+  n->step = step;
+  n->depth = parent->depth + 1;
+  n->key = LineageKey(parent->key, step);
+  n->parent = std::move(parent);
+  return n;
+}
+
+std::vector<const LineageNode*> LineageNode::Path() const {
+  std::vector<const LineageNode*> path(depth + 1);
+  const LineageNode* n = this;
+  for (int d = depth; d >= 0; --d) {
+    path[d] = n;
+    n = n->parent.get();
+  }
+  return path;
+}
+
+GenomeCache::GenomeCache(int64_t max_bytes) : max_bytes_(max_bytes) {}
+
+int64_t GenomeCache::EntryBytes() {
+  // Parameters, the Genome and list/map nodes (measured ~ 200 bytes).
+  return static_cast<int64_t>(layout::kGenomeSize) * 4 + 256;
+}
+
+std::shared_ptr<const Genome> GenomeCache::Find(uint64_t key) {
+  absl::MutexLock lock(&mu_);
+  auto it = index_.find(key);
+  if (it == index_.end()) return nullptr;
+  lru_.splice(lru_.begin(), lru_, it->second);
+  return it->second->second;
+}
+
+void GenomeCache::Insert(uint64_t key, std::shared_ptr<const Genome> genome) {
+  const int64_t cost = EntryBytes();
+  if (cost > max_bytes_) return;
+  absl::MutexLock lock(&mu_);
+  auto it = index_.find(key);
+  if (it != index_.end()) {
+    lru_.splice(lru_.begin(), lru_, it->second);
+    return;
+  }
+  while (bytes_ + cost > max_bytes_ && !lru_.empty()) {
+    index_.erase(lru_.back().first);
+    lru_.pop_back();
+    bytes_ -= cost;
+  }
+  lru_.emplace_front(key, std::move(genome));
+  index_[key] = lru_.begin();
+  bytes_ += cost;
+}
+
+int64_t GenomeCache::bytes() const {
+  absl::MutexLock lock(&mu_);
+  return bytes_;
+}
+
+int GenomeCache::size() const {
+  absl::MutexLock lock(&mu_);
+  return static_cast<int>(lru_.size());
+}
+
+FlatLineage Flatten(const LineageNode& node) {
+  FlatLineage f;
+  f.init = node.init;
+  f.steps.resize(node.depth);
+  const LineageNode* n = &node;
+  for (int d = node.depth; d >= 1; --d) {
+    f.steps[d - 1] = n->step;
+    n = n->parent.get();
+  }
+  f.hash_known = node.built;
+  f.hash = node.param_hash;
+  if (node.parent) {
+    f.parent_hash_known = node.parent->built;
+    f.parent_hash = node.parent->param_hash;
+  }
+  return f;
+}
+
+absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
+    const FlatLineage& lineage, GenomeCache* cache, BuildStats* stats) {
+  const int n = static_cast<int>(lineage.steps.size());
+  // keys[d]: the prefix of d steps.
+  std::vector<uint64_t> keys(n + 1);
+  keys[0] = LineageKey(lineage.init);
+  for (int d = 1; d <= n; ++d)
+    keys[d] = LineageKey(keys[d - 1], lineage.steps[d - 1]);
+  auto check = [&](int d, const Genome& g) -> absl::Status {
+    const bool known = d == n ? lineage.hash_known
+                              : (d == n - 1 && lineage.parent_hash_known);
+    if (!known) return absl::OkStatus();
+    const uint64_t want = d == n ? lineage.hash : lineage.parent_hash;
+    const uint64_t got = ParamHash(g);
+    if (got == want) return absl::OkStatus();
+    return absl::DataLossError(absl::StrCat(
+        "lineage: the genome after step ", d, " of ", n, " hashes to ",
+        absl::Hex(got, absl::kZeroPad16), " but the lineage says ",
+        absl::Hex(want, absl::kZeroPad16),
+        " (this build's mutation differs, or the hash was misreported)"));
+  };
+  std::shared_ptr<const Genome> start;
+  int from = n;
+  if (cache) {
+    for (; from >= 0; --from) {
+      start = cache->Find(keys[from]);
+      if (start) break;
+    }
+  }
+  if (stats) *stats = BuildStats{};
+  if (from == n && start) {
+    // Cached genomes were checked when built; a stored hash is checked again
+    // (a cache never holds another lineage's genome under a key, but the
+    // stored hash may have come from elsewhere).
+    if (absl::Status st = check(n, *start); !st.ok()) return st;
+    return start;
+  }
+  auto g = std::make_shared<Genome>();
+  if (start) {
+    *g = *start;
+  } else {
+    from = 0;
+    *g = BuildInitial(lineage.init);
+    if (stats) stats->init_built = true;
+    if (absl::Status st = check(0, *g); !st.ok()) return st;
+    if (cache && n > 0) cache->Insert(keys[0], std::make_shared<Genome>(*g));
+  }
+  for (int d = from + 1; d <= n; ++d) {
+    ApplyStep(lineage.steps[d - 1], lineage.init.config.initial_learning_rate,
+              g.get());
+    if (stats) ++stats->replayed;
+    if (absl::Status st = check(d, *g); !st.ok()) return st;
+    if (cache && d < n && (d == n - 1 || d % 8 == 0)) {
+      cache->Insert(keys[d], std::make_shared<Genome>(*g));
+    }
+  }
+  if (cache) cache->Insert(keys[n], g);
+  return std::shared_ptr<const Genome>(std::move(g));
+}
+
+}  // namespace mlin
