@@ -343,42 +343,68 @@ absl::StatusOr<Experiment> ResolveExperiment(const v1::ExperimentConfig& p) {
   MLIN_TAKE_POSITIVE(e, initial_sigma, g.init.initial_sigma,
                      "evolution.initial_sigma", 10);
   if (e.has_lr_rule()) {
-    switch (e.lr_rule()) {
-      case v1::LEARNING_RATE_RULE_UNSPECIFIED:
-      case v1::LEARNING_RATE_RULE_INHERITED:
-        g.lr_rule = LearningRateRule::kInherited;
-        break;
-      case v1::LEARNING_RATE_RULE_AUTHORS_CODE:
-        g.lr_rule = LearningRateRule::kAuthorsCode;
-        break;
-      case v1::LEARNING_RATE_RULE_PAPER_TEXT:
-        g.lr_rule = LearningRateRule::kPaperText;
-        break;
-      default:
-        return absl::InvalidArgumentError(
-            absl::StrCat("evolution.lr_rule = ", e.lr_rule(),
-                         " is not a known LearningRateRule (INHERITED, "
-                         "AUTHORS_CODE, PAPER_TEXT)"));
-    }
+    auto rule = LearningRateRuleFromProto(e.lr_rule(), "evolution.lr_rule");
+    if (!rule.ok()) return rule.status();
+    g.lr_rule = *rule;
   }
   if (e.has_policy_init()) {
-    switch (e.policy_init()) {
-      case v1::POLICY_INIT_UNSPECIFIED:
-      case v1::POLICY_INIT_DEFAULT:
-        g.init.policy_init = PolicyInit::kDefault;
-        break;
-      case v1::POLICY_INIT_ORTHOGONAL:
-        g.init.policy_init = PolicyInit::kOrthogonal;
-        break;
-      default:
-        return absl::InvalidArgumentError(
-            absl::StrCat("evolution.policy_init = ", e.policy_init(),
-                         " is not a known PolicyInit (DEFAULT, ORTHOGONAL)"));
-    }
+    auto init = PolicyInitFromProto(e.policy_init(), "evolution.policy_init");
+    if (!init.ok()) return init.status();
+    g.init.policy_init = *init;
   }
   if (p.has_keep_best_every()) g.keep_best_every = p.keep_best_every();
   MLIN_RETURN_IF_ERROR(Range("keep_best_every", g.keep_best_every, 1, 1000000));
   return x;
+}
+
+absl::StatusOr<LearningRateRule> LearningRateRuleFromProto(
+    int value, absl::string_view field) {
+  switch (value) {
+    case v1::LEARNING_RATE_RULE_UNSPECIFIED:
+    case v1::LEARNING_RATE_RULE_INHERITED:
+      return LearningRateRule::kInherited;
+    case v1::LEARNING_RATE_RULE_AUTHORS_CODE:
+      return LearningRateRule::kAuthorsCode;
+    case v1::LEARNING_RATE_RULE_PAPER_TEXT:
+      return LearningRateRule::kPaperText;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, " = ", value,
+                       " is not a known LearningRateRule (1 INHERITED, 2 "
+                       "AUTHORS_CODE, 3 PAPER_TEXT)"));
+  }
+}
+
+absl::StatusOr<PolicyInit> PolicyInitFromProto(int value,
+                                               absl::string_view field) {
+  switch (value) {
+    case v1::POLICY_INIT_UNSPECIFIED:
+    case v1::POLICY_INIT_DEFAULT:
+      return PolicyInit::kDefault;
+    case v1::POLICY_INIT_ORTHOGONAL:
+      return PolicyInit::kOrthogonal;
+    default:
+      return absl::InvalidArgumentError(absl::StrCat(
+          field, " = ", value,
+          " is not a known PolicyInit (1 DEFAULT, 2 ORTHOGONAL)"));
+  }
+}
+
+v1::LearningRateRule ToProto(LearningRateRule rule) {
+  switch (rule) {
+    case LearningRateRule::kInherited:
+      return v1::LEARNING_RATE_RULE_INHERITED;
+    case LearningRateRule::kAuthorsCode:
+      return v1::LEARNING_RATE_RULE_AUTHORS_CODE;
+    case LearningRateRule::kPaperText:
+      return v1::LEARNING_RATE_RULE_PAPER_TEXT;
+  }
+  return v1::LEARNING_RATE_RULE_UNSPECIFIED;
+}
+
+v1::PolicyInit ToProto(PolicyInit init) {
+  return init == PolicyInit::kOrthogonal ? v1::POLICY_INIT_ORTHOGONAL
+                                         : v1::POLICY_INIT_DEFAULT;
 }
 
 }  // namespace mlin

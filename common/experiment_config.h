@@ -43,6 +43,15 @@ absl::StatusOr<LifetimeConfig> ResolveLifetime(const v1::LifetimeConfig& proto);
 // Every field set explicitly, so the receiver needs no defaults of its own.
 v1::LifetimeConfig ExportLifetime(const LifetimeConfig& config);
 
+// The GA's enums on the wire and in checkpoints. Unknown values are
+// INVALID_ARGUMENT naming `field`.
+absl::StatusOr<LearningRateRule> LearningRateRuleFromProto(
+    int value, absl::string_view field);
+absl::StatusOr<PolicyInit> PolicyInitFromProto(int value,
+                                               absl::string_view field);
+v1::LearningRateRule ToProto(LearningRateRule rule);
+v1::PolicyInit ToProto(PolicyInit init);
+
 }  // namespace mlin
 
 #endif  // MLIN_COMMON_EXPERIMENT_CONFIG_H_

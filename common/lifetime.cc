@@ -1,5 +1,7 @@
 #include "common/lifetime.h"
 
+#include "common/lineage.h"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -9,6 +11,7 @@
 #include "common/fnv.h"
 #include "common/fp_env.h"
 #include "common/kernels.h"
+#include "common/lineage.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -205,6 +208,8 @@ GenomeResult GenomeEvaluator::Evaluate(
 
   GenomeResult result;
   result.tasks.resize(num_tasks);
+  result.learning_rate = genome.learning_rate;
+  result.param_hash = ParamHash(genome);
   for (int k = 0; k < num_tasks; ++k) {
     TaskState& ts = *tasks_[k];
     std::memcpy(policy_.data(), genome.params.data(),
@@ -380,7 +385,9 @@ bool HasNan(const GenomeResult& r) {
 }
 
 bool SameResultBits(const GenomeResult& a, const GenomeResult& b) {
-  if (!SameBits(a.fitness, b.fitness) || a.tasks.size() != b.tasks.size()) {
+  if (!SameBits(a.fitness, b.fitness) || a.tasks.size() != b.tasks.size() ||
+      !SameBits(a.learning_rate, b.learning_rate) ||
+      a.param_hash != b.param_hash) {
     return false;
   }
   for (size_t k = 0; k < a.tasks.size(); ++k) {

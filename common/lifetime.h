@@ -73,6 +73,10 @@ struct TaskResult {
 struct GenomeResult {
   double fitness = 0;  // sum of task fitnesses
   std::vector<TaskResult> tasks;
+  // The genome evaluated: its learning rate and ParamHash (common/lineage.h),
+  // which a lineage records for the step that made it.
+  double learning_rate = 0;
+  uint64_t param_hash = 0;
 };
 
 // Positions visited, for the figures. An episode's path starts at the start.

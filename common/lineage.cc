@@ -30,6 +30,43 @@ class WordHash {
 
 }  // namespace
 
+namespace {
+
+absl::Status CheckRange(const std::string& f, double v, double lo, double hi,
+                        bool open_lo = false) {
+  if (std::isfinite(v) && (open_lo ? v > lo : v >= lo) && v <= hi) {
+    return absl::OkStatus();
+  }
+  return absl::InvalidArgumentError(absl::StrCat(
+      f, " = ", v, " is out of range ", open_lo ? "(" : "[", lo, ", ", hi,
+      "]"));
+}
+
+}  // namespace
+
+absl::Status CheckInit(const LineageInit& init, const std::string& field) {
+  if (absl::Status st = CheckRange(field + ".init_sigma",
+                                   init.config.initial_sigma, 0, 10, true);
+      !st.ok()) {
+    return st;
+  }
+  return CheckRange(field + ".init_learning_rate",
+                    init.config.initial_learning_rate, 0, kMaxLearningRate);
+}
+
+absl::Status CheckStep(const MutationStep& step, const std::string& field) {
+  if (absl::Status st = CheckRange(field + ".sigma", step.sigma, 0, 10);
+      !st.ok()) {
+    return st;
+  }
+  if (step.skip < 1 || step.skip > kMaxStepSkip) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ".skip = ", step.skip, " is out of range [1, ",
+                     kMaxStepSkip, "]"));
+  }
+  return CheckRange(field + ".lr_sd", step.lr_sd, 0, 10);
+}
+
 uint64_t LineageKey(const LineageInit& init) {
   WordHash h;
   h.Mix(0x4c494e4954ULL);  // "LINIT"

@@ -22,10 +22,12 @@
 #include <cstdint>
 #include <list>
 #include <memory>
+#include <string>
 #include <unordered_map>
 #include <vector>
 
 #include "absl/base/thread_annotations.h"
+#include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
 #include "common/ga.h"
 #include "common/genome.h"
@@ -52,6 +54,11 @@ struct MutationStep {
 // 4 with probability < 2^-200).
 inline constexpr int kMaxLineageSteps = 1000000;
 inline constexpr uint32_t kMaxStepSkip = 64;
+
+// Range checks of a lineage's values, the ranges of the config fields they
+// come from (common/experiment_config.cc): INVALID_ARGUMENT naming `field`.
+absl::Status CheckInit(const LineageInit& init, const std::string& field);
+absl::Status CheckStep(const MutationStep& step, const std::string& field);
 
 // The key of a lineage prefix: the init alone, then one step at a time.
 uint64_t LineageKey(const LineageInit& init);

@@ -1,5 +1,6 @@
 # The coordinator's logic without gRPC (run store, GA loop, local threads).
 add_library(mlin_coordinator_lib run_store.cc population_evaluator.cc evolution.cc
+  ancestry.cc
   crash_points.cc)
 target_include_directories(mlin_coordinator_lib PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_proto
@@ -8,7 +9,7 @@ target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_proto
 # The gRPC parts: remote dispatch and the progress service.
 add_library(mlin_coordinator_rpc remote_evaluator.cc coordinator_service.cc)
 target_link_libraries(mlin_coordinator_rpc PUBLIC mlin_coordinator_lib mlin_rpc
-  mlin_worker_lib)
+  mlin_wire)
 
 add_executable(mlin_coordinator mlin_coordinator.cc)
 target_link_libraries(mlin_coordinator PRIVATE mlin_coordinator_rpc

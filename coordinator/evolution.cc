@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "coordinator/ancestry.h"
 #include "coordinator/crash_points.h"
 #include "glog/logging.h"
 
@@ -28,6 +29,13 @@ v1::RunStatus RunMonitor::Status() const {
   // holds that one while it publishes progress here.
   if (e) {
     s.set_workers_up(e->WorkersUp());
+    EvaluatorCounters k;
+    e->Counters(&k);
+    s.set_lineage_jobs(k.lineage_jobs);
+    s.set_mutations_replayed(k.mutations_replayed);
+    if (k.wire_jobs > 0) {
+      s.set_wire_bytes_per_job(static_cast<double>(k.wire_bytes) / k.wire_jobs);
+    }
     if (s.state() == v1::RUN_STATE_RUNNING) {
       if (std::string note = e->Note(); !note.empty()) s.set_message(note);
     }
@@ -106,6 +114,7 @@ absl::Status ValidateCheckpoint(const v1::Checkpoint& c, const GaConfig& ga) {
   auto bad = [](const std::string& what) {
     return absl::DataLossError(absl::StrCat("checkpoint: ", what));
   };
+  if (c.format() != kCheckpointFormat) return DecodeAncestry(c).status();
   if (c.generation() < 0 || c.generation() >= ga.generations) {
     return bad(absl::StrCat("generation = ", c.generation(),
                             " is out of range [0, ", ga.generations - 1,
@@ -126,25 +135,10 @@ absl::Status ValidateCheckpoint(const v1::Checkpoint& c, const GaConfig& ga) {
     if (std::isinf(c.parents(i).fitness())) {
       return bad(absl::StrCat("parents[", i, "].fitness is infinite"));
     }
-    // The elite is copied bit for bit into every later generation: a genome
-    // no worker would accept must be refused here, by name.
-    auto g = ParseGenome(c.parents(i).genome());
-    if (!g.ok()) {
-      return bad(
-          absl::StrCat("parents[", i, "].genome: ", g.status().message()));
-    }
-    for (size_t k = 0; k < g->params.size(); ++k) {
-      if (!std::isfinite(g->params[k])) {
-        return bad(absl::StrCat("parents[", i, "].genome.params[", k,
-                                "] = ", g->params[k], " is not finite"));
-      }
-    }
-    if (!(g->learning_rate >= 0 && g->learning_rate <= kMaxLearningRate)) {
-      return bad(absl::StrCat("parents[", i,
-                              "].genome.learning_rate = ", g->learning_rate,
-                              " is out of range [0, ", kMaxLearningRate, "]"));
-    }
   }
+  // The lineages: the elite is copied bit for bit into every later
+  // generation, so a value no worker would accept is refused here, by name.
+  if (auto nodes = DecodeAncestry(c); !nodes.ok()) return nodes.status();
   const int64_t want = static_cast<int64_t>(c.generation() + 1) * ga.population;
   if (c.evaluations_done() != want) {
     return bad(absl::StrCat("evaluations_done = ", c.evaluations_done(),
@@ -168,6 +162,36 @@ EvolutionRun::EvolutionRun(Experiment experiment, RunStore* store,
       evaluator_(evaluator),
       monitor_(monitor) {}
 
+void EvolutionRun::Breed(
+    int generation,
+    const std::vector<std::shared_ptr<const LineageNode>>& parent_nodes,
+    const std::vector<Genome>& parents,
+    std::vector<std::shared_ptr<const LineageNode>>* nodes,
+    std::vector<Genome>* population) const {
+  // NextPopulation in two halves (common/lineage.h): the plan is drawn here,
+  // the mutation only where the parameters are needed.
+  const GaConfig& ga = x_.ga;
+  const bool materialize = !parents.empty();
+  const int K = static_cast<int>(parent_nodes.size());
+  std::vector<Genome> next;
+  nodes->assign(1, parent_nodes[0]);  // the elite, bit for bit
+  if (materialize) {
+    next.reserve(ga.population);
+    next.push_back(parents[0]);
+  }
+  for (int slot = 1; slot < ga.population; ++slot) {
+    int pick = 0;
+    const MutationStep step =
+        PlanChild(ga, x_.seed, generation, slot, K, &pick);
+    nodes->push_back(LineageNode::Child(parent_nodes[pick], step));
+    if (materialize) {
+      next.push_back(parents[pick]);
+      ApplyStep(step, ga.init.initial_learning_rate, &next.back());
+    }
+  }
+  *population = std::move(next);
+}
+
 absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
   using Clock = std::chrono::steady_clock;
   const GaConfig& ga = x_.ga;
@@ -177,25 +201,31 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
   int64_t retries_before = 0;
   int64_t verifications_before = 0, mismatches_before = 0;
   double elapsed_before = 0;
+  // The population as lineages, always; as parameters only when the
+  // evaluator needs them (local threads).
+  const bool materialize = evaluator_->NeedsGenomes();
+  std::vector<std::shared_ptr<const LineageNode>> nodes;
   std::vector<Genome> population;
   if (resume_from) {
     const v1::Checkpoint& c = *resume_from;
     if (absl::Status st = ValidateCheckpoint(c, ga); !st.ok()) return st;
+    auto parent_nodes = DecodeAncestry(c);
+    if (!parent_nodes.ok()) return parent_nodes.status();
     std::vector<Genome> parents;
-    for (const v1::CheckpointGenome& g : c.parents()) {
-      auto parsed = ParseGenome(g.genome());
-      if (!parsed.ok()) {
-        return absl::DataLossError(
-            absl::StrCat("checkpoint genome: ", parsed.status().message()));
+    if (materialize) {
+      // Rebuilt once, shared history from a cache; every stored hash checked.
+      GenomeCache cache(int64_t{64} << 20);
+      for (const auto& n : *parent_nodes) {
+        auto g = BuildLineage(Flatten(*n), &cache, nullptr);
+        if (!g.ok()) {
+          return absl::DataLossError(
+              absl::StrCat("checkpoint: ", g.status().message()));
+        }
+        parents.push_back(**g);
       }
-      parents.push_back(*std::move(parsed));
     }
-    if (parents.empty())
-      return absl::DataLossError("checkpoint has no parents");
-    std::vector<const Genome*> ptrs;
-    for (const Genome& g : parents) ptrs.push_back(&g);
     first_generation = c.generation() + 1;
-    population = NextPopulation(ga, x_.seed, c.generation(), ptrs);
+    Breed(c.generation(), *parent_nodes, parents, &nodes, &population);
     evaluations = c.evaluations_done();
     retries_before = c.retries();
     verifications_before = c.verifications();
@@ -209,9 +239,10 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     // left before its first checkpoint.
     absl::Status st = store_->TruncateMetricsAfter(-1);
     if (!st.ok()) return st;
-    population.reserve(P);
-    for (int i = 0; i < P; ++i)
-      population.push_back(InitialGenome(ga, x_.seed, i));
+    for (int i = 0; i < P; ++i) {
+      nodes.push_back(LineageNode::Root(InitOf(ga, x_.seed, i)));
+      if (materialize) population.push_back(InitialGenome(ga, x_.seed, i));
+    }
   }
 
   monitor_->Update([&](v1::RunStatus* s) {
@@ -235,7 +266,8 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
         SlotsToVerify(verify_fraction_, x_.seed, g, P);
     for (int i = 0; i < P; ++i) {
       jobs[i].slot = i;
-      jobs[i].genome = &population[i];
+      jobs[i].genome = materialize ? &population[i] : nullptr;
+      jobs[i].lineage = nodes[i].get();
       jobs[i].tasks = TasksFor(ga, x_.seed, g, i);
       jobs[i].verify = verify[i];
     }
@@ -266,7 +298,23 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     evaluations += P;
 
     std::vector<double> fitness(P);
-    for (int i = 0; i < P; ++i) fitness[i] = results[i].fitness;
+    for (int i = 0; i < P; ++i) {
+      fitness[i] = results[i].fitness;
+      // What was evaluated becomes part of the lineage (the elite's was
+      // known, and the evaluator checked the answer against it).
+      const LineageNode& n = *nodes[i];
+      if (!n.built) {
+        n.built = true;
+        n.learning_rate = results[i].learning_rate;
+        n.param_hash = results[i].param_hash;
+      } else if (n.param_hash != results[i].param_hash ||
+                 !(n.learning_rate == results[i].learning_rate)) {
+        return absl::DataLossError(absl::StrFormat(
+            "slot %d: the evaluated genome (hash %016x) is not its lineage's "
+            "(%016x)",
+            i, results[i].param_hash, n.param_hash));
+      }
+    }
     const std::vector<int> order = RankByFitness(fitness);
     const int best = order[0];
     GenerationMetrics m;
@@ -279,8 +327,8 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
       m.best_reached += t.reached;
     }
     m.sigma_m = MutationSd(ga, g);
-    m.lr_best = population[best].learning_rate;
-    for (const Genome& p : population) m.lr_mean += p.learning_rate;
+    m.lr_best = results[best].learning_rate;
+    for (const GenomeResult& r : results) m.lr_mean += r.learning_rate;
     m.lr_mean /= P;
     m.evaluations = evaluations;
     m.retries = retries_before + evaluator_->Retries();
@@ -295,25 +343,37 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     st = store_->AppendMetrics(MetricsJson(m));
     if (!st.ok()) return st;
     CrashPoint(g, "metrics");
+    std::shared_ptr<const Genome> best_genome;
+    if (materialize) {
+      best_genome = std::make_shared<Genome>(population[best]);
+    } else {
+      // Rebuilt from its lineage (its parent, usually the last champion or
+      // a parent of it, is cached), its stored hash checked.
+      auto built = BuildLineage(Flatten(*nodes[best]), &champion_cache_, nullptr);
+      if (!built.ok()) return built.status();
+      best_genome = *std::move(built);
+    }
     if (g % ga.keep_best_every == 0 || g == ga.generations - 1) {
-      st = store_->SaveBest(g, population[best]);
+      st = store_->SaveBest(g, *best_genome);
       if (!st.ok()) return st;
     }
-    st = store_->SaveChampion(population[best]);
+    st = store_->SaveChampion(*best_genome);
     if (!st.ok()) return st;
 
     const int K = ga.num_parents();
     v1::Checkpoint ckpt;
     *ckpt.mutable_config() = x_.proto;
     ckpt.set_generation(g);
-    std::vector<const Genome*> parents;
+    std::vector<std::shared_ptr<const LineageNode>> parent_nodes;
+    std::vector<Genome> parents;
     for (int r = 0; r < K; ++r) {
       v1::CheckpointGenome* cg = ckpt.add_parents();
-      cg->set_genome(SerializeGenome(population[order[r]]));
       cg->set_fitness(fitness[order[r]]);
       cg->set_slot(order[r]);
-      parents.push_back(&population[order[r]]);
+      parent_nodes.push_back(nodes[order[r]]);
+      if (materialize) parents.push_back(std::move(population[order[r]]));
     }
+    EncodeAncestry(parent_nodes, &ckpt);
     ckpt.set_evaluations_done(evaluations);
     ckpt.set_retries(m.retries);
     ckpt.set_verifications(m.verifications);
@@ -328,7 +388,7 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     v1::Champion champion;
     champion.set_generation(g);
     champion.set_fitness(fitness[best]);
-    champion.set_genome(SerializeGenome(population[best]));
+    champion.set_genome(SerializeGenome(*best_genome));
     monitor_->SetChampion(champion);
     gen_seconds_sum += m.seconds;
     ++gens_timed;
@@ -356,7 +416,7 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
         m.fitness.mean, m.sigma_m, m.seconds);
 
     if (g + 1 < ga.generations) {
-      population = NextPopulation(ga, x_.seed, g, parents);
+      Breed(g, parent_nodes, parents, &nodes, &population);
     }
   }
   monitor_->Update([&](v1::RunStatus* s) {

@@ -3,9 +3,15 @@
 // checkpoint after every generation (coordinator/run_store.h), and progress
 // published to a RunMonitor for the gRPC service.
 //
-// Resume: the checkpoint holds the parents of the last completed generation;
-// every random stream is derived from (run seed, generation, slot), so the
-// next population is rebuilt bit for bit and the run continues exactly.
+// The population is kept as lineages (common/lineage.h): a genome is its
+// init and the MakeChild steps that made it. Remote workers get lineages and
+// rebuild them; only local threads need the parameters, and only then are
+// they materialised here. The champion is rebuilt from its lineage.
+//
+// Resume: the checkpoint holds the lineages of the parents of the last
+// completed generation (coordinator/ancestry.h); every random stream is
+// derived from (run seed, generation, slot), so the next population is
+// rebuilt bit for bit and the run continues exactly.
 #ifndef MLIN_COORDINATOR_EVOLUTION_H_
 #define MLIN_COORDINATOR_EVOLUTION_H_
 
@@ -17,6 +23,7 @@
 #include "absl/status/status.h"
 #include "absl/synchronization/mutex.h"
 #include "common/experiment_config.h"
+#include "common/lineage.h"
 #include "coordinator/population_evaluator.h"
 #include "coordinator/run_store.h"
 #include "mlin/v1/service.pb.h"
@@ -86,11 +93,21 @@ class EvolutionRun {
   absl::Status Run(const v1::Checkpoint* resume_from);
 
  private:
+  // The next population from the ranked parents of `generation`: lineages,
+  // and parameters when `parents` (their genomes) is not empty.
+  void Breed(int generation,
+             const std::vector<std::shared_ptr<const LineageNode>>& parent_nodes,
+             const std::vector<Genome>& parents,
+             std::vector<std::shared_ptr<const LineageNode>>* nodes,
+             std::vector<Genome>* population) const;
+
   Experiment x_;
   RunStore* store_;
   PopulationEvaluator* evaluator_;
   RunMonitor* monitor_;
   double verify_fraction_ = 0;
+  // Champions rebuilt from lineages (remote evaluation): a few genomes.
+  GenomeCache champion_cache_{16 * GenomeCache::EntryBytes()};
 };
 
 }  // namespace mlin

@@ -10,6 +10,8 @@
 #include <string>
 
 #include "common/experiment_config.h"
+#include "common/lineage.h"
+#include "coordinator/ancestry.h"
 #include "coordinator/faulty_file_system.h"
 #include "coordinator/population_evaluator.h"
 #include "coordinator/run_store.h"
@@ -47,12 +49,53 @@ Experiment Tiny() {
   return *x;
 }
 
+// What a remote worker does, in process: it gets only lineages and rebuilds
+// each genome (through a small cache, or none), as mlin_worker does.
+class LineageOnlyEvaluator : public PopulationEvaluator {
+ public:
+  LineageOnlyEvaluator(const Experiment& x, int64_t cache_bytes)
+      : evaluator_(x.lifetime, x.ga.tasks_per_genome), cache_(cache_bytes) {}
+  absl::Status EvaluateAll(const std::vector<EvalJob>& jobs,
+                           std::vector<GenomeResult>* results,
+                           const std::function<void(int)>& progress) override {
+    results->clear();
+    for (const EvalJob& j : jobs) {
+      EXPECT_EQ(j.genome, nullptr);  // nothing materialised for it
+      if (!j.lineage) return absl::InternalError("no lineage");
+      BuildStats stats;
+      auto g = BuildLineage(Flatten(*j.lineage), &cache_, &stats);
+      if (!g.ok()) return g.status();
+      replayed_ += stats.replayed;
+      results->push_back(evaluator_.Evaluate(**g, j.tasks));
+      if (progress) progress(static_cast<int>(results->size()));
+    }
+    return absl::OkStatus();
+  }
+  bool NeedsGenomes() const override { return false; }
+  v1::WorkerList Workers() const override { return {}; }
+  int WorkersUp() const override { return 1; }
+  int64_t Retries() const override { return 0; }
+  int64_t replayed() const { return replayed_; }
+
+ private:
+  GenomeEvaluator evaluator_;
+  GenomeCache cache_;
+  int64_t replayed_ = 0;
+};
+
 absl::Status RunTo(const Experiment& x, RunStore* store,
-                   const v1::Checkpoint* resume) {
+                   const v1::Checkpoint* resume,
+                   PopulationEvaluator* with = nullptr) {
   LocalEvaluator evaluator(x.lifetime, 1, x.ga.tasks_per_genome);
   RunMonitor monitor;
-  EvolutionRun run(x, store, &evaluator, &monitor);
+  EvolutionRun run(x, store, with ? with : &evaluator, &monitor);
   return run.Run(resume);
+}
+
+std::string ReadOrDie(const std::string& path) {
+  auto bytes = DefaultFileSystem()->Read(path);
+  CHECK(bytes.ok()) << bytes.status();
+  return *bytes;
 }
 
 // metrics.jsonl without the fields that may differ between runs (SPEC §4:
@@ -99,6 +142,113 @@ TEST(EvolutionRunTest, FailedCheckpointWriteStopsRunAndResumeCompletesIt) {
   EXPECT_EQ(*ca, *cb) << "champion differs after the failed write + resume";
 }
 
+// Lineage-fed evaluation (cold, evicting and warm caches) and local threads
+// give the same metrics, champion and checkpoint bytes; so does a resume
+// that switches between them.
+TEST(EvolutionRunTest, LineageEvaluationIsTheFloatRun) {
+  const Experiment x = Tiny();
+  RunStore local(TempDir(), DefaultFileSystem());
+  ASSERT_TRUE(local.Init().ok());
+  ASSERT_TRUE(RunTo(x, &local, nullptr).ok());
+  const std::string want_metrics = Comparable(ReadOrDie(local.MetricsPath()));
+  const std::string want_champion = ReadOrDie(local.ChampionPath());
+  const std::string want_checkpoint = ReadOrDie(local.CheckpointPath());
+  int64_t cold = 0, warm = 0;
+  for (int64_t cache : {int64_t{0}, 2 * GenomeCache::EntryBytes(),
+                        int64_t{1} << 28}) {
+    RunStore store(TempDir(), DefaultFileSystem());
+    ASSERT_TRUE(store.Init().ok());
+    LineageOnlyEvaluator remote(x, cache);
+    ASSERT_TRUE(RunTo(x, &store, nullptr, &remote).ok());
+    EXPECT_EQ(Comparable(ReadOrDie(store.MetricsPath())), want_metrics)
+        << "cache " << cache;
+    EXPECT_EQ(ReadOrDie(store.ChampionPath()), want_champion);
+    // Checkpoints differ only in elapsed_seconds: compare their lineages.
+    auto a = store.LoadCheckpoint();
+    auto b = local.LoadCheckpoint();
+    ASSERT_TRUE(a.ok() && b.ok());
+    a->clear_elapsed_seconds();
+    b->clear_elapsed_seconds();
+    EXPECT_EQ(a->SerializeAsString(), b->SerializeAsString());
+    if (cache == 0) cold = remote.replayed();
+    if (cache > (int64_t{1} << 27)) warm = remote.replayed();
+  }
+  // A warm cache replays one step per child (population 6, 5 generations:
+  // at most 5 children a generation after the first).
+  EXPECT_LE(warm, 4 * 5);
+  EXPECT_GT(cold, warm);
+  (void)want_checkpoint;
+
+  // Kill after generation 2 on lineage evaluation, resume on local threads,
+  // and the other way round.
+  for (bool lineage_first : {true, false}) {
+    RunStore first(TempDir(), DefaultFileSystem());
+    ASSERT_TRUE(first.Init().ok());
+    Experiment three = x;
+    three.ga.generations = 3;
+    three.proto.mutable_evolution()->set_generations(3);
+    LineageOnlyEvaluator remote(x, 1 << 24);
+    ASSERT_TRUE(
+        RunTo(three, &first, nullptr, lineage_first ? &remote : nullptr).ok());
+    auto ckpt = first.LoadCheckpoint();
+    ASSERT_TRUE(ckpt.ok());
+    ckpt->mutable_config()->mutable_evolution()->set_generations(5);
+    LineageOnlyEvaluator remote2(x, 0);
+    ASSERT_TRUE(
+        RunTo(x, &first, &*ckpt, lineage_first ? nullptr : &remote2).ok());
+    EXPECT_EQ(Comparable(ReadOrDie(first.MetricsPath())), want_metrics);
+    EXPECT_EQ(ReadOrDie(first.ChampionPath()), want_champion);
+  }
+}
+
+// The checkpoint target of the scale issue: at the paper's population 480,
+// generation 250, the parents' ancestry table stays under 256 KB (random
+// ranking stands in for fitness; selection keeps 48 parents).
+TEST(EvolutionRunTest, AncestryOfAPaperScaleRunIsSmall) {
+  GaConfig ga;  // population 480, 48 parents
+  std::vector<std::shared_ptr<const LineageNode>> nodes;
+  for (int i = 0; i < ga.population; ++i)
+    nodes.push_back(LineageNode::Root(InitOf(ga, 1, i)));
+  Rng rank_rng(99);
+  for (int g = 0; g < 250; ++g) {
+    for (auto& n : nodes) {
+      n->built = true;
+      n->learning_rate = 0.01;
+      n->param_hash = n->key;
+    }
+    std::vector<double> fitness;
+    for (int i = 0; i < ga.population; ++i) fitness.push_back(rank_rng.Uniform());
+    const std::vector<int> order = RankByFitness(fitness);
+    std::vector<std::shared_ptr<const LineageNode>> parents;
+    for (int r = 0; r < ga.num_parents(); ++r) parents.push_back(nodes[order[r]]);
+    if (g == 249) {
+      v1::Checkpoint c;
+      for (size_t r = 0; r < parents.size(); ++r) c.add_parents();
+      EncodeAncestry(parents, &c);
+      EXPECT_LE(c.ByteSizeLong(), 256u * 1024) << c.ancestry_size() << " entries";
+      auto back = DecodeAncestry(c);
+      ASSERT_TRUE(back.ok()) << back.status();
+      for (size_t r = 0; r < parents.size(); ++r) {
+        EXPECT_EQ((*back)[r]->key, parents[r]->key);
+        EXPECT_EQ((*back)[r]->depth, parents[r]->depth);
+      }
+      std::printf("ancestry at generation 250: %d entries, %zu bytes\n",
+                  c.ancestry_size(), c.ByteSizeLong());
+      RecordProperty("ancestry_entries", c.ancestry_size());
+      RecordProperty("checkpoint_bytes", static_cast<int>(c.ByteSizeLong()));
+      break;
+    }
+    std::vector<std::shared_ptr<const LineageNode>> next{parents[0]};
+    for (int slot = 1; slot < ga.population; ++slot) {
+      int pick = 0;
+      const MutationStep step =
+          PlanChild(ga, 1, g, slot, ga.num_parents(), &pick);
+      next.push_back(LineageNode::Child(parents[pick], step));
+    }
+    nodes = std::move(next);
+  }
+}
+
 TEST(EvolutionRunTest, FailedFirstCheckpointLeavesNothingToResume) {
   const Experiment x = Tiny();
   const std::string dir = TempDir();
@@ -114,6 +264,15 @@ TEST(EvolutionRunTest, FailedFirstCheckpointLeavesNothingToResume) {
 // A checksum proves the bytes are what a writer wrote, not that the writer
 // was sane: every field of a loaded checkpoint is checked, and resuming from
 // a crafted one fails with the field named instead of running forever.
+// The first ancestry entry that is a mutation step.
+v1::LineageEntry* FirstStep(v1::Checkpoint* c) {
+  for (v1::LineageEntry& e : *c->mutable_ancestry()) {
+    if (e.parent() >= 0) return &e;
+  }
+  ADD_FAILURE() << "no step in the ancestry";
+  return c->mutable_ancestry(0);
+}
+
 TEST(EvolutionRunTest, CraftedCheckpointFieldsAreRefusedByName) {
   const Experiment x = Tiny();
   const std::string dir = TempDir();
@@ -139,19 +298,30 @@ TEST(EvolutionRunTest, CraftedCheckpointFieldsAreRefusedByName) {
       {"elapsed_seconds",
        [](v1::Checkpoint* c) { c->set_elapsed_seconds(std::nan("")); }},
       {"retries", [](v1::Checkpoint* c) { c->set_retries(-5); }},
-      {"parents[1].genome",
-       [](v1::Checkpoint* c) { c->mutable_parents(1)->set_genome("junk"); }},
-      {"parents[0].genome.learning_rate",
+      {"format 1", [](v1::Checkpoint* c) { c->set_format(0); }},
+      {"format 7", [](v1::Checkpoint* c) { c->set_format(7); }},
+      {"parents[1].lineage",
+       [](v1::Checkpoint* c) { c->mutable_parents(1)->set_lineage(1 << 30); }},
+      {"ancestry[0].parent",
+       [](v1::Checkpoint* c) { c->mutable_ancestry(0)->set_parent(3); }},
+      {"ancestry[0].init_kind",
        [](v1::Checkpoint* c) {
-         Genome g = *ParseGenome(c->parents(0).genome());
-         g.learning_rate = 11;
-         c->mutable_parents(0)->set_genome(SerializeGenome(g));
+         c->mutable_ancestry(0)->set_init_kind(static_cast<v1::PolicyInit>(9));
        }},
-      {"parents[0].genome.params[7]",
+      {"ancestry[0].init_sigma",
+       [](v1::Checkpoint* c) { c->mutable_ancestry(0)->set_init_sigma(0); }},
+      {".sigma",
+       [](v1::Checkpoint* c) { FirstStep(c)->set_sigma(std::nan("")); }},
+      {".skip", [](v1::Checkpoint* c) { FirstStep(c)->set_skip(0); }},
+      {".lr_rule",
        [](v1::Checkpoint* c) {
-         Genome g = *ParseGenome(c->parents(0).genome());
-         g.params[7] = std::nanf("");
-         c->mutable_parents(0)->set_genome(SerializeGenome(g));
+         FirstStep(c)->set_lr_rule(static_cast<v1::LearningRateRule>(8));
+       }},
+      {".learning_rate",
+       [](v1::Checkpoint* c) { FirstStep(c)->set_learning_rate(11); }},
+      {"never evaluated",
+       [](v1::Checkpoint* c) {
+         c->mutable_ancestry(c->parents(0).lineage())->set_built(false);
        }},
   };
   for (const Case& k : cases) {

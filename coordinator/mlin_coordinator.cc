@@ -28,7 +28,7 @@
 #include "google/protobuf/text_format.h"
 #include "google/protobuf/util/message_differencer.h"
 #include "proto/grpc_util.h"
-#include "worker/evaluation_service.h"
+#include "wire/codec.h"
 
 ABSL_FLAG(std::string, config, "",
           "experiment config (text proto); not needed "

@@ -14,17 +14,29 @@
 
 #include "absl/status/status.h"
 #include "common/lifetime.h"
+#include "common/lineage.h"
 #include "mlin/v1/service.pb.h"
 
 namespace mlin {
 
 struct EvalJob {
   int slot = 0;
+  // The genome: its parameters, or (remote evaluation) its lineage, which
+  // the workers rebuild; when both are set the lineage goes on the wire.
   const Genome* genome = nullptr;
+  const LineageNode* lineage = nullptr;
   std::vector<TaskSpec> tasks;
   // Spot-check replication: evaluate twice, on two different workers, and
   // compare bit for bit (remote evaluation only; see remote_evaluator.h).
   bool verify = false;
+};
+
+// Dispatch counters for the progress API (cumulative).
+struct EvaluatorCounters {
+  int64_t lineage_jobs = 0;        // answers to lineage jobs
+  int64_t mutations_replayed = 0;  // mutation steps the workers replayed
+  int64_t wire_bytes = 0;          // request bytes sent
+  int64_t wire_jobs = 0;           // genomes in those requests
 };
 
 class PopulationEvaluator {
@@ -46,6 +58,10 @@ class PopulationEvaluator {
   virtual int64_t Mismatches() const { return 0; }
   // What the operator should know now (why the run waits; a warning), or "".
   virtual std::string Note() const { return ""; }
+  // Whether jobs must carry the parameters (local threads) or may carry
+  // only lineages (remote workers rebuild them).
+  virtual bool NeedsGenomes() const { return true; }
+  virtual void Counters(EvaluatorCounters* out) const { *out = {}; }
 };
 
 class LocalEvaluator : public PopulationEvaluator {

@@ -9,10 +9,11 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "common/lineage.h"
 #include "common/experiment_config.h"
 #include "glog/logging.h"
 #include "proto/grpc_util.h"
-#include "worker/evaluation_service.h"
+#include "wire/codec.h"
 
 namespace mlin {
 
@@ -74,7 +75,7 @@ struct RemoteEvaluator::Call {
   std::chrono::steady_clock::time_point started =
       std::chrono::steady_clock::now();
   Worker* worker = nullptr;
-  int job = -1;
+  std::vector<int> jobs;  // the genomes it carries, in request order
   uint64_t epoch = 0;
   grpc::ClientContext ctx;
   grpc::Status status;
@@ -97,12 +98,18 @@ struct RemoteEvaluator::Generation {
     bool validated = false;        // the coordinator's own check passed
     bool settled = false;
     bool verification_counted = false;
+    // Its first dispatch waits in a worker's preferred list (the worker that
+    // holds its parent) rather than in `pending`.
+    bool preferred_ticket = false;
     // The coordinator also computes it, after the workers agree (one
     // replicated job per generation, and every NaN).
     bool audit = false;
   };
   std::vector<Job> jobs;
   std::deque<int> pending;  // one entry per dispatch a job still wants
+  // First dispatches routed to the worker that holds the job's parent
+  // (stale entries are skipped: see Job::preferred_ticket).
+  std::unordered_map<Worker*, std::deque<int>> preferred;
   int done = 0;             // settled jobs
   std::vector<GenomeResult>* results = nullptr;
 
@@ -150,8 +157,8 @@ const char* RemoteEvaluator::StateName(State s) {
 }
 
 RemoteEvaluator::RemoteEvaluator(Options options)
-    : options_(std::move(options)) {
-  ExportLifetime(options_.lifetime).SerializeToString(&lifetime_bytes_);
+    : options_(std::move(options)), here_cache_(int64_t{32} << 20) {
+  lifetime_proto_ = ExportLifetime(options_.lifetime);
   // ~10 ms per 1,000 steps of one task on one core (with a PPO update),
   // generously: the deadline is a multiple of this.
   expected_seconds_per_task_ = 1e-5 * options_.lifetime.exploration_steps;
@@ -229,41 +236,66 @@ void RemoteEvaluator::StartProbes(Clock::time_point now) {
   }
 }
 
-absl::Status RemoteEvaluator::StartEvaluate(Worker* w, int job,
-                                            const EvalJob& spec,
-                                            Generation* gen) {
+absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
+                                        const std::vector<EvalJob>& jobs,
+                                        Generation* gen) {
   v1::EvaluateRequest req;
-  req.mutable_lifetime()->ParseFromString(lifetime_bytes_);
-  ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(job), req.add_jobs());
-  Generation::Job& s = gen->jobs[job];
-  if (!s.validated) {
-    // The worker's own validation, run here first: a request that passes it
-    // and is then refused by a worker is that worker's fault.
-    auto v = ValidateRequest(req);
-    if (!v.ok()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("the coordinator's own request for genome ", job,
-                       " is invalid: ", v.status().message()));
+  *req.mutable_lifetime() = lifetime_proto_;
+  int64_t tasks = 0;
+  for (int j : batch) {
+    const EvalJob& spec = jobs[j];
+    if (spec.lineage) {
+      ToProto(*spec.lineage, spec.tasks, static_cast<uint64_t>(j),
+              req.add_jobs());
+    } else {
+      ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(j),
+              req.add_jobs());
     }
-    s.validated = true;
+    tasks += static_cast<int64_t>(spec.tasks.size());
+    Generation::Job& s = gen->jobs[j];
+    if (!s.validated) {
+      // The worker's own validation, run here first: a request that passes
+      // it and is then refused by a worker is that worker's fault.
+      v1::EvaluateRequest one;
+      *one.mutable_lifetime() = lifetime_proto_;
+      *one.add_jobs() = req.jobs(req.jobs_size() - 1);
+      auto v = ValidateRequest(one);
+      if (!v.ok()) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("the coordinator's own request for genome ", j,
+                         " is invalid: ", v.status().message()));
+      }
+      s.validated = true;
+    }
+    s.busy_on.push_back(w);
   }
   auto* c = new Call;
   c->kind = Call::kEvaluate;
   c->worker = w;
-  c->job = job;
   c->epoch = epoch_;
+  // The worker runs a call's jobs `capacity` at a time, after the jobs it
+  // already holds: the deadline covers every round.
+  const int64_t rounds =
+      (w->in_flight + static_cast<int64_t>(batch.size()) + w->capacity - 1) /
+      w->capacity;
+  const double per_round_tasks =
+      static_cast<double>(tasks) / static_cast<double>(batch.size());
   const double deadline_s =
       options_.min_deadline_s + 50.0 * expected_seconds_per_task_ *
-                                    static_cast<double>(spec.tasks.size());
+                                    per_round_tasks *
+                                    static_cast<double>(rounds);
   c->ctx.set_deadline(
       std::chrono::system_clock::now() +
       std::chrono::milliseconds(static_cast<int64_t>(1000 * deadline_s)));
+  w->in_flight += static_cast<int>(batch.size());
+  ++w->calls_in_flight;
+  wire_bytes_ += static_cast<int64_t>(req.ByteSizeLong());
+  wire_jobs_ += static_cast<int64_t>(batch.size());
+  c->jobs = std::move(batch);
   c->eval_rpc = w->stub->PrepareAsyncEvaluate(&c->ctx, req, &cq_);
   c->eval_rpc->StartCall();
   c->eval_rpc->Finish(&c->response, &c->status, c);
   outstanding_.insert(c);
-  ++w->in_flight;
-  s.busy_on.push_back(w);
   return absl::OkStatus();
 }
 
@@ -355,7 +387,21 @@ GenomeResult RemoteEvaluator::EvaluateHere(const EvalJob& job) {
     arbiter_ =
         std::make_unique<GenomeEvaluator>(options_.lifetime, kMaxTasksPerJob);
   }
-  return arbiter_->Evaluate(*job.genome, job.tasks);
+  if (job.genome) return arbiter_->Evaluate(*job.genome, job.tasks);
+  // The coordinator rebuilds the genome itself, checking its stored hashes.
+  FlatLineage flat = Flatten(*job.lineage);
+  auto built = BuildLineage(flat, &here_cache_, nullptr);
+  if (!built.ok()) {
+    // The stored hash is what the workers reported: the coordinator's own
+    // rebuild disagreeing with it means they misreported it. Rebuild
+    // without the check: the coordinator's bits decide.
+    LOG(ERROR) << "genome " << job.slot << ": " << built.status()
+               << "; the coordinator's own rebuild decides";
+    flat.hash_known = flat.parent_hash_known = false;
+    built = BuildLineage(flat, &here_cache_, nullptr);
+    CHECK(built.ok()) << built.status();
+  }
+  return arbiter_->Evaluate(**built, job.tasks);
 }
 
 absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
@@ -366,6 +412,7 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
   auto settle = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     (*gen->results)[j] = s.answers.front().second;
     s.settled = true;
+    s.preferred_ticket = false;
     if (s.queued > 0) {  // entries a quarantine queued that are not needed
       gen->pending.erase(
           std::remove(gen->pending.begin(), gen->pending.end(), j),
@@ -490,33 +537,427 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
   return absl::OkStatus();
 }
 
+void RemoteEvaluator::StartGeneration(const std::vector<EvalJob>& jobs,
+                                      Generation* gen) {
+  gen->jobs.resize(jobs.size());
+  bool audit_chosen = false;
+  absl::MutexLock lock(&mu_);
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    Generation::Job& s = gen->jobs[i];
+    if (jobs[i].verify && !audit_chosen) {
+      s.audit = true;  // the first replicated job: deterministic
+      audit_chosen = true;
+    }
+    s.need = jobs[i].verify ? 2 : 1;
+    s.queued = s.need;
+    // A child goes first to the worker that built its parent last time (it
+    // holds it in its cache); an elite to the one that built it.
+    Worker* holder = nullptr;
+    if (jobs[i].lineage && !jobs[i].verify) {
+      const LineageNode* n = jobs[i].lineage;
+      for (const LineageNode* k : {n, n->parent.get()}) {
+        if (!k) continue;
+        auto it = holders_.find(k->key);
+        if (it != holders_.end() && it->second->state == State::kUp) {
+          holder = it->second;
+          break;
+        }
+      }
+    }
+    if (holder) {
+      s.preferred_ticket = true;
+      gen->preferred[holder].push_back(static_cast<int>(i));
+      continue;
+    }
+    for (int k = 0; k < s.need; ++k)
+      gen->pending.push_back(static_cast<int>(i));
+  }
+  holders_.clear();  // rebuilt from this generation's answers
+  for (auto& w : workers_) w->evaluations_before = w->evaluations;
+}
+
+std::vector<int> RemoteEvaluator::TakeBatch(Worker* w, int max,
+                                            Generation* gen) {
+  std::vector<int> batch;
+  auto fits = [&](int j) {
+    return std::find(batch.begin(), batch.end(), j) == batch.end() &&
+           !gen->Knows(gen->jobs[j], w);
+  };
+  auto take_preferred = [&](std::deque<int>* list, bool from_back) {
+    while (static_cast<int>(batch.size()) < max && !list->empty()) {
+      const int j = from_back ? list->back() : list->front();
+      if (from_back) {
+        list->pop_back();
+      } else {
+        list->pop_front();
+      }
+      Generation::Job& s = gen->jobs[j];
+      if (!s.preferred_ticket) continue;  // settled or taken meanwhile
+      s.preferred_ticket = false;
+      --s.queued;
+      batch.push_back(j);
+    }
+  };
+  auto mine = gen->preferred.find(w);
+  if (mine != gen->preferred.end()) take_preferred(&mine->second, false);
+  for (auto it = gen->pending.begin();
+       it != gen->pending.end() && static_cast<int>(batch.size()) < max;) {
+    if (!fits(*it)) {
+      ++it;
+      continue;
+    }
+    --gen->jobs[*it].queued;
+    batch.push_back(*it);
+    it = gen->pending.erase(it);
+  }
+  if (static_cast<int>(batch.size()) < max) {
+    // Steal from the longest preferred list of another worker (from its
+    // back: the jobs its owner would reach last).
+    std::deque<int>* victim = nullptr;
+    for (auto& [owner, list] : gen->preferred) {
+      if (owner != w && !list.empty() &&
+          (!victim || list.size() > victim->size())) {
+        victim = &list;
+      }
+    }
+    if (victim) take_preferred(victim, true);
+  }
+  return batch;
+}
+
+absl::Status RemoteEvaluator::Dispatch(const std::vector<EvalJob>& jobs,
+                                       Generation* gen,
+                                       std::vector<int>* here) {
+  int up = 0;
+  for (auto& w : workers_) up += w->state == State::kUp;
+  if (up == 0) return absl::OkStatus();
+  int tickets = static_cast<int>(gen->pending.size());
+  for (const auto& [owner, list] : gen->preferred)
+    tickets += static_cast<int>(list.size());
+  // Round-robin one call at a time so load spreads over workers. A call
+  // carries up to a worker's capacity, and a worker holds at most two calls
+  // (one computing, one in reserve); near a generation's end batches shrink
+  // so the last jobs spread over every worker.
+  bool progressed = true;
+  while (tickets > 0 && progressed) {
+    progressed = false;
+    for (auto& w : workers_) {
+      if (tickets <= 0) break;
+      if (w->state != State::kUp || w->calls_in_flight >= 2) continue;
+      const int room = 2 * w->capacity - w->in_flight;
+      const int spread = (tickets + up - 1) / up;
+      const int max = std::min({room, w->capacity, kMaxJobsPerRequest, spread});
+      if (max <= 0) continue;
+      std::vector<int> batch = TakeBatch(w.get(), max, gen);
+      if (batch.empty()) continue;
+      tickets -= static_cast<int>(batch.size());
+      absl::Status st = StartCall(w.get(), std::move(batch), jobs, gen);
+      if (!st.ok()) return st;
+      progressed = true;
+    }
+  }
+  (void)here;
+  return absl::OkStatus();
+}
+
+absl::Status RemoteEvaluator::FindStranded(Generation* gen,
+                                           std::vector<int>* here,
+                                           Clock::time_point now) {
+  // Workers that are up or about to be; a job none of them may take (it
+  // wants a second answer, and they gave or compute the first) is computed
+  // here.
+  std::vector<Worker*> eligible;
+  bool all_quarantined = !workers_.empty();
+  bool probing = false;
+  for (auto& w : workers_) {
+    if (w->state != State::kQuarantined) all_quarantined = false;
+    if (w->state == State::kNew || w->state == State::kProbing) probing = true;
+    // One entry per worker process (two addresses of one process are one
+    // source), so the size test below counts sources.
+    if ((w->state == State::kUp || w->state == State::kNew ||
+         w->state == State::kProbing) &&
+        std::none_of(eligible.begin(), eligible.end(), [&](Worker* e) {
+          return Generation::Same(e, w.get());
+        })) {
+      eligible.push_back(w.get());
+    }
+  }
+  if (all_quarantined) {
+    std::string why;
+    for (auto& w : workers_) absl::StrAppend(&why, w->address, " ", w->note, "; ");
+    return absl::FailedPreconditionError(absl::StrCat(
+        "every worker is quarantined (", why,
+        "): no answer can be trusted; fix or replace the workers and resume"));
+  }
+  if (eligible.size() <= 3) {
+    for (auto it = gen->pending.begin(); it != gen->pending.end();) {
+      const Generation::Job& s = gen->jobs[*it];
+      const bool blocked =
+          !s.answers.empty() &&
+          std::all_of(eligible.begin(), eligible.end(),
+                      [&](Worker* w) { return gen->Knows(s, w); }) &&
+          std::none_of(s.answers.begin(), s.answers.end(),
+                       [](const auto& a) { return a.first == nullptr; });
+      if (blocked) {
+        here->push_back(*it);
+        --gen->jobs[*it].queued;
+        it = gen->pending.erase(it);
+      } else {
+        ++it;
+      }
+    }
+  }
+  const bool any_up =
+      std::any_of(workers_.begin(), workers_.end(),
+                  [](const auto& w) { return w->state == State::kUp; });
+  const int total = static_cast<int>(gen->jobs.size());
+  if (!any_up && !probing && here->empty()) {
+    waiting_ = absl::StrCat("waiting for a worker: ", workers_.size(),
+                            " known, none up (mlinctl workers says why); ",
+                            total - gen->done, " evaluations wait");
+    if (now - last_none_log_ > std::chrono::seconds(10)) {
+      last_none_log_ = now;
+      LOG(WARNING) << "no worker is alive (" << workers_.size() << " known); "
+                   << total - gen->done << " evaluations wait for one";
+    }
+  } else {
+    waiting_.clear();
+  }
+  return absl::OkStatus();
+}
+
+void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
+                                  Generation* gen) {
+  Worker* w = c->worker;
+  w->probe_in_flight = false;
+  if (w->state == State::kQuarantined) return;
+  if (!c->status.ok()) {
+    const bool silent =
+        c->status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
+        c->status.error_code() == grpc::StatusCode::UNAVAILABLE;
+    MarkFailed(w,
+               absl::StrCat("probe: ", c->status.error_message(),
+                            silent ? (TlsEnabled()
+                                          ? " (is it up, with a certificate "
+                                            "from this run's CA?)"
+                                          : " (is it up? if it runs with "
+                                            "mutual TLS, so must the "
+                                            "coordinator)")
+                                   : ""),
+               t);
+    return;
+  }
+  // The numerics fingerprint is a constant of the source tree (every CPU
+  // and dispatch path computes the same bits, common/numerics.h), so a
+  // different one means a different numerics version: an older or newer
+  // build. The ISA and kernels are reported, not compared.
+  if (c->info.numerics_hash() != options_.local.numerics_hash() ||
+      c->info.protocol() != options_.local.protocol()) {
+    w->state = State::kRefused;
+    w->next_probe = t + std::chrono::seconds(60);
+    w->note = absl::StrFormat(
+        "refused: %s differs (worker: numerics v%d fingerprint %016x "
+        "protocol %d, %s; coordinator: numerics v%d fingerprint %016x "
+        "protocol %d, %s)",
+        c->info.protocol() != options_.local.protocol()
+            ? "wire protocol"
+            : "numerics fingerprint",
+        c->info.numerics_version(), c->info.numerics_hash(),
+        c->info.protocol(), c->info.isa(), options_.local.numerics_version(),
+        options_.local.numerics_hash(), options_.local.protocol(),
+        options_.local.isa());
+    LOG(ERROR) << "worker " << w->address << " " << w->note
+               << ": another numerics version would break bit-identical "
+                  "results";
+    // It may have changed mid-generation: what it said is not trusted.
+    DropAnswers(w, gen);
+    return;
+  }
+  // consecutive_failures is reset by a successful evaluation only: a
+  // worker that answers probes but fails every call keeps backing off.
+  w->capacity = std::max(1, c->info.threads());
+  if (w->instance != 0 && w->instance != c->info.instance()) {
+    // Another process at the same address: its cache is not the old one's.
+    for (auto it = holders_.begin(); it != holders_.end();) {
+      it = it->second == w ? holders_.erase(it) : std::next(it);
+    }
+  }
+  w->instance = c->info.instance();
+  w->next_check =
+      t + std::chrono::duration_cast<Clock::duration>(
+              std::chrono::duration<double>(options_.recheck_interval_s));
+  w->note.clear();
+  if (w->state != State::kUp) {
+    LOG(INFO) << "worker " << w->address << " up, capacity " << w->capacity;
+  }
+  w->state = State::kUp;
+}
+
+absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
+                                           const std::vector<EvalJob>& jobs,
+                                           std::vector<GenomeResult>* out) {
+  const int n = static_cast<int>(c.jobs.size());
+  if (c.response.results_size() != n) {
+    return absl::DataLossError(absl::StrCat("malformed response: ",
+                                            c.response.results_size(),
+                                            " results for ", n, " genomes"));
+  }
+  out->resize(n);
+  for (int k = 0; k < n; ++k) {
+    const v1::GenomeResult& p = c.response.results(k);
+    const int j = c.jobs[k];
+    if (p.id() != static_cast<uint64_t>(j)) {
+      return absl::DataLossError(absl::StrCat("malformed response: result ", k,
+                                              " is for id ", p.id(),
+                                              "; expected id ", j));
+    }
+    GenomeResult& r = (*out)[k];
+    r = FromProto(p);
+    if (absl::Status st = CheckGenomeResult(r, jobs[j].tasks, options_.lifetime);
+        !st.ok()) {
+      return absl::DataLossError(
+          absl::StrCat("impossible answer for genome ", j, ": ", st.message()));
+    }
+    // The genome it says it evaluated must be the one asked for, where the
+    // coordinator knows it.
+    const LineageNode* node = jobs[j].lineage;
+    const bool known = node ? node->built : jobs[j].genome != nullptr;
+    if (known) {
+      const uint64_t hash =
+          node ? node->param_hash : ParamHash(*jobs[j].genome);
+      const double lr = node ? node->learning_rate : jobs[j].genome->learning_rate;
+      if (r.param_hash != hash || !(r.learning_rate == lr)) {
+        return absl::DataLossError(absl::StrFormat(
+            "genome %d: it says it evaluated a genome of hash %016x and "
+            "learning rate %.17g; the genome is %016x, %.17g",
+            j, r.param_hash, r.learning_rate, hash, lr));
+      }
+    } else if (!(r.learning_rate >= 0 && r.learning_rate <= kMaxLearningRate)) {
+      return absl::DataLossError(absl::StrCat(
+          "genome ", j, ": learning rate ", r.learning_rate,
+          " is out of range [0, ", kMaxLearningRate, "]"));
+    }
+    replayed_ += p.mutations_replayed();
+    lineage_jobs_ += node != nullptr;
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
+                                             const std::vector<EvalJob>& jobs,
+                                             Clock::time_point t,
+                                             Generation* gen) {
+  Worker* w = c->worker;
+  w->in_flight -= static_cast<int>(c->jobs.size());
+  --w->calls_in_flight;
+  if (c->epoch != epoch_) return absl::OkStatus();  // an earlier EvaluateAll
+  for (int j : c->jobs) {
+    auto& busy_on = gen->jobs[j].busy_on;
+    auto busy = std::find(busy_on.begin(), busy_on.end(), w);
+    if (busy != busy_on.end()) busy_on.erase(busy);
+  }
+  auto refill_all = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    for (int j : c->jobs) Refill(gen, j);
+  };
+  if (w->state == State::kQuarantined) {
+    refill_all();  // its answers are not wanted any more
+    return absl::OkStatus();
+  }
+  if (!c->status.ok()) {
+    const grpc::StatusCode code = c->status.error_code();
+    const bool all_settled =
+        std::all_of(c->jobs.begin(), c->jobs.end(),
+                    [&](int j) { return gen->jobs[j].settled; });
+    if (all_settled) return absl::OkStatus();  // a redundant call failed
+    if (code == grpc::StatusCode::INVALID_ARGUMENT ||
+        code == grpc::StatusCode::DATA_LOSS) {
+      // DATA_LOSS: its rebuild of a lineage hashes otherwise than the
+      // lineage says. The coordinator's own rebuild decides who is wrong.
+      if (code == grpc::StatusCode::DATA_LOSS && jobs[c->jobs[0]].lineage) {
+        const FlatLineage flat = Flatten(*jobs[c->jobs[0]].lineage);
+        mu_.Unlock();
+        auto built = BuildLineage(flat, &here_cache_, nullptr);
+        mu_.Lock();
+        if (!built.ok()) {
+          return absl::DataLossError(absl::StrCat(
+              "genome ", c->jobs[0], ": ", built.status().message(),
+              " on the coordinator as well: a worker misreported a hash "
+              "earlier in this run; resume from an earlier checkpoint"));
+        }
+      }
+      Quarantine(w,
+                 absl::StrCat(code == grpc::StatusCode::DATA_LOSS
+                                  ? "its rebuild of a lineage disagrees with "
+                                    "the coordinator's: "
+                                  : "it refused a request that passes the "
+                                    "coordinator's validation: ",
+                              c->status.error_message()),
+                 gen);
+      refill_all();
+    } else if (code == grpc::StatusCode::RESOURCE_EXHAUSTED) {
+      // Back-pressure, not a failure: try it again shortly, without
+      // counting an attempt or growing the back-off.
+      ++retries_;
+      if (w->state == State::kUp) {
+        w->state = State::kDown;
+        w->note = absl::StrCat("busy: ", c->status.error_message());
+        w->next_probe = t + std::chrono::milliseconds(250);
+      }
+      refill_all();
+    } else {
+      ++retries_;
+      for (int j : c->jobs) {
+        Generation::Job& s = gen->jobs[j];
+        if (s.settled) continue;
+        if (++s.attempts >= options_.max_attempts) {
+          return absl::UnavailableError(absl::StrCat(
+              "genome ", j, " failed ", s.attempts,
+              " times on the workers; last: ", c->status.error_message()));
+        }
+      }
+      MarkFailed(w, absl::StrCat(code, " ", c->status.error_message()), t);
+      refill_all();
+    }
+    return absl::OkStatus();
+  }
+  std::vector<GenomeResult> answers;
+  if (absl::Status fault = CheckAnswers(*c, jobs, &answers); !fault.ok()) {
+    Quarantine(w, std::string(fault.message()), gen);
+    refill_all();
+    return absl::OkStatus();
+  }
+  latencies_ms_.push_back(
+      std::chrono::duration<double, std::milli>(t - c->started).count());
+  w->consecutive_failures = 0;
+  for (size_t k = 0; k < c->jobs.size(); ++k) {
+    const int j = c->jobs[k];
+    ++w->evaluations;
+    if (jobs[j].lineage) holders_[jobs[j].lineage->key] = w;
+    absl::Status st = Accept(w, j, std::move(answers[k]), jobs, gen);
+    if (!st.ok()) return st;
+    if (w->state == State::kQuarantined) break;  // the audit caught it
+  }
+  return absl::OkStatus();
+}
+
 absl::Status RemoteEvaluator::EvaluateAll(
     const std::vector<EvalJob>& jobs, std::vector<GenomeResult>* results,
     const std::function<void(int)>& progress) {
   results->assign(jobs.size(), GenomeResult{});
   Generation gen;
   gen.results = results;
-  gen.jobs.resize(jobs.size());
-  bool audit_chosen = false;
-  for (size_t i = 0; i < jobs.size(); ++i) {
-    if (jobs[i].verify && !audit_chosen) {
-      gen.jobs[i].audit = true;  // the first replicated job: deterministic
-      audit_chosen = true;
-    }
-    gen.jobs[i].need = jobs[i].verify ? 2 : 1;
-    gen.jobs[i].queued = gen.jobs[i].need;
-    for (int k = 0; k < gen.jobs[i].need; ++k)
-      gen.pending.push_back(static_cast<int>(i));
-  }
   ++epoch_;
-  {
-    absl::MutexLock lock(&mu_);
-    for (auto& w : workers_) w->evaluations_before = w->evaluations;
-  }
+  StartGeneration(jobs, &gen);
   latencies_ms_.clear();
-  Clock::time_point last_none_log = Clock::now();
+  last_none_log_ = Clock::now();
   const int total = static_cast<int>(jobs.size());
   int reported = -1;
+  auto report = [&](int done_now) {
+    if (progress && done_now != reported) {
+      reported = done_now;
+      progress(done_now);
+    }
+  };
   while (true) {
     {
       absl::MutexLock lock(&mu_);
@@ -528,89 +969,8 @@ absl::Status RemoteEvaluator::EvaluateAll(
     std::vector<int> here;  // jobs only the coordinator can take now
     {
       absl::MutexLock lock(&mu_);
-      // Round-robin one call at a time so load spreads over workers; a job
-      // never goes to a worker that answered or is computing it.
-      bool progressed = true;
-      while (!gen.pending.empty() && progressed) {
-        progressed = false;
-        for (auto& w : workers_) {
-          if (gen.pending.empty()) break;
-          if (w->state != State::kUp || w->in_flight >= w->capacity) continue;
-          auto it = std::find_if(
-              gen.pending.begin(), gen.pending.end(),
-              [&](int j) { return !gen.Knows(gen.jobs[j], w.get()); });
-          if (it == gen.pending.end()) continue;
-          const int j = *it;
-          gen.pending.erase(it);
-          --gen.jobs[j].queued;
-          absl::Status st = StartEvaluate(w.get(), j, jobs[j], &gen);
-          if (!st.ok()) return st;
-          progressed = true;
-        }
-      }
-      // Workers that are up or about to be; a job none of them may take
-      // (it wants a second answer, and they gave or compute the first) is
-      // computed here.
-      std::vector<Worker*> eligible;
-      bool all_quarantined = !workers_.empty();
-      bool probing = false;
-      for (auto& w : workers_) {
-        if (w->state != State::kQuarantined) all_quarantined = false;
-        if (w->state == State::kNew || w->state == State::kProbing)
-          probing = true;
-        // One entry per worker process (two addresses of one process are
-        // one source), so the size test below counts sources.
-        if ((w->state == State::kUp || w->state == State::kNew ||
-             w->state == State::kProbing) &&
-            std::none_of(eligible.begin(), eligible.end(), [&](Worker* e) {
-              return Generation::Same(e, w.get());
-            })) {
-          eligible.push_back(w.get());
-        }
-      }
-      if (all_quarantined) {
-        std::string why;
-        for (auto& w : workers_)
-          absl::StrAppend(&why, w->address, " ", w->note, "; ");
-        return absl::FailedPreconditionError(absl::StrCat(
-            "every worker is quarantined (", why,
-            "): no answer can be trusted; fix or replace the workers and "
-            "resume"));
-      }
-      if (eligible.size() <= 3) {
-        for (auto it = gen.pending.begin(); it != gen.pending.end();) {
-          const Generation::Job& s = gen.jobs[*it];
-          const bool blocked =
-              !s.answers.empty() &&
-              std::all_of(eligible.begin(), eligible.end(),
-                          [&](Worker* w) { return gen.Knows(s, w); }) &&
-              std::none_of(s.answers.begin(), s.answers.end(),
-                           [](const auto& a) { return a.first == nullptr; });
-          if (blocked) {
-            here.push_back(*it);
-            --gen.jobs[*it].queued;
-            it = gen.pending.erase(it);
-          } else {
-            ++it;
-          }
-        }
-      }
-      const bool any_up =
-          std::any_of(workers_.begin(), workers_.end(),
-                      [](const auto& w) { return w->state == State::kUp; });
-      if (!any_up && !probing && here.empty()) {
-        waiting_ = absl::StrCat("waiting for a worker: ", workers_.size(),
-                                " known, none up (mlinctl workers says why); ",
-                                total - gen.done, " evaluations wait");
-      } else {
-        waiting_.clear();
-      }
-      if (!any_up && !probing && here.empty() &&
-          now - last_none_log > std::chrono::seconds(10)) {
-        last_none_log = now;
-        LOG(WARNING) << "no worker is alive (" << workers_.size() << " known); "
-                     << total - gen.done << " evaluations wait for one";
-      }
+      if (absl::Status st = Dispatch(jobs, &gen, &here); !st.ok()) return st;
+      if (absl::Status st = FindStranded(&gen, &here, now); !st.ok()) return st;
     }
     for (int j : here) {
       VLOG(0) << "genome " << j
@@ -624,175 +984,44 @@ absl::Status RemoteEvaluator::EvaluateAll(
         if (!st.ok()) return st;
         done_now = gen.done;
       }
-      if (progress && done_now != reported) {
-        reported = done_now;
-        progress(done_now);
-      }
+      report(done_now);
     }
     {
       absl::MutexLock lock(&mu_);
       if (gen.done == total) break;
     }
-
-    void* tag = nullptr;
-    bool ok = false;
-    const auto status = cq_.AsyncNext(
-        &tag, &ok,
-        std::chrono::system_clock::now() + std::chrono::milliseconds(100));
-    if (status == grpc::CompletionQueue::SHUTDOWN) {
-      return absl::CancelledError("completion queue shut down");
-    }
-    if (status == grpc::CompletionQueue::TIMEOUT) continue;
-    Call* c = static_cast<Call*>(tag);
-    outstanding_.erase(c);
-    std::unique_ptr<Call> owned(c);
-    Worker* w = c->worker;
-    const auto t = Clock::now();
-    // Lock order: never call out (progress) while holding mu_; readers of
-    // the monitor take its lock and then ours.
-    absl::ReleasableMutexLock lock(&mu_);
-    if (c->kind == Call::kProbe) {
-      w->probe_in_flight = false;
-      if (w->state == State::kQuarantined) continue;
-      if (!c->status.ok()) {
-        const bool silent =
-            c->status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
-            c->status.error_code() == grpc::StatusCode::UNAVAILABLE;
-        MarkFailed(
-            w,
-            absl::StrCat("probe: ", c->status.error_message(),
-                         silent
-                             ? (TlsEnabled() ? " (is it up, with a certificate "
-                                               "from this run's CA?)"
-                                             : " (is it up? if it runs with "
-                                               "mutual TLS, so must the "
-                                               "coordinator)")
-                             : ""),
-            t);
-        continue;
+    // One completion, waiting up to 100 ms; then every other one already
+    // there, so a thousand workers cost one dispatch pass per batch of
+    // completions rather than one per completion.
+    auto deadline =
+        std::chrono::system_clock::now() + std::chrono::milliseconds(100);
+    for (int events = 0; events < 256; ++events) {
+      void* tag = nullptr;
+      bool ok = false;
+      const auto status = cq_.AsyncNext(&tag, &ok, deadline);
+      if (status == grpc::CompletionQueue::SHUTDOWN) {
+        return absl::CancelledError("completion queue shut down");
       }
-      // The numerics fingerprint is a constant of the source tree (every CPU
-      // and dispatch path computes the same bits, common/numerics.h), so a
-      // different one means a different numerics version: an older or newer
-      // build. The ISA and kernels are reported, not compared.
-      if (c->info.numerics_hash() != options_.local.numerics_hash() ||
-          c->info.protocol() != options_.local.protocol()) {
-        w->state = State::kRefused;
-        w->next_probe = t + std::chrono::seconds(60);
-        w->note = absl::StrFormat(
-            "refused: %s differs (worker: numerics v%d fingerprint %016x "
-            "protocol %d, %s; coordinator: numerics v%d fingerprint %016x "
-            "protocol %d, %s)",
-            c->info.protocol() != options_.local.protocol()
-                ? "wire protocol"
-                : "numerics fingerprint",
-            c->info.numerics_version(), c->info.numerics_hash(),
-            c->info.protocol(), c->info.isa(),
-            options_.local.numerics_version(), options_.local.numerics_hash(),
-            options_.local.protocol(), options_.local.isa());
-        LOG(ERROR) << "worker " << w->address << " " << w->note
-                   << ": another numerics version would break bit-identical "
-                      "results";
-        // It may have changed mid-generation: what it said is not trusted.
-        DropAnswers(w, &gen);
-        continue;
-      }
-      // consecutive_failures is reset by a successful evaluation only: a
-      // worker that answers probes but fails every call keeps backing off.
-      w->capacity = std::max(1, c->info.threads());
-      w->instance = c->info.instance();
-      w->next_check =
-          t + std::chrono::duration_cast<Clock::duration>(
-                  std::chrono::duration<double>(options_.recheck_interval_s));
-      w->note.clear();
-      if (w->state != State::kUp) {
-        LOG(INFO) << "worker " << w->address << " up, capacity " << w->capacity;
-      }
-      w->state = State::kUp;
-      continue;
-    }
-    --w->in_flight;
-    if (c->epoch != epoch_)
-      continue;  // from an earlier EvaluateAll that failed
-    const int j = c->job;
-    Generation::Job& s = gen.jobs[j];
-    auto busy = std::find(s.busy_on.begin(), s.busy_on.end(), w);
-    if (busy != s.busy_on.end()) s.busy_on.erase(busy);
-    if (w->state == State::kQuarantined) {
-      Refill(&gen, j);  // its answers are not wanted any more
-      continue;
-    }
-    if (s.settled && !c->status.ok()) continue;  // a redundant call failed
-    const int done_before = gen.done;
-    if (!c->status.ok()) {
-      const grpc::StatusCode code = c->status.error_code();
-      if (code == grpc::StatusCode::INVALID_ARGUMENT) {
-        Quarantine(w,
-                   absl::StrCat("it refused a request that passes the "
-                                "coordinator's validation: ",
-                                c->status.error_message()),
-                   &gen);
-        Refill(&gen, j);
-      } else if (code == grpc::StatusCode::RESOURCE_EXHAUSTED) {
-        // Back-pressure, not a failure: try it again shortly, without
-        // counting an attempt or growing the back-off.
-        ++retries_;
-        if (w->state == State::kUp) {
-          w->state = State::kDown;
-          w->note = absl::StrCat("busy: ", c->status.error_message());
-          w->next_probe = t + std::chrono::milliseconds(250);
+      if (status == grpc::CompletionQueue::TIMEOUT) break;
+      deadline = std::chrono::system_clock::now();
+      Call* c = static_cast<Call*>(tag);
+      outstanding_.erase(c);
+      std::unique_ptr<Call> owned(c);
+      const auto t = Clock::now();
+      // Lock order: never call out (progress) while holding mu_; readers of
+      // the monitor take its lock and then ours.
+      int done_now;
+      {
+        absl::MutexLock lock(&mu_);
+        if (c->kind == Call::kProbe) {
+          HandleProbe(c, t, &gen);
+        } else {
+          absl::Status st = HandleEvaluate(c, jobs, t, &gen);
+          if (!st.ok()) return st;
         }
-        Refill(&gen, j);
-      } else {
-        ++retries_;
-        if (++s.attempts >= options_.max_attempts) {
-          return absl::UnavailableError(absl::StrCat(
-              "genome ", j, " failed ", s.attempts,
-              " times on the workers; last: ", c->status.error_message()));
-        }
-        MarkFailed(
-            w,
-            absl::StrCat(
-                code == grpc::StatusCode::RESOURCE_EXHAUSTED ? "busy: " : "",
-                code, " ", c->status.error_message()),
-            t);
-        Refill(&gen, j);
+        done_now = gen.done;
       }
-    } else {
-      absl::Status fault;
-      if (c->response.results_size() != 1 ||
-          c->response.results(0).id() != static_cast<uint64_t>(j)) {
-        fault = absl::DataLossError(absl::StrCat(
-            "malformed response: ", c->response.results_size(),
-            " results, the first for id ",
-            c->response.results_size() ? c->response.results(0).id() : 0,
-            "; expected one, for id ", j));
-      }
-      GenomeResult r;
-      if (fault.ok()) {
-        r = FromProto(c->response.results(0));
-        fault = CheckGenomeResult(r, jobs[j].tasks, options_.lifetime);
-      }
-      if (!fault.ok()) {
-        Quarantine(w,
-                   absl::StrCat("impossible answer for genome ", j, ": ",
-                                fault.message()),
-                   &gen);
-        Refill(&gen, j);
-      } else {
-        latencies_ms_.push_back(
-            std::chrono::duration<double, std::milli>(t - c->started).count());
-        ++w->evaluations;
-        w->consecutive_failures = 0;
-        absl::Status st = Accept(w, j, std::move(r), jobs, &gen);
-        if (!st.ok()) return st;
-      }
-    }
-    const int done_now2 = gen.done;
-    lock.Release();
-    if (progress && done_now2 != done_before) {
-      reported = done_now2;
-      progress(done_now2);
+      report(done_now);
     }
   }
   if (!latencies_ms_.empty()) {
@@ -805,6 +1034,21 @@ absl::Status RemoteEvaluator::EvaluateAll(
     VLOG(0) << absl::StrFormat(
         "dispatch latency over %d calls: p50 %.2f ms, p99 %.2f ms",
         static_cast<int>(latencies_ms_.size()), pct(0.5), pct(0.99));
+  }
+  {
+    absl::MutexLock lock(&mu_);
+    const int64_t jobs_now = lineage_jobs_ - lineage_jobs_logged_;
+    if (jobs_now > 0) {
+      VLOG(0) << absl::StrFormat(
+          "lineage jobs: %d, mutations replayed %d (%.2f per job); wire %.0f "
+          "bytes per job",
+          static_cast<int>(jobs_now),
+          static_cast<int>(replayed_ - replayed_logged_),
+          static_cast<double>(replayed_ - replayed_logged_) / jobs_now,
+          wire_jobs_ ? static_cast<double>(wire_bytes_) / wire_jobs_ : 0.0);
+    }
+    lineage_jobs_logged_ = lineage_jobs_;
+    replayed_logged_ = replayed_;
   }
   return absl::OkStatus();
 }
@@ -846,6 +1090,14 @@ int64_t RemoteEvaluator::Verifications() const {
 std::string RemoteEvaluator::Note() const {
   absl::MutexLock lock(&mu_);
   return !waiting_.empty() ? waiting_ : warning_;
+}
+
+void RemoteEvaluator::Counters(EvaluatorCounters* out) const {
+  absl::MutexLock lock(&mu_);
+  out->lineage_jobs = lineage_jobs_;
+  out->mutations_replayed = replayed_;
+  out->wire_bytes = wire_bytes_;
+  out->wire_jobs = wire_jobs_;
 }
 
 int64_t RemoteEvaluator::Mismatches() const {

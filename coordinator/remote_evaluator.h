@@ -7,16 +7,21 @@
 // fingerprint differs from the coordinator's build.
 //
 // Dispatch runs on the thread that calls EvaluateAll, over one completion
-// queue: at most a worker's capacity in flight on it, one genome per call, a
-// deadline on every call sized from the work it carries. A call that fails
-// or times out puts its genome back at the front of the queue (another worker
-// takes it) and the worker is probed again with exponential backoff. The run
+// queue. A call carries up to a worker's capacity of genomes (lineages where
+// the job has one, else the parameters); a worker holds at most two calls,
+// one computing and one in reserve; a child goes first to the worker that
+// evaluated its parent (its lineage cache holds it). Every call has a
+// deadline sized from the work it carries and the work queued before it. A
+// call that fails or times out puts its genomes back at the front of the
+// queue (another worker takes them) and the worker is probed again with
+// exponential backoff. The run
 // goes on while one worker is alive and logs clearly while none is.
 //
 // No answer is believed unchecked (the volunteer-computing stance: a worker
 // may be broken or lying):
 //  - Every answer passes CheckGenomeResult (shape, ranges, no infinity, the
-//    fitness sums). One that does not is a fault: the worker is quarantined
+//    fitness sums), one per job of the call, and names the genome it
+//    evaluated (ParamHash and learning rate) where the coordinator knows it. One that does not is a fault: the worker is quarantined
 //    for the run and everything it returned in this EvaluateAll is computed
 //    again elsewhere. So is an INVALID_ARGUMENT for a request that passes the
 //    coordinator's own ValidateRequest (the worker's fault, not the run's).
@@ -39,10 +44,12 @@
 #include <memory>
 #include <set>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "absl/base/thread_annotations.h"
 #include "absl/synchronization/mutex.h"
+#include "common/lineage.h"
 #include "coordinator/population_evaluator.h"
 #include "grpcpp/grpcpp.h"
 #include "mlin/v1/service.grpc.pb.h"
@@ -81,6 +88,8 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t Verifications() const override;
   int64_t Mismatches() const override;
   std::string Note() const override;
+  void Counters(EvaluatorCounters* out) const override;
+  bool NeedsGenomes() const override { return false; }
 
  private:
   using Clock = std::chrono::steady_clock;
@@ -91,7 +100,8 @@ class RemoteEvaluator : public PopulationEvaluator {
     std::unique_ptr<v1::Worker::Stub> stub;
     State state = State::kNew;
     int capacity = 0;
-    int in_flight = 0;
+    int in_flight = 0;       // genomes in its calls
+    int calls_in_flight = 0;
     int64_t evaluations = 0;
     int64_t failures = 0;
     int consecutive_failures = 0;
@@ -108,8 +118,37 @@ class RemoteEvaluator : public PopulationEvaluator {
 
   void MaybeResolve(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
   void StartProbes(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
-  absl::Status StartEvaluate(Worker* w, int job, const EvalJob& spec,
-                             Generation* gen)
+  // Sends `batch` (job indices) to `w` as one call.
+  absl::Status StartCall(Worker* w, std::vector<int> batch,
+                         const std::vector<EvalJob>& jobs, Generation* gen)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // The dispatch state of a new EvaluateAll: every job's tickets, first
+  // dispatches routed to the worker that holds the parent.
+  void StartGeneration(const std::vector<EvalJob>& jobs, Generation* gen)
+      ABSL_LOCKS_EXCLUDED(mu_);
+  // Up to `max` jobs for `w`: its preferred ones, then the queue's, then
+  // another worker's preferred ones.
+  std::vector<int> TakeBatch(Worker* w, int max, Generation* gen)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Starts calls on every worker with room.
+  absl::Status Dispatch(const std::vector<EvalJob>& jobs, Generation* gen,
+                        std::vector<int>* here)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Jobs no worker may take (into `here`), every worker quarantined (an
+  // error), or no worker up (a note and a log line).
+  absl::Status FindStranded(Generation* gen, std::vector<int>* here,
+                            Clock::time_point now)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void HandleProbe(Call* c, Clock::time_point t, Generation* gen)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status HandleEvaluate(Call* c, const std::vector<EvalJob>& jobs,
+                              Clock::time_point t, Generation* gen)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // The results of a successful call, each checked (one per job, in order,
+  // plausible, of the genome asked for where it is known); DataLoss names
+  // the fault.
+  absl::Status CheckAnswers(const Call& c, const std::vector<EvalJob>& jobs,
+                            std::vector<GenomeResult>* out)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void MarkFailed(Worker* w, const std::string& why, Clock::time_point now)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
@@ -130,7 +169,8 @@ class RemoteEvaluator : public PopulationEvaluator {
   GenomeResult EvaluateHere(const EvalJob& job);
 
   Options options_;
-  std::string lifetime_bytes_;  // the exported lifetime, serialized once
+  v1::LifetimeConfig lifetime_proto_;  // the exported lifetime
+  GenomeCache here_cache_;  // genomes the coordinator rebuilt (arbitration)
   double expected_seconds_per_task_;
   grpc::CompletionQueue cq_;
   std::set<Call*> outstanding_;  // owned; only the dispatch thread touches
@@ -144,6 +184,15 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t mismatches_ ABSL_GUARDED_BY(mu_) = 0;
   std::string waiting_ ABSL_GUARDED_BY(mu_);  // why the run waits, if it does
   std::string warning_ ABSL_GUARDED_BY(mu_);  // the latest run-level warning
+  Clock::time_point last_none_log_ ABSL_GUARDED_BY(mu_){};
+  // Which worker last evaluated each lineage (by key): it caches it.
+  std::unordered_map<uint64_t, Worker*> holders_ ABSL_GUARDED_BY(mu_);
+  int64_t replayed_ ABSL_GUARDED_BY(mu_) = 0;      // mutations, all jobs
+  int64_t lineage_jobs_ ABSL_GUARDED_BY(mu_) = 0;  // answers to lineage jobs
+  int64_t replayed_logged_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t lineage_jobs_logged_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t wire_bytes_ ABSL_GUARDED_BY(mu_) = 0;  // request bytes sent
+  int64_t wire_jobs_ ABSL_GUARDED_BY(mu_) = 0;   // genomes in them
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
   // Latencies of the successful calls of the last EvaluateAll.
   std::vector<double> latencies_ms_;

@@ -11,7 +11,7 @@
 #include "absl/strings/str_join.h"
 #include "coordinator/population_evaluator.h"
 #include "coordinator/remote_evaluator.h"
-#include "worker/evaluation_service.h"
+#include "wire/codec.h"
 
 namespace mlin {
 namespace {

@@ -1,7 +1,5 @@
 add_library(mlin_worker_lib evaluation_service.cc)
-target_link_libraries(mlin_worker_lib PUBLIC mlin_config mlin_proto)
-target_compile_definitions(mlin_worker_lib PRIVATE
-  MLIN_ISA="${MLIN_ARCH}" MLIN_VERSION="${PROJECT_VERSION}")
+target_link_libraries(mlin_worker_lib PUBLIC mlin_wire)
 
 add_library(mlin_worker_rpc worker_service.cc)
 target_link_libraries(mlin_worker_rpc PUBLIC mlin_worker_lib mlin_rpc)

@@ -1,296 +1,18 @@
 #include "worker/evaluation_service.h"
 
-#include <unistd.h>
-
-#include <algorithm>
 #include <chrono>
-#include <cmath>
 
-#include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
-#include "common/experiment_config.h"
-#include "common/kernels.h"
-#include "common/numerics.h"
-#include "common/rng.h"
-#include "google/protobuf/io/coded_stream.h"
-#include "google/protobuf/wire_format_lite.h"
-
-#ifndef MLIN_ISA
-#define MLIN_ISA "unknown"
-#endif
-#ifndef MLIN_VERSION
-#define MLIN_VERSION "0.0.0"
-#endif
 
 namespace mlin {
-
-std::string IsaDescription() {
-  return absl::StrCat("kernels ", Kernels().name, ", march=", MLIN_ISA);
-}
-
-v1::WorkerInfo LocalWorkerInfo(int threads) {
-  static const uint64_t hash = NumericsFingerprint();
-  v1::WorkerInfo info;
-  info.set_version(MLIN_VERSION);
-  info.set_threads(threads);
-  info.set_isa(IsaDescription());
-  info.set_numerics_hash(hash);
-  info.set_numerics_version(kNumericsVersion);
-  info.set_max_jobs_per_request(kMaxJobsPerRequest);
-  info.set_protocol(kProtocolVersion);
-  // Not a science draw: an id that tells two processes apart (pid, start
-  // time and an address of this process, mixed).
-  static const uint64_t instance =
-      Mix64(static_cast<uint64_t>(::getpid()) ^
-            (static_cast<uint64_t>(
-                 std::chrono::steady_clock::now().time_since_epoch().count())
-             << 1) ^
-            reinterpret_cast<uintptr_t>(&hash));
-  info.set_instance(instance);
-  return info;
-}
-
-absl::StatusOr<ValidatedRequest> ValidateRequest(
-    const v1::EvaluateRequest& req) {
-  ValidatedRequest out;
-  auto lifetime = ResolveLifetime(req.lifetime());
-  if (!lifetime.ok()) return lifetime.status();
-  out.lifetime = *std::move(lifetime);
-  req.lifetime().SerializeToString(&out.lifetime_key);
-
-  if (req.jobs_size() < 1 || req.jobs_size() > kMaxJobsPerRequest) {
-    return absl::InvalidArgumentError(absl::StrCat("jobs has ", req.jobs_size(),
-                                                   " entries; allowed [1, ",
-                                                   kMaxJobsPerRequest, "]"));
-  }
-  int64_t steps = 0;
-  for (int j = 0; j < req.jobs_size(); ++j) {
-    const v1::GenomeJob& job = req.jobs(j);
-    const std::string f = absl::StrCat("jobs[", j, "]");
-    const v1::GenomeData& g = job.genome();
-    if (g.layout_version() != layout::kLayoutVersion) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".genome.layout_version = ", g.layout_version(),
-                       "; this worker "
-                       "supports ",
-                       layout::kLayoutVersion));
-    }
-    if (g.param_count() != static_cast<uint32_t>(layout::kGenomeSize)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".genome.param_count = ", g.param_count(),
-                       "; must be ", layout::kGenomeSize));
-    }
-    ValidatedRequest::Job v;
-    v.id = job.id();
-    absl::Status st =
-        UnpackFloats(g.params(), g.param_count(), &v.genome.params);
-    if (!st.ok()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".genome.params: ", st.message()));
-    }
-    for (int k = 0; k < layout::kGenomeSize; ++k) {
-      if (!std::isfinite(v.genome.params[k])) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(f, ".genome.params[", k, "] = ", v.genome.params[k],
-                         "; every parameter must be finite"));
-      }
-    }
-    if (!std::isfinite(g.learning_rate()) || g.learning_rate() < 0 ||
-        g.learning_rate() > kMaxLearningRate) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".genome.learning_rate = ", g.learning_rate(),
-                       " is out of range [0, ", kMaxLearningRate, "]"));
-    }
-    v.genome.learning_rate = g.learning_rate();
-    if (job.tasks_size() < 1 || job.tasks_size() > kMaxTasksPerJob) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".tasks has ", job.tasks_size(),
-                       " entries; allowed [1, ", kMaxTasksPerJob, "]"));
-    }
-    for (int k = 0; k < job.tasks_size(); ++k) {
-      const v1::TaskSpec& t = job.tasks(k);
-      if (t.goal_index() < 0 || t.goal_index() > 1000000) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(f, ".tasks[", k, "].goal_index = ", t.goal_index(),
-                         " is out of range [0, 1000000]"));
-      }
-      v.tasks.push_back({t.goal_index(), t.seed()});
-    }
-    steps +=
-        static_cast<int64_t>(job.tasks_size()) * out.lifetime.exploration_steps;
-    out.jobs.push_back(std::move(v));
-  }
-  if (steps > kMaxStepsPerRequest) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("request asks for ", steps,
-                     " exploration steps (jobs x tasks x "
-                     "lifetime.exploration_steps); at most ",
-                     kMaxStepsPerRequest, " per request: split it"));
-  }
-  return out;
-}
-
-namespace {
-
-using google::protobuf::Descriptor;
-using google::protobuf::FieldDescriptor;
-using google::protobuf::internal::WireFormatLite;
-
-// Unknown fields a message may carry before the scan refuses it: each would
-// become an UnknownFieldSet entry (~25x its wire size in memory).
-constexpr int kMaxUnknownFields = 16;
-
-// The most entries a repeated field may have (the validation's own limits).
-int RepeatedLimit(const FieldDescriptor* f) {
-  const std::string& n = f->full_name();
-  if (n == "mlin.v1.EvaluateRequest.jobs") return kMaxJobsPerRequest;
-  if (n == "mlin.v1.GenomeJob.tasks") return kMaxTasksPerJob;
-  return 64;  // hazards, goals (ResolveEnv: at most 64 each)
-}
-
-// Walks one serialized message of type `d` by its descriptor: every field is
-// looked up; repeated fields are counted against their limits, singular
-// message and bytes fields may appear once, unknown fields at most
-// kMaxUnknownFields times, and every sub-message is walked the same way.
-// `path` names the message for errors ("jobs[3].genome.").
-absl::Status Scan(absl::string_view bytes, const Descriptor* d,
-                  const std::string& path, int depth) {
-  if (depth > 8) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(path, ": messages nested too deep"));
-  }
-  google::protobuf::io::CodedInputStream in(
-      reinterpret_cast<const uint8_t*>(bytes.data()),
-      static_cast<int>(bytes.size()));
-  std::vector<std::pair<int, int>> counts;  // field number -> occurrences
-  int unknown = 0;
-  for (;;) {
-    const uint32_t tag = in.ReadTag();
-    if (tag == 0) return absl::OkStatus();  // end, or bytes the parse refuses
-    const int number = WireFormatLite::GetTagFieldNumber(tag);
-    const FieldDescriptor* f = d->FindFieldByNumber(number);
-    if (!f) {
-      if (++unknown > kMaxUnknownFields) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            path.empty() ? "the request" : path.substr(0, path.size() - 1),
-            " has more than ", kMaxUnknownFields, " unknown fields"));
-      }
-      if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
-      continue;
-    }
-    auto it = std::find_if(counts.begin(), counts.end(),
-                           [&](const auto& c) { return c.first == number; });
-    if (it == counts.end()) it = counts.insert(counts.end(), {number, 0});
-    const int count = ++it->second;
-    const bool stored_whole = f->type() == FieldDescriptor::TYPE_MESSAGE ||
-                              f->type() == FieldDescriptor::TYPE_BYTES ||
-                              f->type() == FieldDescriptor::TYPE_STRING;
-    if (f->is_repeated()) {
-      const int limit = RepeatedLimit(f);
-      if (count > limit) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(path, f->name(), " has more than ", limit,
-                         " entries; allowed at most ", limit));
-      }
-    } else if (stored_whole && count > 1) {
-      // A serializer writes a singular field once; the parser would merge
-      // the copies, so per-copy counts could be evaded.
-      return absl::InvalidArgumentError(
-          absl::StrCat(path, f->name(), " appears more than once"));
-    }
-    if (WireFormatLite::GetTagWireType(tag) !=
-        WireFormatLite::WIRETYPE_LENGTH_DELIMITED) {
-      if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
-      continue;
-    }
-    uint32_t length = 0;
-    if (!in.ReadVarint32(&length)) return absl::OkStatus();
-    const void* data = nullptr;
-    int size = 0;
-    if (!in.GetDirectBufferPointer(&data, &size) ||
-        static_cast<uint32_t>(size) < length) {
-      return absl::OkStatus();  // truncated: the parse refuses it
-    }
-    const absl::string_view sub(static_cast<const char*>(data), length);
-    if (f->full_name() == "mlin.v1.GenomeData.params") {
-      const uint32_t want = 4u * layout::kGenomeSize;
-      if (length > want) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(path, "params has ", length, " bytes; expected ", want,
-                         " (", layout::kGenomeSize, " float32 values)"));
-      }
-    }
-    if (f->type() == FieldDescriptor::TYPE_MESSAGE) {
-      const std::string sub_path =
-          f->is_repeated() ? absl::StrCat(path, f->name(), "[", count - 1, "].")
-                           : absl::StrCat(path, f->name(), ".");
-      absl::Status st = Scan(sub, f->message_type(), sub_path, depth + 1);
-      if (!st.ok()) return st;
-    }
-    if (!in.Skip(static_cast<int>(length))) return absl::OkStatus();
-  }
-}
-
-}  // namespace
-
-absl::Status PreScanRequest(absl::string_view bytes) {
-  return Scan(bytes, v1::EvaluateRequest::descriptor(), "", 0);
-}
-
-GenomeResult FromProto(const v1::GenomeResult& r) {
-  GenomeResult out;
-  out.fitness = r.fitness();
-  out.tasks.resize(r.tasks_size());
-  for (int k = 0; k < r.tasks_size(); ++k) {
-    const v1::TaskResult& p = r.tasks(k);
-    TaskResult& q = out.tasks[k];
-    q.fitness = p.fitness();
-    q.eval_return = p.eval_return();
-    q.violations = p.violations();
-    q.eval_violations = p.eval_violations();
-    q.episodes = p.episodes();
-    q.reached = p.reached();
-    q.final_distance = p.final_distance();
-  }
-  return out;
-}
-
-void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out) {
-  out->set_id(id);
-  out->set_fitness(r.fitness);
-  for (const TaskResult& t : r.tasks) {
-    v1::TaskResult* p = out->add_tasks();
-    p->set_fitness(t.fitness);
-    p->set_eval_return(t.eval_return);
-    p->set_violations(t.violations);
-    p->set_eval_violations(t.eval_violations);
-    p->set_episodes(t.episodes);
-    p->set_reached(t.reached);
-    p->set_final_distance(t.final_distance);
-  }
-}
-
-void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
-             uint64_t id, v1::GenomeJob* out) {
-  out->set_id(id);
-  v1::GenomeData* g = out->mutable_genome();
-  g->set_layout_version(layout::kLayoutVersion);
-  g->set_param_count(static_cast<uint32_t>(genome.params.size()));
-  g->set_params(PackFloats(genome.params));
-  g->set_learning_rate(genome.learning_rate);
-  for (const TaskSpec& t : tasks) {
-    v1::TaskSpec* p = out->add_tasks();
-    p->set_goal_index(t.goal_index);
-    p->set_seed(t.seed);
-  }
-}
 
 struct EvaluationService::Slot {
   std::string key;
   std::unique_ptr<GenomeEvaluator> evaluator;
 };
 
-EvaluationService::EvaluationService(int threads) : threads_(threads) {
+EvaluationService::EvaluationService(int threads, int64_t cache_bytes)
+    : threads_(threads), cache_(cache_bytes) {
   for (int i = 0; i < threads; ++i) {
     slots_.push_back(std::make_unique<Slot>());
     free_.push_back(slots_.back().get());
@@ -315,12 +37,27 @@ void EvaluationService::Release(Slot* slot) {
   free_.push_back(slot);
 }
 
-bool EvaluationService::EvaluateJobs(const ValidatedRequest& req,
-                                     v1::EvaluateResponse* out,
-                                     const std::function<bool()>& cancelled) {
-  const auto t0 = std::chrono::steady_clock::now();
+absl::Status EvaluationService::EvaluateJob(
+    const ValidatedRequest& req, int index, v1::GenomeResult* out,
+    const std::function<bool()>& cancelled) {
+  const ValidatedRequest::Job& job = req.jobs[index];
   Slot* slot = Acquire();
-  bool complete = true;
+  if (cancelled && cancelled()) {
+    Release(slot);
+    return absl::CancelledError("the client abandoned the call");
+  }
+  std::shared_ptr<const Genome> genome = job.genome;
+  BuildStats stats;
+  if (job.has_lineage) {
+    auto built = BuildLineage(job.lineage, cache_.max_bytes() > 0 ? &cache_ : nullptr,
+                              &stats);
+    if (!built.ok()) {
+      Release(slot);
+      return absl::Status(built.status().code(),
+                          absl::StrCat("jobs[", index, "].", built.status().message()));
+    }
+    genome = *std::move(built);
+  }
   if (!slot->evaluator || slot->key != req.lifetime_key) {
     // One cached evaluator per slot bounds memory to `threads` evaluators.
     slot->evaluator.reset();
@@ -328,19 +65,40 @@ bool EvaluationService::EvaluateJobs(const ValidatedRequest& req,
         std::make_unique<GenomeEvaluator>(req.lifetime, kMaxTasksPerJob);
     slot->key = req.lifetime_key;
   }
-  for (const ValidatedRequest::Job& job : req.jobs) {
-    if (cancelled && cancelled()) {
-      complete = false;
-      break;
-    }
-    const GenomeResult r = slot->evaluator->Evaluate(job.genome, job.tasks);
-    ToProto(r, job.id, out->add_results());
-  }
+  const GenomeResult r = slot->evaluator->Evaluate(*genome, job.tasks);
   Release(slot);
+  ToProto(r, job.id, r.learning_rate, r.param_hash, stats.replayed, out);
+  if (job.has_lineage) {
+    absl::MutexLock lock(&mu_);
+    replayed_ += stats.replayed;
+    ++lineage_jobs_;
+  }
+  return absl::OkStatus();
+}
+
+absl::Status EvaluationService::EvaluateJobs(
+    const ValidatedRequest& req, v1::EvaluateResponse* out,
+    const std::function<bool()>& cancelled) {
+  const auto t0 = std::chrono::steady_clock::now();
+  for (size_t i = 0; i < req.jobs.size(); ++i) {
+    absl::Status st =
+        EvaluateJob(req, static_cast<int>(i), out->add_results(), cancelled);
+    if (!st.ok()) return st;
+  }
   out->set_seconds(
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
           .count());
-  return complete;
+  return absl::OkStatus();
+}
+
+int64_t EvaluationService::mutations_replayed() const {
+  absl::MutexLock lock(&mu_);
+  return replayed_;
+}
+
+int64_t EvaluationService::lineage_jobs() const {
+  absl::MutexLock lock(&mu_);
+  return lineage_jobs_;
 }
 
 absl::StatusOr<v1::EvaluateResponse> EvaluationService::Evaluate(
@@ -348,7 +106,8 @@ absl::StatusOr<v1::EvaluateResponse> EvaluationService::Evaluate(
   auto validated = ValidateRequest(req);
   if (!validated.ok()) return validated.status();
   v1::EvaluateResponse out;
-  EvaluateJobs(*validated, &out);
+  absl::Status st = EvaluateJobs(*validated, &out);
+  if (!st.ok()) return st;
   return out;
 }
 

@@ -30,6 +30,9 @@ ABSL_FLAG(int, max_queue, -1,
           "calls that may wait for a free thread beyond --threads computing "
           "ones (more are answered RESOURCE_EXHAUSTED); -1: as many as "
           "--threads");
+ABSL_FLAG(int, lineage_cache_mb, 64,
+          "MiB of genomes rebuilt from lineages kept for the next jobs (their "
+          "parents and ancestors), least recently used out; 0: none");
 ABSL_FLAG(int, shutdown_grace_s, 30,
           "on SIGTERM, seconds to let evaluations in flight finish");
 
@@ -53,7 +56,13 @@ int Main() {
                  max_queue);
     return 2;
   }
-  EvaluationService service(threads);
+  const int cache_mb = absl::GetFlag(FLAGS_lineage_cache_mb);
+  if (cache_mb < 0 || cache_mb > 1 << 20) {
+    std::fprintf(stderr, "--lineage_cache_mb=%d is out of range [0, %d]\n",
+                 cache_mb, 1 << 20);
+    return 2;
+  }
+  EvaluationService service(threads, int64_t{cache_mb} << 20);
   WorkerServiceImpl impl(&service, max_queue,
                          absl::GetFlag(FLAGS_testonly_numerics_hash));
   const std::string listen = absl::GetFlag(FLAGS_listen);
@@ -72,10 +81,11 @@ int Main() {
                  std::string(handle.status().message()).c_str());
     return 1;
   }
-  const v1::WorkerInfo info = LocalWorkerInfo(threads);
+  const v1::WorkerInfo info = LocalWorkerInfo(threads, service.cache_bytes());
   LOG(INFO) << "mlin_worker " << info.version() << " serving on port "
             << handle->port << " (" << listen << "), " << threads
-            << " threads, " << NumericsDescription(info.numerics_hash()) << ", "
+            << " threads, lineage cache " << cache_mb << " MiB, "
+            << NumericsDescription(info.numerics_hash()) << ", "
             << info.isa();
   if (const std::string pf = absl::GetFlag(FLAGS_port_file); !pf.empty()) {
     absl::Status st = WritePortFile(pf, handle->port);

@@ -4,6 +4,8 @@
 #include <string>
 #include <utility>
 
+#include <chrono>
+
 #include "absl/strings/str_cat.h"
 #include "glog/logging.h"
 #include "proto/grpc_util.h"
@@ -110,29 +112,70 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
   auto validated = ValidateRequest(req);
   if (!validated.ok()) return reject(validated.status());
   req.Clear();
-  auto job = std::make_shared<ValidatedRequest>(*std::move(validated));
-  pool_.Submit([this, ctx, reactor, response, job]() {
-    v1::EvaluateResponse out;
-    const bool complete = service_->EvaluateJobs(
-        *job, &out, [ctx] { return ctx->IsCancelled(); });
-    Leave();
-    if (!complete) {
-      reactor->Finish(grpc::Status(grpc::StatusCode::CANCELLED,
-                                   "the client abandoned the call"));
-      return;
-    }
-    const std::string serialized = out.SerializeAsString();
-    grpc::Slice slice(serialized);
-    *response = grpc::ByteBuffer(&slice, 1);
-    reactor->Finish(grpc::Status::OK);
-  });
+  // The call's jobs spread over the pool (one task each, so a batch uses
+  // every slot); the last one to finish answers.
+  struct CallState {
+    ValidatedRequest req;
+    std::vector<v1::GenomeResult> results;
+    std::chrono::steady_clock::time_point start;
+    absl::Mutex mu;
+    int remaining ABSL_GUARDED_BY(mu) = 0;
+    absl::Status error ABSL_GUARDED_BY(mu);
+  };
+  auto call = std::make_shared<CallState>();
+  call->req = *std::move(validated);
+  call->results.resize(call->req.jobs.size());
+  call->start = std::chrono::steady_clock::now();
+  const int n = static_cast<int>(call->req.jobs.size());
+  {
+    absl::MutexLock lock(&call->mu);
+    call->remaining = n;
+  }
+  for (int i = 0; i < n; ++i) {
+    pool_.Submit([this, ctx, reactor, response, call, i]() {
+      bool failed;
+      {
+        absl::MutexLock lock(&call->mu);
+        failed = !call->error.ok();
+      }
+      absl::Status st;
+      if (!failed) {
+        st = service_->EvaluateJob(call->req, i, &call->results[i],
+                                   [ctx] { return ctx->IsCancelled(); });
+      }
+      absl::Status error;
+      {
+        absl::MutexLock lock(&call->mu);
+        if (!st.ok() && call->error.ok()) call->error = st;
+        if (--call->remaining > 0) return;
+        error = call->error;
+      }
+      Leave();
+      if (!error.ok()) {
+        if (error.code() != absl::StatusCode::kCancelled) {
+          LOG(WARNING) << "call from " << ctx->peer() << " failed: " << error;
+        }
+        reactor->Finish(ToGrpcStatus(error));
+        return;
+      }
+      v1::EvaluateResponse out;
+      for (v1::GenomeResult& r : call->results) out.add_results()->Swap(&r);
+      out.set_seconds(std::chrono::duration<double>(
+                          std::chrono::steady_clock::now() - call->start)
+                          .count());
+      const std::string serialized = out.SerializeAsString();
+      grpc::Slice slice(serialized);
+      *response = grpc::ByteBuffer(&slice, 1);
+      reactor->Finish(grpc::Status::OK);
+    });
+  }
   return reactor;
 }
 
 grpc::Status WorkerServiceImpl::GetInfo(grpc::ServerContext*,
                                         const v1::WorkerInfoRequest*,
                                         v1::WorkerInfo* info) {
-  *info = LocalWorkerInfo(service_->threads());
+  *info = LocalWorkerInfo(service_->threads(), service_->cache_bytes());
   if (hash_override_ != 0) info->set_numerics_hash(hash_override_);
   return grpc::Status::OK;
 }

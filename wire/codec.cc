@@ -1,0 +1,408 @@
+#include "wire/codec.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "common/experiment_config.h"
+#include "common/kernels.h"
+#include "common/numerics.h"
+#include "common/rng.h"
+#include "google/protobuf/io/coded_stream.h"
+#include "google/protobuf/wire_format_lite.h"
+
+#ifndef MLIN_ISA
+#define MLIN_ISA "unknown"
+#endif
+#ifndef MLIN_VERSION
+#define MLIN_VERSION "0.0.0"
+#endif
+
+namespace mlin {
+
+std::string IsaDescription() {
+  return absl::StrCat("kernels ", Kernels().name, ", march=", MLIN_ISA);
+}
+
+v1::WorkerInfo LocalWorkerInfo(int threads, int64_t cache_bytes) {
+  static const uint64_t hash = NumericsFingerprint();
+  v1::WorkerInfo info;
+  info.set_version(MLIN_VERSION);
+  info.set_threads(threads);
+  info.set_isa(IsaDescription());
+  info.set_numerics_hash(hash);
+  info.set_numerics_version(kNumericsVersion);
+  info.set_max_jobs_per_request(kMaxJobsPerRequest);
+  info.set_protocol(kProtocolVersion);
+  info.set_lineage_cache_bytes(cache_bytes);
+  // Not a science draw: an id that tells two processes apart (pid, start
+  // time and an address of this process, mixed).
+  static const uint64_t instance =
+      Mix64(static_cast<uint64_t>(::getpid()) ^
+            (static_cast<uint64_t>(
+                 std::chrono::steady_clock::now().time_since_epoch().count())
+             << 1) ^
+            reinterpret_cast<uintptr_t>(&hash));
+  info.set_instance(instance);
+  return info;
+}
+
+namespace {
+
+absl::StatusOr<Genome> DecodeGenome(const v1::GenomeData& g,
+                                    const std::string& f) {
+  if (g.layout_version() != layout::kLayoutVersion) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".layout_version = ", g.layout_version(),
+                     "; this worker supports ", layout::kLayoutVersion));
+  }
+  if (g.param_count() != static_cast<uint32_t>(layout::kGenomeSize)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        f, ".param_count = ", g.param_count(), "; must be ",
+        layout::kGenomeSize));
+  }
+  Genome genome;
+  absl::Status st = UnpackFloats(g.params(), g.param_count(), &genome.params);
+  if (!st.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".params: ", st.message()));
+  }
+  for (int k = 0; k < layout::kGenomeSize; ++k) {
+    if (!std::isfinite(genome.params[k])) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".params[", k, "] = ", genome.params[k],
+                       "; every parameter must be finite"));
+    }
+  }
+  if (!std::isfinite(g.learning_rate()) || g.learning_rate() < 0 ||
+      g.learning_rate() > kMaxLearningRate) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".learning_rate = ", g.learning_rate(),
+                     " is out of range [0, ", kMaxLearningRate, "]"));
+  }
+  genome.learning_rate = g.learning_rate();
+  return genome;
+}
+
+}  // namespace
+
+absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
+                           FlatLineage* out) {
+  *out = FlatLineage{};
+  out->init.seed = l.init_seed();
+  auto init_kind = PolicyInitFromProto(l.init_kind(), f + ".init_kind");
+  if (!init_kind.ok()) return init_kind.status();
+  out->init.config.policy_init = *init_kind;
+  out->init.config.initial_sigma = l.init_sigma();
+  out->init.config.initial_learning_rate = l.init_learning_rate();
+  if (absl::Status st = CheckInit(out->init, f); !st.ok()) return st;
+  const int n = l.step_seed_size();
+  if (n > kMaxLineageSteps) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        f, ".step_seed has ", n, " entries; allowed at most ",
+        kMaxLineageSteps, " (evolution.generations' bound)"));
+  }
+  struct Column {
+    const char* name;
+    int size;
+  };
+  for (const Column& c :
+       {Column{"step_sigma", l.step_sigma_size()},
+        Column{"step_skip", l.step_skip_size()},
+        Column{"step_lr_rule", l.step_lr_rule_size()},
+        Column{"step_lr_sd", l.step_lr_sd_size()}}) {
+    if (c.size != n) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".", c.name, " has ", c.size,
+                       " entries; step_seed has ", n, " (one per step)"));
+    }
+  }
+  out->steps.resize(n);
+  for (int k = 0; k < n; ++k) {
+    MutationStep& s = out->steps[k];
+    s.seed = l.step_seed(k);
+    s.sigma = l.step_sigma(k);
+    s.skip = l.step_skip(k);
+    s.lr_sd = l.step_lr_sd(k);
+    const std::string at = absl::StrCat("[", k, "]");
+    auto rule = LearningRateRuleFromProto(l.step_lr_rule(k),
+                                          absl::StrCat(f, ".step_lr_rule", at));
+    if (!rule.ok()) return rule.status();
+    s.lr_rule = *rule;
+    if (absl::Status st = CheckStep(s, absl::StrCat(f, ".step", at)); !st.ok()) {
+      return st;
+    }
+  }
+  if (l.has_parent_hash() && n == 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".parent_hash is set on a lineage without steps"));
+  }
+  out->parent_hash_known = l.has_parent_hash();
+  out->parent_hash = l.parent_hash();
+  out->hash_known = l.has_hash();
+  out->hash = l.hash();
+  return absl::OkStatus();
+}
+
+absl::StatusOr<ValidatedRequest> ValidateRequest(
+    const v1::EvaluateRequest& req) {
+  ValidatedRequest out;
+  auto lifetime = ResolveLifetime(req.lifetime());
+  if (!lifetime.ok()) return lifetime.status();
+  out.lifetime = *std::move(lifetime);
+  req.lifetime().SerializeToString(&out.lifetime_key);
+
+  if (req.jobs_size() < 1 || req.jobs_size() > kMaxJobsPerRequest) {
+    return absl::InvalidArgumentError(absl::StrCat("jobs has ", req.jobs_size(),
+                                                   " entries; allowed [1, ",
+                                                   kMaxJobsPerRequest, "]"));
+  }
+  int64_t steps = 0;
+  for (int j = 0; j < req.jobs_size(); ++j) {
+    const v1::GenomeJob& job = req.jobs(j);
+    const std::string f = absl::StrCat("jobs[", j, "]");
+    ValidatedRequest::Job v;
+    v.id = job.id();
+    if (job.has_lineage()) {
+      v.has_lineage = true;
+      absl::Status st = DecodeLineage(job.lineage(), f + ".lineage", &v.lineage);
+      if (!st.ok()) return st;
+    } else {
+      auto genome = DecodeGenome(job.genome(), f + ".genome");
+      if (!genome.ok()) return genome.status();
+      v.genome = std::make_shared<const Genome>(*std::move(genome));
+    }
+    if (job.tasks_size() < 1 || job.tasks_size() > kMaxTasksPerJob) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".tasks has ", job.tasks_size(),
+                       " entries; allowed [1, ", kMaxTasksPerJob, "]"));
+    }
+    for (int k = 0; k < job.tasks_size(); ++k) {
+      const v1::TaskSpec& t = job.tasks(k);
+      if (t.goal_index() < 0 || t.goal_index() > 1000000) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(f, ".tasks[", k, "].goal_index = ", t.goal_index(),
+                         " is out of range [0, 1000000]"));
+      }
+      v.tasks.push_back({t.goal_index(), t.seed()});
+    }
+    steps +=
+        static_cast<int64_t>(job.tasks_size()) * out.lifetime.exploration_steps;
+    out.jobs.push_back(std::move(v));
+  }
+  if (steps > kMaxStepsPerRequest) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("request asks for ", steps,
+                     " exploration steps (jobs x tasks x "
+                     "lifetime.exploration_steps); at most ",
+                     kMaxStepsPerRequest, " per request: split it"));
+  }
+  return out;
+}
+
+namespace {
+
+using google::protobuf::Descriptor;
+using google::protobuf::FieldDescriptor;
+using google::protobuf::internal::WireFormatLite;
+
+// Unknown fields a message may carry before the scan refuses it: each would
+// become an UnknownFieldSet entry (~25x its wire size in memory).
+constexpr int kMaxUnknownFields = 16;
+
+// The most entries a repeated field may have (the validation's own limits).
+int RepeatedLimit(const FieldDescriptor* f) {
+  const std::string& n = f->full_name();
+  if (n == "mlin.v1.EvaluateRequest.jobs") return kMaxJobsPerRequest;
+  if (n == "mlin.v1.GenomeJob.tasks") return kMaxTasksPerJob;
+  if (f->containing_type() == v1::Lineage::descriptor()) {
+    return kMaxLineageSteps;  // the step columns (packed: one entry each)
+  }
+  return 64;  // hazards, goals (ResolveEnv: at most 64 each)
+}
+
+// Walks one serialized message of type `d` by its descriptor: every field is
+// looked up; repeated fields are counted against their limits, singular
+// message and bytes fields may appear once, unknown fields at most
+// kMaxUnknownFields times, and every sub-message is walked the same way.
+// `path` names the message for errors ("jobs[3].genome.").
+absl::Status Scan(absl::string_view bytes, const Descriptor* d,
+                  const std::string& path, int depth) {
+  if (depth > 8) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": messages nested too deep"));
+  }
+  google::protobuf::io::CodedInputStream in(
+      reinterpret_cast<const uint8_t*>(bytes.data()),
+      static_cast<int>(bytes.size()));
+  std::vector<std::pair<int, int>> counts;  // field number -> occurrences
+  int unknown = 0;
+  for (;;) {
+    const uint32_t tag = in.ReadTag();
+    if (tag == 0) return absl::OkStatus();  // end, or bytes the parse refuses
+    const int number = WireFormatLite::GetTagFieldNumber(tag);
+    const FieldDescriptor* f = d->FindFieldByNumber(number);
+    if (!f) {
+      if (++unknown > kMaxUnknownFields) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            path.empty() ? "the request" : path.substr(0, path.size() - 1),
+            " has more than ", kMaxUnknownFields, " unknown fields"));
+      }
+      if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
+      continue;
+    }
+    auto it = std::find_if(counts.begin(), counts.end(),
+                           [&](const auto& c) { return c.first == number; });
+    if (it == counts.end()) it = counts.insert(counts.end(), {number, 0});
+    const int count = ++it->second;
+    const bool stored_whole = f->type() == FieldDescriptor::TYPE_MESSAGE ||
+                              f->type() == FieldDescriptor::TYPE_BYTES ||
+                              f->type() == FieldDescriptor::TYPE_STRING;
+    if (f->is_repeated()) {
+      const int limit = RepeatedLimit(f);
+      if (count > limit) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(path, f->name(), " has more than ", limit,
+                         " entries; allowed at most ", limit));
+      }
+    } else if (stored_whole && count > 1) {
+      // A serializer writes a singular field once; the parser would merge
+      // the copies, so per-copy counts could be evaded.
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, f->name(), " appears more than once"));
+    }
+    if (WireFormatLite::GetTagWireType(tag) !=
+        WireFormatLite::WIRETYPE_LENGTH_DELIMITED) {
+      if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
+      continue;
+    }
+    uint32_t length = 0;
+    if (!in.ReadVarint32(&length)) return absl::OkStatus();
+    const void* data = nullptr;
+    int size = 0;
+    if (!in.GetDirectBufferPointer(&data, &size) ||
+        static_cast<uint32_t>(size) < length) {
+      return absl::OkStatus();  // truncated: the parse refuses it
+    }
+    const absl::string_view sub(static_cast<const char*>(data), length);
+    if (f->full_name() == "mlin.v1.GenomeData.params") {
+      const uint32_t want = 4u * layout::kGenomeSize;
+      if (length > want) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(path, "params has ", length, " bytes; expected ", want,
+                         " (", layout::kGenomeSize, " float32 values)"));
+      }
+    }
+    if (f->type() == FieldDescriptor::TYPE_MESSAGE) {
+      const std::string sub_path =
+          f->is_repeated() ? absl::StrCat(path, f->name(), "[", count - 1, "].")
+                           : absl::StrCat(path, f->name(), ".");
+      absl::Status st = Scan(sub, f->message_type(), sub_path, depth + 1);
+      if (!st.ok()) return st;
+    }
+    if (!in.Skip(static_cast<int>(length))) return absl::OkStatus();
+  }
+}
+
+}  // namespace
+
+absl::Status PreScanRequest(absl::string_view bytes) {
+  return Scan(bytes, v1::EvaluateRequest::descriptor(), "", 0);
+}
+
+GenomeResult FromProto(const v1::GenomeResult& r) {
+  GenomeResult out;
+  out.fitness = r.fitness();
+  out.learning_rate = r.learning_rate();
+  out.param_hash = r.param_hash();
+  out.tasks.resize(r.tasks_size());
+  for (int k = 0; k < r.tasks_size(); ++k) {
+    const v1::TaskResult& p = r.tasks(k);
+    TaskResult& q = out.tasks[k];
+    q.fitness = p.fitness();
+    q.eval_return = p.eval_return();
+    q.violations = p.violations();
+    q.eval_violations = p.eval_violations();
+    q.episodes = p.episodes();
+    q.reached = p.reached();
+    q.final_distance = p.final_distance();
+  }
+  return out;
+}
+
+void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out) {
+  ToProto(r, id, r.learning_rate, r.param_hash, 0, out);
+}
+
+void ToProto(const GenomeResult& r, uint64_t id, double learning_rate,
+             uint64_t param_hash, int replayed, v1::GenomeResult* out) {
+  out->set_learning_rate(learning_rate);
+  out->set_param_hash(param_hash);
+  out->set_mutations_replayed(replayed);
+  out->set_id(id);
+  out->set_fitness(r.fitness);
+  for (const TaskResult& t : r.tasks) {
+    v1::TaskResult* p = out->add_tasks();
+    p->set_fitness(t.fitness);
+    p->set_eval_return(t.eval_return);
+    p->set_violations(t.violations);
+    p->set_eval_violations(t.eval_violations);
+    p->set_episodes(t.episodes);
+    p->set_reached(t.reached);
+    p->set_final_distance(t.final_distance);
+  }
+}
+
+void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
+             uint64_t id, v1::GenomeJob* out) {
+  out->set_id(id);
+  v1::GenomeData* g = out->mutable_genome();
+  g->set_layout_version(layout::kLayoutVersion);
+  g->set_param_count(static_cast<uint32_t>(genome.params.size()));
+  g->set_params(PackFloats(genome.params));
+  g->set_learning_rate(genome.learning_rate);
+  for (const TaskSpec& t : tasks) {
+    v1::TaskSpec* p = out->add_tasks();
+    p->set_goal_index(t.goal_index);
+    p->set_seed(t.seed);
+  }
+}
+
+void ToProto(const FlatLineage& l, v1::Lineage* out) {
+  out->set_init_seed(l.init.seed);
+  out->set_init_kind(ToProto(l.init.config.policy_init));
+  out->set_init_sigma(l.init.config.initial_sigma);
+  out->set_init_learning_rate(l.init.config.initial_learning_rate);
+  const int n = static_cast<int>(l.steps.size());
+  out->mutable_step_seed()->Reserve(n);
+  out->mutable_step_sigma()->Reserve(n);
+  out->mutable_step_skip()->Reserve(n);
+  out->mutable_step_lr_rule()->Reserve(n);
+  out->mutable_step_lr_sd()->Reserve(n);
+  for (const MutationStep& s : l.steps) {
+    out->add_step_seed(s.seed);
+    out->add_step_sigma(s.sigma);
+    out->add_step_skip(s.skip);
+    out->add_step_lr_rule(ToProto(s.lr_rule));
+    out->add_step_lr_sd(s.lr_sd);
+  }
+  if (l.parent_hash_known) out->set_parent_hash(l.parent_hash);
+  if (l.hash_known) out->set_hash(l.hash);
+}
+
+void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
+             uint64_t id, v1::GenomeJob* out) {
+  out->set_id(id);
+  ToProto(Flatten(lineage), out->mutable_lineage());
+  for (const TaskSpec& t : tasks) {
+    v1::TaskSpec* p = out->add_tasks();
+    p->set_goal_index(t.goal_index);
+    p->set_seed(t.seed);
+  }
+}
+
+}  // namespace mlin

@@ -1,0 +1,91 @@
+// The wire contract in code, shared by both sides (issue: one wire
+// library): limits, the numerics identity a worker states, and the codec of
+// requests and results (encode, decode, validate), lineage included. The
+// coordinator and the tools depend on this, never on worker code.
+#ifndef MLIN_WIRE_CODEC_H_
+#define MLIN_WIRE_CODEC_H_
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "absl/types/span.h"
+#include "common/genome.h"
+#include "common/lifetime.h"
+#include "common/lineage.h"
+#include "mlin/v1/service.pb.h"
+
+namespace mlin {
+
+// The meaning of the wire contract (WorkerInfo.protocol): bump it whenever a
+// worker of the previous release would compute something else for the same
+// request (2: LifetimeConfig carries the Adam betas and advantage epsilon; 3: lineage
+// jobs, and results that say the genome's learning rate and ParamHash).
+inline constexpr int kProtocolVersion = 3;
+inline constexpr int kMaxJobsPerRequest = 64;
+inline constexpr int kMaxTasksPerJob = 16;
+// Upper bound of the work one request may ask for (jobs x tasks x steps), so
+// no request can pin a worker for hours.
+inline constexpr int64_t kMaxStepsPerRequest = 64LL * 16 * 2000;
+// gRPC message size limit on both ends: 64 genomes of 137 KB fit.
+inline constexpr int kMaxMessageBytes = 16 * 1024 * 1024;
+
+// A request's contents, checked and converted. Errors are INVALID_ARGUMENT
+// naming the field and the allowed range.
+struct ValidatedRequest {
+  LifetimeConfig lifetime;
+  std::string lifetime_key;  // serialized lifetime proto: the cache key
+  struct Job {
+    uint64_t id;
+    // Exactly one form: the parameters, or a lineage the worker rebuilds.
+    std::shared_ptr<const Genome> genome;
+    bool has_lineage = false;
+    FlatLineage lineage;
+    std::vector<TaskSpec> tasks;
+  };
+  std::vector<Job> jobs;
+};
+// A lineage from the wire, every field checked (INVALID_ARGUMENT naming it,
+// under the prefix `field`).
+absl::Status DecodeLineage(const v1::Lineage& lineage, const std::string& field,
+                           FlatLineage* out);
+absl::StatusOr<ValidatedRequest> ValidateRequest(
+    const v1::EvaluateRequest& req);
+
+// A pass over the serialized request, guided by its descriptors, before
+// anything is parsed: every repeated field within its limit (jobs, tasks,
+// hazards, goals), singular message and bytes fields at most once, at most 16
+// unknown fields per message, no genome's params longer than a genome, in
+// every nested message. So a small message of many empty entries (known or
+// unknown) cannot make a worker allocate gigabytes. Errors are
+// INVALID_ARGUMENT naming the field; bytes that are not protobuf wire format
+// pass (the parse rejects them).
+absl::Status PreScanRequest(absl::string_view bytes);
+
+// The build's numerics identity: kernels and -march (informational), the
+// numerics fingerprint and version, the protocol and limits. `cache_bytes`:
+// the worker's lineage cache bound (0 for the coordinator).
+std::string IsaDescription();
+v1::WorkerInfo LocalWorkerInfo(int threads, int64_t cache_bytes = 0);
+
+// A result on the wire, with the evaluated genome's learning rate, ParamHash
+// and the mutation steps its rebuild replayed.
+void ToProto(const GenomeResult& r, uint64_t id, v1::GenomeResult* out);
+void ToProto(const GenomeResult& r, uint64_t id, double learning_rate,
+             uint64_t param_hash, int replayed, v1::GenomeResult* out);
+// The wire form back (the PPO statistics are not on the wire).
+GenomeResult FromProto(const v1::GenomeResult& r);
+// A genome and its tasks as one job on the wire: the parameters, or the
+// lineage.
+void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
+             uint64_t id, v1::GenomeJob* out);
+void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
+             uint64_t id, v1::GenomeJob* out);
+void ToProto(const FlatLineage& lineage, v1::Lineage* out);
+
+}  // namespace mlin
+
+#endif  // MLIN_WIRE_CODEC_H_
