@@ -5,6 +5,8 @@ set(MLIN_INTEGRATION_CASES
   one_worker_matches_local_threads
   three_workers_match_local_threads
   worker_killed_mid_run
+  lineage_caches_warm_cold_and_evicting
+  worker_restarted_with_an_empty_cache
   hung_worker_times_out_and_work_moves
   coordinator_killed_at_ten_moments
   coordinator_killed_and_resumed

@@ -325,7 +325,9 @@ class IntegrationTest(unittest.TestCase):
         return run_dir
 
     def coordinator_log(self, name="coordinator"):
-        return self.cluster.read_log(name)[-3000:]
+        # The whole log: tests search it (two log lines a generation push
+        # an early refusal out of any fixed tail).
+        return self.cluster.read_log(name)
 
     def local_reference(self, name):
         if name not in IntegrationTest.reference:
@@ -376,6 +378,46 @@ class IntegrationTest(unittest.TestCase):
     def test_three_workers_match_local_threads(self):
         ports = [self.cluster.worker()[1] for _ in range(3)]
         self.assert_same_run("tiny", self.run_to_end("tiny", ports))
+
+    def replays_per_job(self, log):
+        """Mutations replayed per lineage job in each generation's log line."""
+        return [int(m.group(2)) / int(m.group(1)) for m in re.finditer(
+            r"lineage jobs: (\d+), mutations replayed (\d+)", log)]
+
+    def test_lineage_caches_warm_cold_and_evicting(self):
+        # Default caches: after the first generation a job replays about one
+        # mutation (its parent is cached). No cache: every job replays its
+        # whole lineage. A 1 MiB cache (7 genomes) evicts all the time. The
+        # run is the same in every case.
+        for case, cache_mb in (("warm", None), ("cold", "0"), ("evicting", "1")):
+            with self.subTest(case=case):
+                extra = [] if cache_mb is None else ["--lineage_cache_mb=" + cache_mb]
+                ports = [self.cluster.worker(extra=extra)[1] for _ in range(2)]
+                log = "coordinator_" + case
+                run_dir = self.run_to_end("slow", ports, log=log)
+                self.assert_same_run("slow", run_dir)
+                per_job = self.replays_per_job(self.coordinator_log(log))
+                self.assertEqual(len(per_job), 8, per_job)
+                if case == "warm":
+                    # (a parent the other worker built costs a step more)
+                    self.assertLessEqual(max(per_job[1:]), 1.5, per_job)
+                if case == "cold":
+                    # Generation g's children have lineages of up to g steps.
+                    self.assertGreater(per_job[-1], 3.0, per_job)
+
+    def test_worker_restarted_with_an_empty_cache(self):
+        procs = [self.cluster.worker() for _ in range(2)]
+        run_dir = os.path.join(self.tmp, "run_restart_worker")
+        p, _ = self.cluster.coordinator(self.config("slow"), run_dir,
+                                        [port for _, port in procs])
+        wait_for(lambda: generations_done(run_dir) >= 3, "generation 2's metrics")
+        procs[1][0].send_signal(signal.SIGKILL)
+        procs[1][0].wait(timeout=TIMEOUT)
+        # A new process at the same address: its cache is empty, and the
+        # coordinator must not route children to it on the old one's behalf.
+        self.cluster.worker(extra=["--listen=127.0.0.1:%d" % procs[1][1]])
+        self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log())
+        self.assert_same_run("slow", run_dir)
 
     def test_worker_killed_mid_run(self):
         procs = [self.cluster.worker() for _ in range(3)]

@@ -1,10 +1,13 @@
 #include "worker/evaluation_service.h"
 
 #include <cmath>
+#include <functional>
 #include <limits>
+#include <thread>
 
 #include "common/experiment_config.h"
 #include "common/ga.h"
+#include "common/lineage.h"
 #include "gtest/gtest.h"
 #include "tests/robustness_log.h"
 
@@ -249,6 +252,160 @@ TEST(EvaluationServiceTest, SameAnswerAsTheCoreAndRepeatable) {
       ev.Evaluate(InitialGenome(ga, 1, 0), TasksFor(ga, 1, 0, 0));
   EXPECT_EQ(a->results(0).fitness(), direct.fitness);
   EXPECT_EQ(a->results(0).tasks(3).violations(), direct.tasks[3].violations);
+}
+
+// A lineage of depth 3 from a small GA: slot 1's line through generations
+// 0..2 (each step from the previous child), and the same genome as floats.
+struct LineageCase {
+  std::shared_ptr<const LineageNode> node;
+  Genome genome;
+};
+LineageCase MakeLineage(int depth) {
+  GaConfig ga;
+  LineageCase c;
+  c.node = LineageNode::Root(InitOf(ga, 4, 1));
+  c.genome = InitialGenome(ga, 4, 1);
+  for (int g = 0; g < depth; ++g) {
+    int pick = 0;
+    const MutationStep step = PlanChild(ga, 4, g, 1 + g, 1, &pick);
+    c.node = LineageNode::Child(c.node, step);
+    std::vector<const Genome*> parents{&c.genome};
+    c.genome = MakeChild(ga, 4, g, 1 + g, parents);
+  }
+  return c;
+}
+
+v1::EvaluateRequest LineageRequest(const LineageNode& node) {
+  v1::EvaluateRequest req = GoodRequest();
+  req.clear_jobs();
+  GaConfig ga;
+  ToProto(node, TasksFor(ga, 1, 0, 0), 78, req.add_jobs());
+  return req;
+}
+
+TEST(LineageJobTest, SameAnswerAsTheFloatsColdAndWarm) {
+  const LineageCase c = MakeLineage(3);
+  EvaluationService service(2, int64_t{64} << 20);
+  v1::EvaluateRequest floats = GoodRequest();
+  floats.clear_jobs();
+  GaConfig ga;
+  ToProto(c.genome, TasksFor(ga, 1, 0, 0), 78, floats.add_jobs());
+  auto want = service.Evaluate(floats);
+  ASSERT_TRUE(want.ok()) << want.status();
+  EXPECT_EQ(want->results(0).param_hash(), ParamHash(c.genome));
+  EXPECT_EQ(want->results(0).learning_rate(), c.genome.learning_rate);
+  EXPECT_EQ(want->results(0).mutations_replayed(), 0);
+  for (int replay : {3, 0}) {  // cold, then cached
+    auto got = service.Evaluate(LineageRequest(*c.node));
+    ASSERT_TRUE(got.ok()) << got.status();
+    v1::GenomeResult same = got->results(0);
+    same.clear_mutations_replayed();
+    EXPECT_EQ(same.SerializeAsString(), want->results(0).SerializeAsString());
+    EXPECT_EQ(got->results(0).fitness(), want->results(0).fitness());
+    EXPECT_EQ(got->results(0).param_hash(), want->results(0).param_hash());
+    EXPECT_EQ(got->results(0).mutations_replayed(), replay);
+  }
+  // A child of the cached genome costs one step.
+  GaConfig one;
+  int pick = 0;
+  auto child = LineageNode::Child(c.node, PlanChild(one, 4, 3, 4, 1, &pick));
+  auto got = service.Evaluate(LineageRequest(*child));
+  ASSERT_TRUE(got.ok());
+  EXPECT_EQ(got->results(0).mutations_replayed(), 1);
+  EXPECT_EQ(service.mutations_replayed(), 4);
+  EXPECT_EQ(service.lineage_jobs(), 3);
+  EXPECT_LE(service.cache().bytes(), service.cache_bytes());
+}
+
+TEST(LineageJobTest, WrongStoredHashIsDataLoss) {
+  const LineageCase c = MakeLineage(2);
+  c.node->built = true;
+  c.node->param_hash = ParamHash(c.genome) ^ 1;
+  EvaluationService service(1, 0);
+  auto got = service.Evaluate(LineageRequest(*c.node));
+  EXPECT_EQ(got.status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_NE(got.status().message().find("jobs[0].lineage: the genome after step 2"),
+            std::string::npos)
+      << got.status();
+  c.node->param_hash = ParamHash(c.genome);
+  EXPECT_TRUE(service.Evaluate(LineageRequest(*c.node)).ok());
+}
+
+TEST(ValidateRequestTest, MalformedLineages) {
+  const LineageCase c = MakeLineage(3);
+  const v1::EvaluateRequest good = LineageRequest(*c.node);
+  ASSERT_TRUE(ValidateRequest(good).ok());
+  struct Case {
+    const char* field;
+    std::function<void(v1::Lineage*)> craft;
+  };
+  const std::vector<Case> cases = {
+      {"jobs[0].lineage.init_kind",
+       [](v1::Lineage* l) { l->set_init_kind(static_cast<v1::PolicyInit>(7)); }},
+      {"jobs[0].lineage.init_sigma",
+       [](v1::Lineage* l) { l->set_init_sigma(-1); }},
+      {"jobs[0].lineage.init_learning_rate",
+       [](v1::Lineage* l) { l->set_init_learning_rate(1e9); }},
+      {"jobs[0].lineage.step_sigma has 2 entries",
+       [](v1::Lineage* l) { l->mutable_step_sigma()->RemoveLast(); }},
+      {"jobs[0].lineage.step[1].sigma",
+       [](v1::Lineage* l) { l->set_step_sigma(1, std::nan("")); }},
+      {"jobs[0].lineage.step[2].sigma",
+       [](v1::Lineage* l) { l->set_step_sigma(2, 11); }},
+      {"jobs[0].lineage.step[0].skip",
+       [](v1::Lineage* l) { l->set_step_skip(0, 0); }},
+      {"jobs[0].lineage.step[0].skip",
+       [](v1::Lineage* l) { l->set_step_skip(0, 1000); }},
+      {"jobs[0].lineage.step_lr_rule[1]",
+       [](v1::Lineage* l) {
+         l->set_step_lr_rule(1, static_cast<v1::LearningRateRule>(42));
+       }},
+      {"jobs[0].lineage.step[2].lr_sd",
+       [](v1::Lineage* l) { l->set_step_lr_sd(2, -0.5); }},
+      {"jobs[0].lineage.step_seed has 1000001 entries",
+       [](v1::Lineage* l) {
+         for (int k = 0; k < 1000001 - 3; ++k) {
+           l->add_step_seed(1);
+           l->add_step_sigma(0.01);
+           l->add_step_skip(1);
+           l->add_step_lr_rule(v1::LEARNING_RATE_RULE_INHERITED);
+           l->add_step_lr_sd(0.001);
+         }
+       }},
+      {"jobs[0].lineage.parent_hash",
+       [](v1::Lineage* l) {
+         l->clear_step_seed();
+         l->clear_step_sigma();
+         l->clear_step_skip();
+         l->clear_step_lr_rule();
+         l->clear_step_lr_sd();
+         l->set_parent_hash(1);
+       }},
+  };
+  for (const Case& k : cases) {
+    v1::EvaluateRequest r = good;
+    k.craft(r.mutable_jobs(0)->mutable_lineage());
+    ExpectRejected(r, k.field);
+  }
+}
+
+TEST(WorkerSpreadTest, ABatchUsesEverySlot) {
+  // Not a timing: four jobs on a two-slot service run two at a time, so
+  // the largest number of slots busy at once reaches 2.
+  EvaluationService service(2, 0);
+  v1::EvaluateRequest req = GoodRequest(50);
+  for (int i = 0; i < 3; ++i) *req.add_jobs() = req.jobs(0);
+  auto v = ValidateRequest(req);
+  ASSERT_TRUE(v.ok());
+  std::vector<v1::GenomeResult> out(4);
+  std::vector<std::thread> threads;
+  for (int i = 0; i < 4; ++i) {
+    threads.emplace_back([&, i] {
+      EXPECT_TRUE(service.EvaluateJob(*v, i, &out[i]).ok());
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (int i = 1; i < 4; ++i) EXPECT_EQ(out[i].fitness(), out[0].fitness());
 }
 
 TEST(EvaluationServiceTest, InfoCarriesFingerprint) {
