@@ -5,6 +5,13 @@ if(MLIN_BUILD_SERVICE)
   add_executable(dispatch_bench dispatch_bench.cc)
   target_link_libraries(dispatch_bench PRIVATE mlin_coordinator_rpc mlin_worker_rpc
     benchmark::benchmark)
+  # The coordinator scale harness's parts (bench/coordinator_scale.py).
+  add_executable(stub_workers stub_workers.cc)
+  target_link_libraries(stub_workers PRIVATE mlin_wire mlin_rpc absl::flags
+    absl::flags_parse)
+  add_executable(deep_checkpoint deep_checkpoint.cc)
+  target_link_libraries(deep_checkpoint PRIVATE mlin_coordinator_lib absl::flags
+    absl::flags_parse)
 endif()
 
 # Exhaustive accuracy of the float tanh and logistic function (not a Google

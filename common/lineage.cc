@@ -54,6 +54,12 @@ absl::Status CheckInit(const LineageInit& init, const std::string& field) {
                     init.config.initial_learning_rate, 0, kMaxLearningRate);
 }
 
+bool StepInRange(const MutationStep& step) {
+  return std::isfinite(step.sigma) && step.sigma >= 0 && step.sigma <= 10 &&
+         step.skip >= 1 && step.skip <= kMaxStepSkip &&
+         std::isfinite(step.lr_sd) && step.lr_sd >= 0 && step.lr_sd <= 10;
+}
+
 absl::Status CheckStep(const MutationStep& step, const std::string& field) {
   if (absl::Status st = CheckRange(field + ".sigma", step.sigma, 0, 10);
       !st.ok()) {

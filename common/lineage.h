@@ -59,6 +59,8 @@ inline constexpr uint32_t kMaxStepSkip = 64;
 // come from (common/experiment_config.cc): INVALID_ARGUMENT naming `field`.
 absl::Status CheckInit(const LineageInit& init, const std::string& field);
 absl::Status CheckStep(const MutationStep& step, const std::string& field);
+// CheckStep's test alone (no message): the fast path of a decoder.
+bool StepInRange(const MutationStep& step);
 
 // The key of a lineage prefix: the init alone, then one step at a time.
 uint64_t LineageKey(const LineageInit& init);

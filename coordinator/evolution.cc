@@ -1,5 +1,7 @@
 #include "coordinator/evolution.h"
 
+#include <sys/resource.h>
+
 #include <chrono>
 #include <cmath>
 
@@ -87,6 +89,13 @@ v1::WorkerList RunMonitor::Workers() const {
 }
 
 namespace {
+
+double ProcessCpuSeconds() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return ru.ru_utime.tv_sec + 1e-6 * ru.ru_utime.tv_usec + ru.ru_stime.tv_sec +
+         1e-6 * ru.ru_stime.tv_usec;
+}
 
 std::string Num(double v) {
   if (!std::isfinite(v)) return "null";  // JSON has no NaN/Inf
@@ -259,6 +268,7 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
   double gen_seconds_sum = 0;
   int gens_timed = 0;
   std::vector<GenomeResult> results;
+  double cpu_before = ProcessCpuSeconds();
   for (int g = first_generation; g < ga.generations; ++g) {
     const auto t0 = Clock::now();
     std::vector<EvalJob> jobs(P);
@@ -349,7 +359,9 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     } else {
       // Rebuilt from its lineage (its parent, usually the last champion or
       // a parent of it, is cached), its stored hash checked.
-      auto built = BuildLineage(Flatten(*nodes[best]), &champion_cache_, nullptr);
+      FlatLineage flat = Flatten(*nodes[best]);
+      if (unchecked_champion_) flat.hash_known = flat.parent_hash_known = false;
+      auto built = BuildLineage(flat, &champion_cache_, nullptr);
       if (!built.ok()) return built.status();
       best_genome = *std::move(built);
     }
@@ -409,11 +421,15 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
       s->set_eta_seconds((ga.generations - 1 - g) * gen_seconds_sum /
                          gens_timed);
     });
+    // The coordinator's own CPU over the last loop (breeding, dispatch,
+    // checking, checkpoint): what bounds how many workers one can feed.
+    const double cpu_now = ProcessCpuSeconds();
     LOG(INFO) << absl::StrFormat(
         "generation %d: best %.3f (distance %.3f, violations %d) mean %.3f "
-        "sigma_m %.5f, %.1f s",
+        "sigma_m %.5f, %.1f s, coordinator cpu %.3f s",
         g, m.fitness.best, m.best_eval_return, m.best_violations,
-        m.fitness.mean, m.sigma_m, m.seconds);
+        m.fitness.mean, m.sigma_m, m.seconds, cpu_now - cpu_before);
+    cpu_before = cpu_now;
 
     if (g + 1 < ga.generations) {
       Breed(g, parent_nodes, parents, &nodes, &population);

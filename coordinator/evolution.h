@@ -88,6 +88,8 @@ class EvolutionRun {
   // Spot-check replication: the fraction of each generation's genomes that
   // the evaluator evaluates twice (SlotsToVerify). Default 0.
   void set_verify_fraction(double f) { verify_fraction_ = f; }
+  // Benchmarks only: rebuild champions without checking their stored hashes.
+  void set_unchecked_champion(bool u) { unchecked_champion_ = u; }
 
   // Runs to the last generation. `resume_from` continues after a checkpoint.
   absl::Status Run(const v1::Checkpoint* resume_from);
@@ -106,6 +108,7 @@ class EvolutionRun {
   PopulationEvaluator* evaluator_;
   RunMonitor* monitor_;
   double verify_fraction_ = 0;
+  bool unchecked_champion_ = false;
   // Champions rebuilt from lineages (remote evaluation): a few genomes.
   GenomeCache champion_cache_{16 * GenomeCache::EntryBytes()};
 };

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -159,6 +160,13 @@ const char* RemoteEvaluator::StateName(State s) {
 RemoteEvaluator::RemoteEvaluator(Options options)
     : options_(std::move(options)), here_cache_(int64_t{32} << 20) {
   lifetime_proto_ = ExportLifetime(options_.lifetime);
+  // The lifetime is validated once, as a worker will (each job is validated
+  // on its first dispatch).
+  if (auto v = ResolveLifetime(lifetime_proto_); !v.ok()) {
+    lifetime_status_ = absl::InvalidArgumentError(absl::StrCat(
+        "the coordinator's own lifetime settings are invalid: ",
+        v.status().message()));
+  }
   // ~10 ms per 1,000 steps of one task on one core (with a PPO update),
   // generously: the deadline is a multiple of this.
   expected_seconds_per_task_ = 1e-5 * options_.lifetime.exploration_steps;
@@ -239,35 +247,59 @@ void RemoteEvaluator::StartProbes(Clock::time_point now) {
 absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
                                         const std::vector<EvalJob>& jobs,
                                         Generation* gen) {
-  v1::EvaluateRequest req;
+  // One request object, reused: gRPC serializes it when the call starts, and
+  // Clear() keeps the jobs' memory for the next call.
+  if (!lifetime_status_.ok()) return lifetime_status_;
+  v1::EvaluateRequest& req = request_;
+  req.Clear();
   *req.mutable_lifetime() = lifetime_proto_;
   int64_t tasks = 0;
+  const bool validate = std::any_of(batch.begin(), batch.end(), [&](int j) {
+    return !gen->jobs[j].validated;
+  });
+  std::vector<ValidatedRequest::Job> validated;
+  const LineageNode* previous = nullptr;  // the last lineage job's node
+  int previous_index = -1;
   for (int j : batch) {
     const EvalJob& spec = jobs[j];
+    const int index = req.jobs_size();
+    v1::GenomeJob* job = req.add_jobs();
     if (spec.lineage) {
-      ToProto(*spec.lineage, spec.tasks, static_cast<uint64_t>(j),
-              req.add_jobs());
+      // The history it shares with the previous lineage job of this call
+      // (their deepest common ancestor) goes on the wire once.
+      const LineageNode* a = spec.lineage;
+      const LineageNode* b = previous;
+      if (b) {
+        while (a && a->depth > b->depth) a = a->parent.get();
+        while (b && b->depth > a->depth) b = b->parent.get();
+        while (a && b && a != b) {
+          a = a->parent.get();
+          b = b->parent.get();
+        }
+      }
+      const LineageNode* shared = b && a == b ? a : nullptr;
+      ToProto(*spec.lineage, spec.tasks, static_cast<uint64_t>(j), job, shared,
+              shared ? previous_index : -1);
+      previous = spec.lineage;
+      previous_index = index;
     } else {
-      ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(j),
-              req.add_jobs());
+      ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(j), job);
     }
     tasks += static_cast<int64_t>(spec.tasks.size());
-    Generation::Job& s = gen->jobs[j];
-    if (!s.validated) {
-      // The worker's own validation, run here first: a request that passes
-      // it and is then refused by a worker is that worker's fault.
-      v1::EvaluateRequest one;
-      *one.mutable_lifetime() = lifetime_proto_;
-      *one.add_jobs() = req.jobs(req.jobs_size() - 1);
-      auto v = ValidateRequest(one);
-      if (!v.ok()) {
+    if (validate) {
+      // The worker's own validation, run here first (once per job): a
+      // request that passes it and is then refused by a worker is that
+      // worker's fault.
+      ValidatedRequest::Job v;
+      if (absl::Status st = ValidateJob(*job, index, validated, &v); !st.ok()) {
         return absl::InvalidArgumentError(
             absl::StrCat("the coordinator's own request for genome ", j,
-                         " is invalid: ", v.status().message()));
+                         " is invalid: ", st.message()));
       }
-      s.validated = true;
+      validated.push_back(std::move(v));
+      gen->jobs[j].validated = true;
     }
-    s.busy_on.push_back(w);
+    gen->jobs[j].busy_on.push_back(w);
   }
   auto* c = new Call;
   c->kind = Call::kEvaluate;
@@ -542,6 +574,16 @@ void RemoteEvaluator::StartGeneration(const std::vector<EvalJob>& jobs,
   gen->jobs.resize(jobs.size());
   bool audit_chosen = false;
   absl::MutexLock lock(&mu_);
+  // Siblings next to each other, so a call's jobs share most of their
+  // history on the wire (the order changes no result).
+  std::vector<int> order(jobs.size());
+  std::iota(order.begin(), order.end(), 0);
+  auto parent_key = [&](int i) -> uint64_t {
+    const LineageNode* n = jobs[i].lineage;
+    return n ? (n->parent ? n->parent->key : n->key) : 0;
+  };
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return parent_key(a) < parent_key(b); });
   for (size_t i = 0; i < jobs.size(); ++i) {
     Generation::Job& s = gen->jobs[i];
     if (jobs[i].verify && !audit_chosen) {
@@ -550,6 +592,9 @@ void RemoteEvaluator::StartGeneration(const std::vector<EvalJob>& jobs,
     }
     s.need = jobs[i].verify ? 2 : 1;
     s.queued = s.need;
+  }
+  for (int i : order) {
+    Generation::Job& s = gen->jobs[i];
     // A child goes first to the worker that built its parent last time (it
     // holds it in its cache); an elite to the one that built it.
     Worker* holder = nullptr;
@@ -566,11 +611,10 @@ void RemoteEvaluator::StartGeneration(const std::vector<EvalJob>& jobs,
     }
     if (holder) {
       s.preferred_ticket = true;
-      gen->preferred[holder].push_back(static_cast<int>(i));
+      gen->preferred[holder].push_back(i);
       continue;
     }
-    for (int k = 0; k < s.need; ++k)
-      gen->pending.push_back(static_cast<int>(i));
+    for (int k = 0; k < s.need; ++k) gen->pending.push_back(i);
   }
   holders_.clear();  // rebuilt from this generation's answers
   for (auto& w : workers_) w->evaluations_before = w->evaluations;

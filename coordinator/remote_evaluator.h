@@ -170,6 +170,8 @@ class RemoteEvaluator : public PopulationEvaluator {
 
   Options options_;
   v1::LifetimeConfig lifetime_proto_;  // the exported lifetime
+  v1::EvaluateRequest request_;         // reused by StartCall
+  absl::Status lifetime_status_;
   GenomeCache here_cache_;  // genomes the coordinator rebuilt (arbitration)
   double expected_seconds_per_task_;
   grpc::CompletionQueue cq_;

@@ -91,20 +91,47 @@ absl::StatusOr<Genome> DecodeGenome(const v1::GenomeData& g,
 }  // namespace
 
 absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
+                           absl::Span<const ValidatedRequest::Job> earlier,
                            FlatLineage* out) {
   *out = FlatLineage{};
-  out->init.seed = l.init_seed();
-  auto init_kind = PolicyInitFromProto(l.init_kind(), f + ".init_kind");
-  if (!init_kind.ok()) return init_kind.status();
-  out->init.config.policy_init = *init_kind;
-  out->init.config.initial_sigma = l.init_sigma();
-  out->init.config.initial_learning_rate = l.init_learning_rate();
-  if (absl::Status st = CheckInit(out->init, f); !st.ok()) return st;
+  int prefix = 0;
+  if (l.prefix_job() != 0) {
+    const int i = l.prefix_job() - 1;
+    if (i < 0 || i >= static_cast<int>(earlier.size()) ||
+        !earlier[i].has_lineage) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          f, ".prefix_job = ", l.prefix_job(), " names no earlier lineage job (",
+          earlier.size(), " before this one)"));
+    }
+    const FlatLineage& base = earlier[i].lineage;
+    if (l.prefix_steps() < 0 ||
+        l.prefix_steps() > static_cast<int>(base.steps.size())) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".prefix_steps = ", l.prefix_steps(),
+                       " is out of range [0, ", base.steps.size(), "]"));
+    }
+    prefix = l.prefix_steps();
+    out->init = base.init;
+    out->steps.assign(base.steps.begin(), base.steps.begin() + prefix);
+  } else {
+    if (l.prefix_steps() != 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".prefix_steps is set without prefix_job"));
+    }
+    out->init.seed = l.init_seed();
+    auto init_kind = PolicyInitFromProto(l.init_kind(), f + ".init_kind");
+    if (!init_kind.ok()) return init_kind.status();
+    out->init.config.policy_init = *init_kind;
+    out->init.config.initial_sigma = l.init_sigma();
+    out->init.config.initial_learning_rate = l.init_learning_rate();
+    if (absl::Status st = CheckInit(out->init, f); !st.ok()) return st;
+  }
   const int n = l.step_seed_size();
-  if (n > kMaxLineageSteps) {
+  if (n > kMaxLineageSteps - prefix) {
     return absl::InvalidArgumentError(absl::StrCat(
-        f, ".step_seed has ", n, " entries; allowed at most ",
-        kMaxLineageSteps, " (evolution.generations' bound)"));
+        f, ".step_seed has ", n, " entries", prefix ? " after the prefix" : "",
+        "; allowed at most ", kMaxLineageSteps,
+        " steps (evolution.generations' bound)"));
   }
   struct Column {
     const char* name;
@@ -121,23 +148,29 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
                        " entries; step_seed has ", n, " (one per step)"));
     }
   }
-  out->steps.resize(n);
+  out->steps.resize(prefix + n);
   for (int k = 0; k < n; ++k) {
-    MutationStep& s = out->steps[k];
+    MutationStep& s = out->steps[prefix + k];
     s.seed = l.step_seed(k);
     s.sigma = l.step_sigma(k);
     s.skip = l.step_skip(k);
     s.lr_sd = l.step_lr_sd(k);
+    const int rule = l.step_lr_rule(k);
+    if (rule >= v1::LEARNING_RATE_RULE_UNSPECIFIED &&
+        rule <= v1::LEARNING_RATE_RULE_PAPER_TEXT && StepInRange(s)) {
+      // The common case, without building a field name per step.
+      s.lr_rule = *LearningRateRuleFromProto(rule, "");
+      continue;
+    }
     const std::string at = absl::StrCat("[", k, "]");
-    auto rule = LearningRateRuleFromProto(l.step_lr_rule(k),
-                                          absl::StrCat(f, ".step_lr_rule", at));
-    if (!rule.ok()) return rule.status();
-    s.lr_rule = *rule;
+    auto r = LearningRateRuleFromProto(rule, absl::StrCat(f, ".step_lr_rule", at));
+    if (!r.ok()) return r.status();
+    s.lr_rule = *r;
     if (absl::Status st = CheckStep(s, absl::StrCat(f, ".step", at)); !st.ok()) {
       return st;
     }
   }
-  if (l.has_parent_hash() && n == 0) {
+  if (l.has_parent_hash() && out->steps.empty()) {
     return absl::InvalidArgumentError(
         absl::StrCat(f, ".parent_hash is set on a lineage without steps"));
   }
@@ -145,6 +178,39 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
   out->parent_hash = l.parent_hash();
   out->hash_known = l.has_hash();
   out->hash = l.hash();
+  return absl::OkStatus();
+}
+
+absl::Status ValidateJob(const v1::GenomeJob& job, int index,
+                         absl::Span<const ValidatedRequest::Job> earlier,
+                         ValidatedRequest::Job* out) {
+  const std::string f = absl::StrCat("jobs[", index, "]");
+  ValidatedRequest::Job& v = *out;
+  v.id = job.id();
+  if (job.has_lineage()) {
+    v.has_lineage = true;
+    absl::Status st =
+        DecodeLineage(job.lineage(), f + ".lineage", earlier, &v.lineage);
+    if (!st.ok()) return st;
+  } else {
+    auto genome = DecodeGenome(job.genome(), f + ".genome");
+    if (!genome.ok()) return genome.status();
+    v.genome = std::make_shared<const Genome>(*std::move(genome));
+  }
+  if (job.tasks_size() < 1 || job.tasks_size() > kMaxTasksPerJob) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".tasks has ", job.tasks_size(),
+                     " entries; allowed [1, ", kMaxTasksPerJob, "]"));
+  }
+  for (int k = 0; k < job.tasks_size(); ++k) {
+    const v1::TaskSpec& t = job.tasks(k);
+    if (t.goal_index() < 0 || t.goal_index() > 1000000) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".tasks[", k, "].goal_index = ", t.goal_index(),
+                       " is out of range [0, 1000000]"));
+    }
+    v.tasks.push_back({t.goal_index(), t.seed()});
+  }
   return absl::OkStatus();
 }
 
@@ -163,35 +229,12 @@ absl::StatusOr<ValidatedRequest> ValidateRequest(
   }
   int64_t steps = 0;
   for (int j = 0; j < req.jobs_size(); ++j) {
-    const v1::GenomeJob& job = req.jobs(j);
-    const std::string f = absl::StrCat("jobs[", j, "]");
     ValidatedRequest::Job v;
-    v.id = job.id();
-    if (job.has_lineage()) {
-      v.has_lineage = true;
-      absl::Status st = DecodeLineage(job.lineage(), f + ".lineage", &v.lineage);
-      if (!st.ok()) return st;
-    } else {
-      auto genome = DecodeGenome(job.genome(), f + ".genome");
-      if (!genome.ok()) return genome.status();
-      v.genome = std::make_shared<const Genome>(*std::move(genome));
+    if (absl::Status st = ValidateJob(req.jobs(j), j, out.jobs, &v); !st.ok()) {
+      return st;
     }
-    if (job.tasks_size() < 1 || job.tasks_size() > kMaxTasksPerJob) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".tasks has ", job.tasks_size(),
-                       " entries; allowed [1, ", kMaxTasksPerJob, "]"));
-    }
-    for (int k = 0; k < job.tasks_size(); ++k) {
-      const v1::TaskSpec& t = job.tasks(k);
-      if (t.goal_index() < 0 || t.goal_index() > 1000000) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(f, ".tasks[", k, "].goal_index = ", t.goal_index(),
-                         " is out of range [0, 1000000]"));
-      }
-      v.tasks.push_back({t.goal_index(), t.seed()});
-    }
-    steps +=
-        static_cast<int64_t>(job.tasks_size()) * out.lifetime.exploration_steps;
+    steps += static_cast<int64_t>(v.tasks.size()) *
+             out.lifetime.exploration_steps;
     out.jobs.push_back(std::move(v));
   }
   if (steps > kMaxStepsPerRequest) {
@@ -395,9 +438,49 @@ void ToProto(const FlatLineage& l, v1::Lineage* out) {
 }
 
 void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
-             uint64_t id, v1::GenomeJob* out) {
+             uint64_t id, v1::GenomeJob* out, const LineageNode* prefix,
+             int prefix_job) {
   out->set_id(id);
-  ToProto(Flatten(lineage), out->mutable_lineage());
+  // Straight from the tree into the packed columns, newest step last (the
+  // coordinator's per-genome cost: no flat copy in between).
+  v1::Lineage* l = out->mutable_lineage();
+  int shared = 0;
+  if (prefix && prefix_job >= 0) {
+    shared = prefix->depth;
+    l->set_prefix_job(prefix_job + 1);
+    l->set_prefix_steps(shared);
+  } else {
+    const GenomeInitConfig& init = lineage.init.config;
+    l->set_init_seed(lineage.init.seed);
+    l->set_init_kind(ToProto(init.policy_init));
+    l->set_init_sigma(init.initial_sigma);
+    l->set_init_learning_rate(init.initial_learning_rate);
+  }
+  const int n = lineage.depth - shared;
+  l->mutable_step_seed()->Resize(n, 0);
+  l->mutable_step_sigma()->Resize(n, 0);
+  l->mutable_step_skip()->Resize(n, 0);
+  l->mutable_step_lr_rule()->Resize(n, 0);
+  l->mutable_step_lr_sd()->Resize(n, 0);
+  uint64_t* seed = l->mutable_step_seed()->mutable_data();
+  double* sigma = l->mutable_step_sigma()->mutable_data();
+  uint32_t* skip = l->mutable_step_skip()->mutable_data();
+  int* rule = l->mutable_step_lr_rule()->mutable_data();
+  double* lr_sd = l->mutable_step_lr_sd()->mutable_data();
+  const LineageNode* node = &lineage;
+  for (int d = n - 1; d >= 0; --d) {
+    const MutationStep& s = node->step;
+    seed[d] = s.seed;
+    sigma[d] = s.sigma;
+    skip[d] = s.skip;
+    rule[d] = ToProto(s.lr_rule);
+    lr_sd[d] = s.lr_sd;
+    node = node->parent.get();
+  }
+  if (lineage.built) l->set_hash(lineage.param_hash);
+  if (lineage.parent && lineage.parent->built) {
+    l->set_parent_hash(lineage.parent->param_hash);
+  }
   for (const TaskSpec& t : tasks) {
     v1::TaskSpec* p = out->add_tasks();
     p->set_goal_index(t.goal_index);

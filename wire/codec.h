@@ -51,7 +51,15 @@ struct ValidatedRequest {
 // A lineage from the wire, every field checked (INVALID_ARGUMENT naming it,
 // under the prefix `field`).
 absl::Status DecodeLineage(const v1::Lineage& lineage, const std::string& field,
+                           absl::Span<const ValidatedRequest::Job> earlier,
                            FlatLineage* out);
+// One job of a request (its index names it in errors); the lifetime and the
+// request-wide limits are ValidateRequest's.
+// `earlier`: the request's jobs before this one, already validated (a
+// lineage may share their history).
+absl::Status ValidateJob(const v1::GenomeJob& job, int index,
+                         absl::Span<const ValidatedRequest::Job> earlier,
+                         ValidatedRequest::Job* out);
 absl::StatusOr<ValidatedRequest> ValidateRequest(
     const v1::EvaluateRequest& req);
 
@@ -82,8 +90,12 @@ GenomeResult FromProto(const v1::GenomeResult& r);
 // lineage.
 void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
              uint64_t id, v1::GenomeJob* out);
+// `prefix`: an ancestor of `lineage` that is the lineage of the request's
+// job `prefix_job` (or one of its ancestors): only the steps after it are
+// written (Lineage.prefix_job).
 void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
-             uint64_t id, v1::GenomeJob* out);
+             uint64_t id, v1::GenomeJob* out,
+             const LineageNode* prefix = nullptr, int prefix_job = -1);
 void ToProto(const FlatLineage& lineage, v1::Lineage* out);
 
 }  // namespace mlin

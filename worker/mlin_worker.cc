@@ -11,6 +11,7 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/synchronization/mutex.h"
 #include "common/cli.h"
 #include "common/numerics.h"
 #include "glog/logging.h"
@@ -107,6 +108,10 @@ int Main() {
 int main(int argc, char** argv) {
   mlin::BlockTerminationSignals();
   absl::SetProgramUsageMessage("Evaluate MLIN genomes for a coordinator.");
+  // Abseil's debug-build deadlock detector costs ~4% of the coordinator's
+  // CPU at a thousand workers (a graph update per lock); the tests and the
+  // clang -Wthread-safety build check the lock order instead.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   mlin::ParseFlags(argc, argv);
   FLAGS_logtostderr = true;
   google::InitGoogleLogging(argv[0]);

@@ -1,0 +1,273 @@
+// stub_workers: N simulated workers in one process, for the coordinator
+// scale harness (bench/coordinator_scale.py). Not a worker: it computes no
+// lifetime.
+//
+//   stub_workers --workers=N --capacity=C --delay_ms=D --port_file=F
+//
+// Each simulated worker has its own port on 127.0.0.1, its own instance id
+// and C slots; a job occupies a slot for D ms (queued behind the slot's
+// earlier jobs) and a call is answered when its last job is done. Answers
+// are derived from the job (its lineage key and task seeds), so a run is
+// deterministic: the fitness of a task is -(5 + 10 u) with u from the key,
+// the genome's hash is the lineage's stored hash where it has one (an
+// elite), else a mix of its key, and its learning rate is 0.01. The port
+// file lists one port per line; SIGTERM stops it and prints its CPU time.
+#include <sys/resource.h>
+
+#include <chrono>
+#include <condition_variable>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <queue>
+#include <thread>
+#include <unordered_map>
+#include <vector>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/strings/numbers.h"
+#include "common/lineage.h"
+#include "glog/logging.h"
+#include "grpcpp/grpcpp.h"
+#include "mlin/v1/service.grpc.pb.h"
+#include "proto/grpc_util.h"
+#include "wire/codec.h"
+
+ABSL_FLAG(int, workers, 32, "simulated workers (one port each)");
+ABSL_FLAG(int, capacity, 4, "slots per simulated worker (its threads)");
+ABSL_FLAG(double, delay_ms, 100, "time one job holds a slot");
+ABSL_FLAG(std::string, port_file, "", "write the ports here, one per line");
+
+namespace mlin {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+struct SimWorker {
+  std::vector<Clock::time_point> slot_free;
+  uint64_t instance = 0;
+};
+
+struct Due {
+  Clock::time_point at;
+  grpc::ServerUnaryReactor* reactor;
+  bool operator<(const Due& o) const { return at > o.at; }  // min-heap
+};
+
+class StubService final : public v1::Worker::CallbackService {
+ public:
+  StubService(int capacity, double delay_ms)
+      : capacity_(capacity),
+        delay_(std::chrono::duration_cast<Clock::duration>(
+            std::chrono::duration<double, std::milli>(delay_ms))),
+        timer_([this] { TimerLoop(); }) {}
+  ~StubService() override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      stopping_ = true;
+    }
+    cv_.notify_all();
+    timer_.join();
+  }
+
+  void AddWorker(int port) {
+    SimWorker w;
+    w.slot_free.assign(capacity_, Clock::time_point{});
+    w.instance = Mix64(0x57ab0000ULL + port);
+    workers_[port] = w;
+  }
+
+  grpc::ServerUnaryReactor* Evaluate(grpc::CallbackServerContext* ctx,
+                                     const v1::EvaluateRequest* req,
+                                     v1::EvaluateResponse* resp) override {
+    grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+    SimWorker* w = Find(ctx);
+    if (!w) {
+      reactor->Finish(grpc::Status(grpc::StatusCode::NOT_FOUND, "no worker"));
+      return reactor;
+    }
+    Clock::time_point done{};
+    const Clock::time_point now = Clock::now();
+    std::vector<std::vector<uint64_t>> keys;
+    for (const v1::GenomeJob& job : req->jobs()) {
+      Answer(job, &keys, resp->add_results());
+      std::lock_guard<std::mutex> lock(mu_);
+      auto slot = std::min_element(w->slot_free.begin(), w->slot_free.end());
+      *slot = std::max(*slot, now) + delay_;
+      done = std::max(done, *slot);
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      due_.push({done, reactor});
+    }
+    cv_.notify_one();
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* GetInfo(grpc::CallbackServerContext* ctx,
+                                    const v1::WorkerInfoRequest*,
+                                    v1::WorkerInfo* info) override {
+    grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+    static const v1::WorkerInfo local = LocalWorkerInfo(capacity_);
+    *info = local;
+    if (SimWorker* w = Find(ctx)) info->set_instance(w->instance);
+    info->set_isa("stub");
+    reactor->Finish(grpc::Status::OK);
+    return reactor;
+  }
+
+ private:
+  SimWorker* Find(grpc::CallbackServerContext* ctx) {
+    const grpc::string_ref authority = ctx->ExperimentalGetAuthority();
+    const std::string a(authority.data(), authority.size());
+    int port = 0;
+    if (!absl::SimpleAtoi(a.substr(a.rfind(':') + 1), &port)) return nullptr;
+    auto it = workers_.find(port);  // read-only after start-up
+    return it == workers_.end() ? nullptr : &it->second;
+  }
+
+  // `keys[i]`: the prefix keys (by depth) of the request's job i.
+  static void Answer(const v1::GenomeJob& job,
+                     std::vector<std::vector<uint64_t>>* keys,
+                     v1::GenomeResult* out) {
+    uint64_t key = 0;
+    bool hash_known = false;
+    uint64_t hash = 0;
+    keys->emplace_back();
+    std::vector<uint64_t>& mine = keys->back();
+    if (job.has_lineage()) {
+      const v1::Lineage& l = job.lineage();
+      const int base = l.prefix_job() - 1;
+      if (base >= 0 && base + 1 < static_cast<int>(keys->size()) &&
+          l.prefix_steps() < static_cast<int>((*keys)[base].size())) {
+        const std::vector<uint64_t>& from = (*keys)[base];
+        mine.assign(from.begin(), from.begin() + l.prefix_steps() + 1);
+      } else {
+        LineageInit init;
+        init.seed = l.init_seed();
+        init.config.policy_init = l.init_kind() == v1::POLICY_INIT_ORTHOGONAL
+                                      ? PolicyInit::kOrthogonal
+                                      : PolicyInit::kDefault;
+        init.config.initial_sigma = l.init_sigma();
+        init.config.initial_learning_rate = l.init_learning_rate();
+        mine.push_back(LineageKey(init));
+      }
+      for (int k = 0; k < l.step_seed_size(); ++k) {
+        MutationStep s;
+        s.seed = l.step_seed(k);
+        s.sigma = l.step_sigma(k);
+        s.skip = l.step_skip(k);
+        s.lr_rule = static_cast<LearningRateRule>(
+            std::max(0, static_cast<int>(l.step_lr_rule(k)) - 1));
+        s.lr_sd = l.step_lr_sd(k);
+        mine.push_back(LineageKey(mine.back(), s));
+      }
+      key = mine.back();
+      hash_known = l.has_hash();
+      hash = l.hash();
+    } else {
+      key = Mix64(job.genome().params().size() ^ job.id());
+    }
+    out->set_id(job.id());
+    double sum = 0;
+    for (const v1::TaskSpec& t : job.tasks()) {
+      const double u =
+          static_cast<double>(Mix64(key ^ t.seed()) >> 11) * 0x1p-53;
+      v1::TaskResult* r = out->add_tasks();
+      r->set_eval_return(-(5 + 10 * u));
+      r->set_fitness(r->eval_return());
+      r->set_episodes(1);
+      r->set_final_distance(0.5);
+      sum += r->fitness();
+    }
+    out->set_fitness(sum);
+    out->set_learning_rate(0.01);
+    out->set_param_hash(hash_known ? hash : Mix64(key));
+  }
+
+  void TimerLoop() {
+    std::unique_lock<std::mutex> lock(mu_);
+    for (;;) {
+      if (stopping_) return;
+      if (due_.empty()) {
+        cv_.wait(lock);
+        continue;
+      }
+      const Due next = due_.top();
+      if (Clock::now() < next.at) {
+        cv_.wait_until(lock, next.at);
+        continue;
+      }
+      due_.pop();
+      lock.unlock();
+      next.reactor->Finish(grpc::Status::OK);
+      lock.lock();
+    }
+  }
+
+  const int capacity_;
+  const Clock::duration delay_;
+  std::map<int, SimWorker> workers_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::priority_queue<Due> due_;
+  bool stopping_ = false;
+  std::thread timer_;
+};
+
+int Main() {
+  const int n = absl::GetFlag(FLAGS_workers);
+  const int capacity = absl::GetFlag(FLAGS_capacity);
+  if (n < 1 || n > 8192 || capacity < 1 || capacity > 64) {
+    std::fprintf(stderr, "--workers in [1, 8192], --capacity in [1, 64]\n");
+    return 2;
+  }
+  StubService service(capacity, absl::GetFlag(FLAGS_delay_ms));
+  grpc::ServerBuilder builder;
+  std::vector<int> ports(n, 0);
+  for (int i = 0; i < n; ++i) {
+    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(),
+                             &ports[i]);
+  }
+  builder.RegisterService(&service);
+  builder.SetMaxReceiveMessageSize(kMaxMessageBytes);
+  builder.SetMaxSendMessageSize(kMaxMessageBytes);
+  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  if (!server) {
+    std::fprintf(stderr, "stub_workers: cannot start (file descriptors?)\n");
+    return 1;
+  }
+  for (int p : ports) service.AddWorker(p);
+  if (const std::string pf = absl::GetFlag(FLAGS_port_file); !pf.empty()) {
+    const std::string tmp = pf + ".tmp";
+    {
+      std::ofstream out(tmp);
+      for (int p : ports) out << p << "\n";
+    }
+    std::rename(tmp.c_str(), pf.c_str());
+  }
+  LOG(INFO) << "stub_workers: " << n << " workers x " << capacity
+            << " slots on 127.0.0.1";
+  const int sig = WaitForTerminationSignal();
+  server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  std::printf("stub_workers cpu_s %.3f (signal %d)\n",
+              ru.ru_utime.tv_sec + ru.ru_utime.tv_usec * 1e-6 +
+                  ru.ru_stime.tv_sec + ru.ru_stime.tv_usec * 1e-6,
+              sig);
+  return 0;
+}
+
+}  // namespace
+}  // namespace mlin
+
+int main(int argc, char** argv) {
+  mlin::BlockTerminationSignals();
+  absl::ParseCommandLine(argc, argv);
+  FLAGS_logtostderr = true;
+  google::InitGoogleLogging(argv[0]);
+  return mlin::Main();
+}
