@@ -13,6 +13,8 @@
 //    peak to hold the lifetime against (docs/PERFORMANCE.md).
 //  - BM_RowGemm / BM_WeightGrad: the PPO's 100 x 100 layer over 2,000
 //    samples (forward with tanh; weight gradient).
+//  - BM_MutationStep and BM_LineageRebuild/250: a lineage genome rebuilt
+//    from its parent (one mutation) and from its init (250 steps, no cache).
 //  - BM_MlpForwardBackward: actor + critic forward and backward on 2,000
 //    samples, mlin's kernels against the Eigen path the numerics used before
 //    version 2 (kept as this row for one release, to measure the ratio).
@@ -22,6 +24,7 @@
 #include "benchmark/benchmark.h"
 #include "common/kernels.h"
 #include "common/lifetime.h"
+#include "common/lineage.h"
 #include "common/mlp.h"
 #include "glog/logging.h"
 
@@ -248,6 +251,39 @@ void BM_ActorInstinctStep(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * batch);
 }
 BENCHMARK(BM_ActorInstinctStep)->Arg(1)->Arg(4);
+
+// Rebuilding a lineage genome (common/lineage.h): one mutation step (a
+// child whose parent a worker holds), and a whole lineage of `depth` steps
+// from its init with no cache (a cold worker at generation `depth`).
+void BM_LineageRebuild(benchmark::State& state) {
+  GaConfig ga;
+  const int depth = static_cast<int>(state.range(0));
+  auto node = LineageNode::Root(InitOf(ga, 1, 0));
+  for (int g = 0; g < depth; ++g) {
+    int pick = 0;
+    node = LineageNode::Child(node, PlanChild(ga, 1, g, 1, 1, &pick));
+  }
+  const FlatLineage flat = Flatten(*node);
+  for (auto _ : state) {
+    auto g = BuildLineage(flat, nullptr, nullptr);
+    benchmark::DoNotOptimize(g);
+  }
+}
+BENCHMARK(BM_LineageRebuild)->Arg(250)->Unit(benchmark::kMillisecond);
+
+void BM_MutationStep(benchmark::State& state) {
+  GaConfig ga;
+  const Genome parent = InitialGenome(ga, 1, 0);
+  int pick = 0;
+  const MutationStep step = PlanChild(ga, 1, 0, 1, 1, &pick);
+  Genome child;
+  for (auto _ : state) {
+    child = parent;
+    ApplyStep(step, ga.init.initial_learning_rate, &child);
+    benchmark::DoNotOptimize(child.params.data());
+  }
+}
+BENCHMARK(BM_MutationStep)->Unit(benchmark::kMillisecond);
 
 void RegisterPerKernels() {
   for (const std::string& k : AvailableKernels()) {

@@ -112,6 +112,13 @@ std::string StatusLine(const v1::RunStatus& s) {
                           static_cast<long long>(s.verifications()),
                           static_cast<long long>(s.mismatches()));
   }
+  if (s.lineage_jobs() > 0) {
+    absl::StrAppendFormat(
+        &line, ", lineage jobs %lld (%.2f mutations replayed each, %.0f B/job)",
+        static_cast<long long>(s.lineage_jobs()),
+        static_cast<double>(s.mutations_replayed()) / s.lineage_jobs(),
+        s.wire_bytes_per_job());
+  }
   if (s.has_last()) {
     absl::StrAppendFormat(
         &line,
