@@ -657,11 +657,14 @@ std::vector<int> RemoteEvaluator::TakeBatch(Worker* w, int max,
   if (static_cast<int>(batch.size()) < max) {
     // Steal from the longest preferred list of another worker (from its
     // back: the jobs its owner would reach last).
+    // (The first list with a call's worth to spare will do: a scan of every
+    // list per call would cost O(workers) each.)
     std::deque<int>* victim = nullptr;
     for (auto& [owner, list] : gen->preferred) {
       if (owner != w && !list.empty() &&
           (!victim || list.size() > victim->size())) {
         victim = &list;
+        if (static_cast<int>(list.size()) >= 2 * max) break;
       }
     }
     if (victim) take_preferred(victim, true);
@@ -717,8 +720,11 @@ absl::Status RemoteEvaluator::FindStranded(Generation* gen,
     if (w->state != State::kQuarantined) all_quarantined = false;
     if (w->state == State::kNew || w->state == State::kProbing) probing = true;
     // One entry per worker process (two addresses of one process are one
-    // source), so the size test below counts sources.
-    if ((w->state == State::kUp || w->state == State::kNew ||
+    // source), so the size test below counts sources; past four sources
+    // the test is false, so the list stops growing (a thousand workers
+    // would make this quadratic).
+    if (eligible.size() <= 3 &&
+        (w->state == State::kUp || w->state == State::kNew ||
          w->state == State::kProbing) &&
         std::none_of(eligible.begin(), eligible.end(), [&](Worker* e) {
           return Generation::Same(e, w.get());
