@@ -109,8 +109,10 @@ class EvolutionRun {
   RunMonitor* monitor_;
   double verify_fraction_ = 0;
   bool unchecked_champion_ = false;
-  // Champions rebuilt from lineages (remote evaluation): a few genomes.
-  GenomeCache champion_cache_{16 * GenomeCache::EntryBytes()};
+  // Champions rebuilt from lineages (remote evaluation): every 8th ancestor
+  // of a 250-step lineage and then some (~9 MB), so a new champion replays
+  // only the steps since it parted from an earlier one.
+  GenomeCache champion_cache_{64 * GenomeCache::EntryBytes()};
 };
 
 }  // namespace mlin

@@ -43,7 +43,7 @@ spec:
           image: mlin:latest
           imagePullPolicy: IfNotPresent
           command: ["mlin_worker", "--listen=0.0.0.0:50051", "--threads=2",
-                    "--shutdown_grace_s=30"]
+                    "--lineage_cache_mb=64", "--shutdown_grace_s=30"]
           ports:
             - containerPort: 50051
               name: grpc
@@ -54,8 +54,9 @@ spec:
             limits:
               cpu: "2"
               # docs/DEPLOY.md: a 2-thread worker stays under 256 MiB even
-              # when flooded (admission control + resource quota).
-              memory: 320Mi
+              # when flooded (admission control + resource quota), plus its
+              # 64 MiB lineage cache.
+              memory: 384Mi
           readinessProbe:
             exec:
               command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50051", "health"]

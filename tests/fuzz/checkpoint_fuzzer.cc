@@ -5,6 +5,7 @@
 #include <string>
 
 #include "common/experiment_config.h"
+#include "coordinator/ancestry.h"
 #include "coordinator/run_store.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
@@ -20,6 +21,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     auto c = mlin::DecodeCheckpoint(candidate);
     if (!c.ok()) continue;
     for (const auto& p : c->parents()) (void)mlin::ParseGenome(p.genome());
+    // The lineage table (format 2): any bytes, refused or decoded.
+    (void)mlin::DecodeAncestry(*c);
     (void)mlin::ResolveExperiment(c->config());
   }
   return 0;

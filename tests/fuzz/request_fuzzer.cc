@@ -58,10 +58,18 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (v->jobs.size() > 2) v->jobs.resize(2);
   for (auto& job : v->jobs) {
     if (job.tasks.size() > 2) job.tasks.resize(2);
+    // A lineage replays a mutation per step (~0.4 ms): keep it short.
+    if (job.has_lineage && job.lineage.steps.size() > 4) return 0;
   }
-  static mlin::EvaluationService service(1);
+  static mlin::EvaluationService service(1, int64_t{8} << 20);
   mlin::v1::EvaluateResponse out;
-  service.EvaluateJobs(*v, &out);
+  const absl::Status st = service.EvaluateJobs(*v, &out);
+  // The one refusal after validation: a lineage whose stored hash its
+  // rebuild does not match.
+  if (!st.ok()) {
+    if (st.code() != absl::StatusCode::kDataLoss) __builtin_trap();
+    return 0;
+  }
   if (out.results_size() != static_cast<int>(v->jobs.size())) __builtin_trap();
   // An honest worker's answer always passes the coordinator's result check
   // (a false alarm would quarantine honest workers).
