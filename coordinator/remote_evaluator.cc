@@ -999,7 +999,10 @@ absl::Status RemoteEvaluator::EvaluateAll(
   ++epoch_;
   StartGeneration(jobs, &gen);
   latencies_ms_.clear();
-  last_none_log_ = Clock::now();
+  {
+    absl::MutexLock lock(&mu_);
+    last_none_log_ = Clock::now();
+  }
   const int total = static_cast<int>(jobs.size());
   int reported = -1;
   auto report = [&](int done_now) {
