@@ -123,7 +123,14 @@ def row(args, n, population, tmp):
         raise RuntimeError("coordinator failed (%d): %s" % (r.returncode, text[-2000:]))
     gens = {int(m.group(1)): (float(m.group(2)), float(m.group(3))) for m in re.finditer(
         r"generation (\d+): .*, ([0-9.]+) s, coordinator cpu ([0-9.]+) s", text)}
-    measured = [gens[g] for g in (251, 252) if g in gens]
+    # Wall seconds at full precision from metrics.jsonl (the log rounds).
+    seconds = {}
+    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+        for line in f:
+            m = json.loads(line)
+            seconds[m["generation"]] = m["seconds"]
+    measured = [(seconds[g], gens[g][1]) for g in (251, 252)
+                if g in gens and g in seconds]
     if len(measured) != 2:
         raise RuntimeError("generation lines missing: %s" % sorted(gens))
     wire = [float(x) for x in re.findall(r"wire ([0-9.]+) bytes per job", text)]

@@ -38,7 +38,8 @@ int Main() {
   const GaConfig& ga = x->ga;
   const int last = absl::GetFlag(FLAGS_generation);
   if (last < 0 || last + 1 >= ga.generations) {
-    std::fprintf(stderr, "--generation must be in [0, evolution.generations - 2]\n");
+    std::fprintf(stderr,
+                 "--generation must be in [0, evolution.generations - 2]\n");
     return 2;
   }
   std::vector<std::shared_ptr<const LineageNode>> nodes;
@@ -60,7 +61,8 @@ int Main() {
     order = RankByFitness(fitness);
     if (g == last) break;
     std::vector<std::shared_ptr<const LineageNode>> parents;
-    for (int r = 0; r < ga.num_parents(); ++r) parents.push_back(nodes[order[r]]);
+    for (int r = 0; r < ga.num_parents(); ++r)
+      parents.push_back(nodes[order[r]]);
     std::vector<std::shared_ptr<const LineageNode>> next{parents[0]};
     for (int slot = 1; slot < ga.population; ++slot) {
       int pick = 0;

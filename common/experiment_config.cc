@@ -384,9 +384,9 @@ absl::StatusOr<PolicyInit> PolicyInitFromProto(int value,
     case v1::POLICY_INIT_ORTHOGONAL:
       return PolicyInit::kOrthogonal;
     default:
-      return absl::InvalidArgumentError(absl::StrCat(
-          field, " = ", value,
-          " is not a known PolicyInit (1 DEFAULT, 2 ORTHOGONAL)"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, " = ", value,
+                       " is not a known PolicyInit (1 DEFAULT, 2 ORTHOGONAL)"));
   }
 }
 

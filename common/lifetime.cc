@@ -1,7 +1,5 @@
 #include "common/lifetime.h"
 
-#include "common/lineage.h"
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>

@@ -37,9 +37,9 @@ absl::Status CheckRange(const std::string& f, double v, double lo, double hi,
   if (std::isfinite(v) && (open_lo ? v > lo : v >= lo) && v <= hi) {
     return absl::OkStatus();
   }
-  return absl::InvalidArgumentError(absl::StrCat(
-      f, " = ", v, " is out of range ", open_lo ? "(" : "[", lo, ", ", hi,
-      "]"));
+  return absl::InvalidArgumentError(
+      absl::StrCat(f, " = ", v, " is out of range ", open_lo ? "(" : "[", lo,
+                   ", ", hi, "]"));
 }
 
 }  // namespace
@@ -66,9 +66,9 @@ absl::Status CheckStep(const MutationStep& step, const std::string& field) {
     return st;
   }
   if (step.skip < 1 || step.skip > kMaxStepSkip) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(field, ".skip = ", step.skip, " is out of range [1, ",
-                     kMaxStepSkip, "]"));
+    return absl::InvalidArgumentError(absl::StrCat(field, ".skip = ", step.skip,
+                                                   " is out of range [1, ",
+                                                   kMaxStepSkip, "]"));
   }
   return CheckRange(field + ".lr_sd", step.lr_sd, 0, 10);
 }
@@ -275,8 +275,8 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
   for (int d = 1; d <= n; ++d)
     keys[d] = LineageKey(keys[d - 1], lineage.steps[d - 1]);
   auto check = [&](int d, const Genome& g) -> absl::Status {
-    const bool known = d == n ? lineage.hash_known
-                              : (d == n - 1 && lineage.parent_hash_known);
+    const bool known =
+        d == n ? lineage.hash_known : (d == n - 1 && lineage.parent_hash_known);
     if (!known) return absl::OkStatus();
     const uint64_t want = d == n ? lineage.hash : lineage.parent_hash;
     const uint64_t got = ParamHash(g);

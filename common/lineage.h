@@ -42,11 +42,11 @@ struct LineageInit {
 
 // One MakeChild.
 struct MutationStep {
-  uint64_t seed = 0;   // the child's stream: DeriveSeed(run, select, g, slot)
-  double sigma = 0;    // sigma_m(g), exact bits
-  uint32_t skip = 0;   // 64-bit draws the parent choice took (>= 1)
+  uint64_t seed = 0;  // the child's stream: DeriveSeed(run, select, g, slot)
+  double sigma = 0;   // sigma_m(g), exact bits
+  uint32_t skip = 0;  // 64-bit draws the parent choice took (>= 1)
   LearningRateRule lr_rule = LearningRateRule::kInherited;
-  double lr_sd = 0;    // the rule's sd (kPaperText: sigma itself)
+  double lr_sd = 0;  // the rule's sd (kPaperText: sigma itself)
 };
 
 // The most steps a lineage may have (evolution.generations' upper bound) and

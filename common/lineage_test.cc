@@ -28,7 +28,8 @@ TEST(LineageTest, PlanAndApplyAreMakeChild) {
     for (const Genome& g : parents) ptrs.push_back(&g);
     for (int np : {1, 3, 5}) {
       for (int slot : {1, 2, 7}) {
-        const Genome want = MakeChild(ga, 9, 4, slot, absl::MakeSpan(ptrs).first(np));
+        const Genome want =
+            MakeChild(ga, 9, 4, slot, absl::MakeSpan(ptrs).first(np));
         int pick = -1;
         const MutationStep step = PlanChild(ga, 9, 4, slot, np, &pick);
         ASSERT_GE(pick, 0);
@@ -48,7 +49,8 @@ TEST(LineageTest, PlanAndApplyAreMakeChild) {
 TEST(LineageTest, InitIsInitialGenome) {
   const GaConfig ga = SmallGa(LearningRateRule::kInherited);
   for (int slot : {0, 5}) {
-    EXPECT_TRUE(BuildInitial(InitOf(ga, 3, slot)) == InitialGenome(ga, 3, slot));
+    EXPECT_TRUE(BuildInitial(InitOf(ga, 3, slot)) ==
+                InitialGenome(ga, 3, slot));
   }
 }
 
@@ -105,12 +107,13 @@ TEST(LineageTest, LineagesRebuildTheFloatRun) {
       const LineageNode& node = *run.nodes[g][i];
       const FlatLineage flat = Flatten(node);
       EXPECT_EQ(static_cast<int>(flat.steps.size()), node.depth);
-      for (GenomeCache* cache : {static_cast<GenomeCache*>(nullptr), &tiny, &big}) {
+      for (GenomeCache* cache :
+           {static_cast<GenomeCache*>(nullptr), &tiny, &big}) {
         BuildStats stats;
         auto built = BuildLineage(flat, cache, &stats);
         ASSERT_TRUE(built.ok()) << built.status();
-        ASSERT_TRUE(**built == run.genomes[g][i]) << "generation " << g
-                                                  << " slot " << i;
+        ASSERT_TRUE(**built == run.genomes[g][i])
+            << "generation " << g << " slot " << i;
         if (cache == nullptr) cold_replays += stats.replayed;
         if (cache == &big) warm_replays += stats.replayed;
       }

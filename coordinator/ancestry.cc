@@ -45,7 +45,8 @@ void EncodeAncestry(absl::Span<const std::shared_ptr<const LineageNode>> nodes,
       e->set_param_hash(n->param_hash);
       index[n] = c->ancestry_size() - 1;
     }
-    c->mutable_parents(static_cast<int>(i))->set_lineage(index.at(nodes[i].get()));
+    c->mutable_parents(static_cast<int>(i))
+        ->set_lineage(index.at(nodes[i].get()));
   }
 }
 
@@ -100,13 +101,13 @@ absl::StatusOr<std::vector<std::shared_ptr<const LineageNode>>> DecodeAncestry(
         return bad(std::string(st.message()));
       }
       if (entries[e.parent()]->depth >= kMaxLineageSteps) {
-        return bad(absl::StrCat(f, " is deeper than ", kMaxLineageSteps,
-                                " steps"));
+        return bad(
+            absl::StrCat(f, " is deeper than ", kMaxLineageSteps, " steps"));
       }
       node = LineageNode::Child(entries[e.parent()], step);
     }
-    if (e.built() && !(e.learning_rate() >= 0 &&
-                       e.learning_rate() <= kMaxLearningRate)) {
+    if (e.built() &&
+        !(e.learning_rate() >= 0 && e.learning_rate() <= kMaxLearningRate)) {
       return bad(absl::StrCat(f, ".learning_rate = ", e.learning_rate(),
                               " is out of range [0, ", kMaxLearningRate, "]"));
     }

@@ -97,11 +97,12 @@ class EvolutionRun {
  private:
   // The next population from the ranked parents of `generation`: lineages,
   // and parameters when `parents` (their genomes) is not empty.
-  void Breed(int generation,
-             const std::vector<std::shared_ptr<const LineageNode>>& parent_nodes,
-             const std::vector<Genome>& parents,
-             std::vector<std::shared_ptr<const LineageNode>>* nodes,
-             std::vector<Genome>* population) const;
+  void Breed(
+      int generation,
+      const std::vector<std::shared_ptr<const LineageNode>>& parent_nodes,
+      const std::vector<Genome>& parents,
+      std::vector<std::shared_ptr<const LineageNode>>* nodes,
+      std::vector<Genome>* population) const;
 
   Experiment x_;
   RunStore* store_;

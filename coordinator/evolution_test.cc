@@ -154,8 +154,8 @@ TEST(EvolutionRunTest, LineageEvaluationIsTheFloatRun) {
   const std::string want_champion = ReadOrDie(local.ChampionPath());
   const std::string want_checkpoint = ReadOrDie(local.CheckpointPath());
   int64_t cold = 0, warm = 0;
-  for (int64_t cache : {int64_t{0}, 2 * GenomeCache::EntryBytes(),
-                        int64_t{1} << 28}) {
+  for (int64_t cache :
+       {int64_t{0}, 2 * GenomeCache::EntryBytes(), int64_t{1} << 28}) {
     RunStore store(TempDir(), DefaultFileSystem());
     ASSERT_TRUE(store.Init().ok());
     LineageOnlyEvaluator remote(x, cache);
@@ -217,15 +217,18 @@ TEST(EvolutionRunTest, AncestryOfAPaperScaleRunIsSmall) {
       n->param_hash = n->key;
     }
     std::vector<double> fitness;
-    for (int i = 0; i < ga.population; ++i) fitness.push_back(rank_rng.Uniform());
+    for (int i = 0; i < ga.population; ++i)
+      fitness.push_back(rank_rng.Uniform());
     const std::vector<int> order = RankByFitness(fitness);
     std::vector<std::shared_ptr<const LineageNode>> parents;
-    for (int r = 0; r < ga.num_parents(); ++r) parents.push_back(nodes[order[r]]);
+    for (int r = 0; r < ga.num_parents(); ++r)
+      parents.push_back(nodes[order[r]]);
     if (g == 249) {
       v1::Checkpoint c;
       for (size_t r = 0; r < parents.size(); ++r) c.add_parents();
       EncodeAncestry(parents, &c);
-      EXPECT_LE(c.ByteSizeLong(), 256u * 1024) << c.ancestry_size() << " entries";
+      EXPECT_LE(c.ByteSizeLong(), 256u * 1024)
+          << c.ancestry_size() << " entries";
       auto back = DecodeAncestry(c);
       ASSERT_TRUE(back.ok()) << back.status();
       for (size_t r = 0; r < parents.size(); ++r) {

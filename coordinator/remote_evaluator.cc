@@ -10,8 +10,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "common/lineage.h"
 #include "common/experiment_config.h"
+#include "common/lineage.h"
 #include "glog/logging.h"
 #include "proto/grpc_util.h"
 #include "wire/codec.h"
@@ -111,7 +111,7 @@ struct RemoteEvaluator::Generation {
   // First dispatches routed to the worker that holds the job's parent
   // (stale entries are skipped: see Job::preferred_ticket).
   std::unordered_map<Worker*, std::deque<int>> preferred;
-  int done = 0;             // settled jobs
+  int done = 0;  // settled jobs
   std::vector<GenomeResult>* results = nullptr;
 
   // Whether `w` (or the same worker process at another address: one
@@ -163,9 +163,9 @@ RemoteEvaluator::RemoteEvaluator(Options options)
   // The lifetime is validated once, as a worker will (each job is validated
   // on its first dispatch).
   if (auto v = ResolveLifetime(lifetime_proto_); !v.ok()) {
-    lifetime_status_ = absl::InvalidArgumentError(absl::StrCat(
-        "the coordinator's own lifetime settings are invalid: ",
-        v.status().message()));
+    lifetime_status_ = absl::InvalidArgumentError(
+        absl::StrCat("the coordinator's own lifetime settings are invalid: ",
+                     v.status().message()));
   }
   // ~10 ms per 1,000 steps of one task on one core (with a PPO update),
   // generously: the deadline is a multiple of this.
@@ -312,10 +312,9 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
       w->capacity;
   const double per_round_tasks =
       static_cast<double>(tasks) / static_cast<double>(batch.size());
-  const double deadline_s =
-      options_.min_deadline_s + 50.0 * expected_seconds_per_task_ *
-                                    per_round_tasks *
-                                    static_cast<double>(rounds);
+  const double deadline_s = options_.min_deadline_s +
+                            50.0 * expected_seconds_per_task_ *
+                                per_round_tasks * static_cast<double>(rounds);
   c->ctx.set_deadline(
       std::chrono::system_clock::now() +
       std::chrono::milliseconds(static_cast<int64_t>(1000 * deadline_s)));
@@ -726,15 +725,15 @@ absl::Status RemoteEvaluator::FindStranded(Generation* gen,
     if (eligible.size() <= 3 &&
         (w->state == State::kUp || w->state == State::kNew ||
          w->state == State::kProbing) &&
-        std::none_of(eligible.begin(), eligible.end(), [&](Worker* e) {
-          return Generation::Same(e, w.get());
-        })) {
+        std::none_of(eligible.begin(), eligible.end(),
+                     [&](Worker* e) { return Generation::Same(e, w.get()); })) {
       eligible.push_back(w.get());
     }
   }
   if (all_quarantined) {
     std::string why;
-    for (auto& w : workers_) absl::StrAppend(&why, w->address, " ", w->note, "; ");
+    for (auto& w : workers_)
+      absl::StrAppend(&why, w->address, " ", w->note, "; ");
     return absl::FailedPreconditionError(absl::StrCat(
         "every worker is quarantined (", why,
         "): no answer can be trusted; fix or replace the workers and resume"));
@@ -785,16 +784,16 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
     const bool silent =
         c->status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
         c->status.error_code() == grpc::StatusCode::UNAVAILABLE;
-    MarkFailed(w,
-               absl::StrCat("probe: ", c->status.error_message(),
-                            silent ? (TlsEnabled()
-                                          ? " (is it up, with a certificate "
-                                            "from this run's CA?)"
-                                          : " (is it up? if it runs with "
-                                            "mutual TLS, so must the "
-                                            "coordinator)")
-                                   : ""),
-               t);
+    MarkFailed(
+        w,
+        absl::StrCat("probe: ", c->status.error_message(),
+                     silent ? (TlsEnabled() ? " (is it up, with a certificate "
+                                              "from this run's CA?)"
+                                            : " (is it up? if it runs with "
+                                              "mutual TLS, so must the "
+                                              "coordinator)")
+                            : ""),
+        t);
     return;
   }
   // The numerics fingerprint is a constant of the source tree (every CPU
@@ -812,8 +811,8 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
         c->info.protocol() != options_.local.protocol()
             ? "wire protocol"
             : "numerics fingerprint",
-        c->info.numerics_version(), c->info.numerics_hash(),
-        c->info.protocol(), c->info.isa(), options_.local.numerics_version(),
+        c->info.numerics_version(), c->info.numerics_hash(), c->info.protocol(),
+        c->info.isa(), options_.local.numerics_version(),
         options_.local.numerics_hash(), options_.local.protocol(),
         options_.local.isa());
     LOG(ERROR) << "worker " << w->address << " " << w->note
@@ -848,9 +847,9 @@ absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
                                            std::vector<GenomeResult>* out) {
   const int n = static_cast<int>(c.jobs.size());
   if (c.response.results_size() != n) {
-    return absl::DataLossError(absl::StrCat("malformed response: ",
-                                            c.response.results_size(),
-                                            " results for ", n, " genomes"));
+    return absl::DataLossError(
+        absl::StrCat("malformed response: ", c.response.results_size(),
+                     " results for ", n, " genomes"));
   }
   out->resize(n);
   for (int k = 0; k < n; ++k) {
@@ -863,7 +862,8 @@ absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
     }
     GenomeResult& r = (*out)[k];
     r = FromProto(p);
-    if (absl::Status st = CheckGenomeResult(r, jobs[j].tasks, options_.lifetime);
+    if (absl::Status st =
+            CheckGenomeResult(r, jobs[j].tasks, options_.lifetime);
         !st.ok()) {
       return absl::DataLossError(
           absl::StrCat("impossible answer for genome ", j, ": ", st.message()));
@@ -875,7 +875,8 @@ absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
     if (known) {
       const uint64_t hash =
           node ? node->param_hash : ParamHash(*jobs[j].genome);
-      const double lr = node ? node->learning_rate : jobs[j].genome->learning_rate;
+      const double lr =
+          node ? node->learning_rate : jobs[j].genome->learning_rate;
       if (r.param_hash != hash || !(r.learning_rate == lr)) {
         return absl::DataLossError(absl::StrFormat(
             "genome %d: it says it evaluated a genome of hash %016x and "
@@ -883,9 +884,9 @@ absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
             j, r.param_hash, r.learning_rate, hash, lr));
       }
     } else if (!(r.learning_rate >= 0 && r.learning_rate <= kMaxLearningRate)) {
-      return absl::DataLossError(absl::StrCat(
-          "genome ", j, ": learning rate ", r.learning_rate,
-          " is out of range [0, ", kMaxLearningRate, "]"));
+      return absl::DataLossError(
+          absl::StrCat("genome ", j, ": learning rate ", r.learning_rate,
+                       " is out of range [0, ", kMaxLearningRate, "]"));
     }
     replayed_ += p.mutations_replayed();
     lineage_jobs_ += node != nullptr;

@@ -21,10 +21,11 @@
 // may be broken or lying):
 //  - Every answer passes CheckGenomeResult (shape, ranges, no infinity, the
 //    fitness sums), one per job of the call, and names the genome it
-//    evaluated (ParamHash and learning rate) where the coordinator knows it. One that does not is a fault: the worker is quarantined
-//    for the run and everything it returned in this EvaluateAll is computed
-//    again elsewhere. So is an INVALID_ARGUMENT for a request that passes the
-//    coordinator's own ValidateRequest (the worker's fault, not the run's).
+//    evaluated (ParamHash and learning rate) where the coordinator knows it.
+//    One that does not is a fault: the worker is quarantined for the run and
+//    everything it returned in this EvaluateAll is computed again elsewhere. So
+//    is an INVALID_ARGUMENT for a request that passes the coordinator's own
+//    ValidateRequest (the worker's fault, not the run's).
 //  - A job with `verify` set, and any job whose first answer is NaN, needs
 //    two answers from different workers that agree bit for bit (fitness is
 //    deterministic). When they differ, the coordinator evaluates the genome
@@ -100,7 +101,7 @@ class RemoteEvaluator : public PopulationEvaluator {
     std::unique_ptr<v1::Worker::Stub> stub;
     State state = State::kNew;
     int capacity = 0;
-    int in_flight = 0;       // genomes in its calls
+    int in_flight = 0;  // genomes in its calls
     int calls_in_flight = 0;
     int64_t evaluations = 0;
     int64_t failures = 0;
@@ -170,7 +171,7 @@ class RemoteEvaluator : public PopulationEvaluator {
 
   Options options_;
   v1::LifetimeConfig lifetime_proto_;  // the exported lifetime
-  v1::EvaluateRequest request_;         // reused by StartCall
+  v1::EvaluateRequest request_;        // reused by StartCall
   absl::Status lifetime_status_;
   GenomeCache here_cache_;  // genomes the coordinator rebuilt (arbitration)
   double expected_seconds_per_task_;

@@ -61,9 +61,9 @@ absl::StatusOr<Genome> DecodeGenome(const v1::GenomeData& g,
                      "; this worker supports ", layout::kLayoutVersion));
   }
   if (g.param_count() != static_cast<uint32_t>(layout::kGenomeSize)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        f, ".param_count = ", g.param_count(), "; must be ",
-        layout::kGenomeSize));
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".param_count = ", g.param_count(), "; must be ",
+                     layout::kGenomeSize));
   }
   Genome genome;
   absl::Status st = UnpackFloats(g.params(), g.param_count(), &genome.params);
@@ -99,9 +99,10 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
     const int i = l.prefix_job() - 1;
     if (i < 0 || i >= static_cast<int>(earlier.size()) ||
         !earlier[i].has_lineage) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          f, ".prefix_job = ", l.prefix_job(), " names no earlier lineage job (",
-          earlier.size(), " before this one)"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".prefix_job = ", l.prefix_job(),
+                       " names no earlier lineage job (", earlier.size(),
+                       " before this one)"));
     }
     const FlatLineage& base = earlier[i].lineage;
     if (l.prefix_steps() < 0 ||
@@ -137,11 +138,10 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
     const char* name;
     int size;
   };
-  for (const Column& c :
-       {Column{"step_sigma", l.step_sigma_size()},
-        Column{"step_skip", l.step_skip_size()},
-        Column{"step_lr_rule", l.step_lr_rule_size()},
-        Column{"step_lr_sd", l.step_lr_sd_size()}}) {
+  for (const Column& c : {Column{"step_sigma", l.step_sigma_size()},
+                          Column{"step_skip", l.step_skip_size()},
+                          Column{"step_lr_rule", l.step_lr_rule_size()},
+                          Column{"step_lr_sd", l.step_lr_sd_size()}}) {
     if (c.size != n) {
       return absl::InvalidArgumentError(
           absl::StrCat(f, ".", c.name, " has ", c.size,
@@ -163,10 +163,12 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
       continue;
     }
     const std::string at = absl::StrCat("[", k, "]");
-    auto r = LearningRateRuleFromProto(rule, absl::StrCat(f, ".step_lr_rule", at));
+    auto r =
+        LearningRateRuleFromProto(rule, absl::StrCat(f, ".step_lr_rule", at));
     if (!r.ok()) return r.status();
     s.lr_rule = *r;
-    if (absl::Status st = CheckStep(s, absl::StrCat(f, ".step", at)); !st.ok()) {
+    if (absl::Status st = CheckStep(s, absl::StrCat(f, ".step", at));
+        !st.ok()) {
       return st;
     }
   }
@@ -233,8 +235,8 @@ absl::StatusOr<ValidatedRequest> ValidateRequest(
     if (absl::Status st = ValidateJob(req.jobs(j), j, out.jobs, &v); !st.ok()) {
       return st;
     }
-    steps += static_cast<int64_t>(v.tasks.size()) *
-             out.lifetime.exploration_steps;
+    steps +=
+        static_cast<int64_t>(v.tasks.size()) * out.lifetime.exploration_steps;
     out.jobs.push_back(std::move(v));
   }
   if (steps > kMaxStepsPerRequest) {

@@ -22,8 +22,8 @@ namespace mlin {
 
 // The meaning of the wire contract (WorkerInfo.protocol): bump it whenever a
 // worker of the previous release would compute something else for the same
-// request (2: LifetimeConfig carries the Adam betas and advantage epsilon; 3: lineage
-// jobs, and results that say the genome's learning rate and ParamHash).
+// request (2: LifetimeConfig carries the Adam betas and advantage epsilon; 3:
+// lineage jobs, and results that say the genome's learning rate and ParamHash).
 inline constexpr int kProtocolVersion = 3;
 inline constexpr int kMaxJobsPerRequest = 64;
 inline constexpr int kMaxTasksPerJob = 16;

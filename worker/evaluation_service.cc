@@ -49,12 +49,13 @@ absl::Status EvaluationService::EvaluateJob(
   std::shared_ptr<const Genome> genome = job.genome;
   BuildStats stats;
   if (job.has_lineage) {
-    auto built = BuildLineage(job.lineage, cache_.max_bytes() > 0 ? &cache_ : nullptr,
-                              &stats);
+    auto built = BuildLineage(
+        job.lineage, cache_.max_bytes() > 0 ? &cache_ : nullptr, &stats);
     if (!built.ok()) {
       Release(slot);
-      return absl::Status(built.status().code(),
-                          absl::StrCat("jobs[", index, "].", built.status().message()));
+      return absl::Status(
+          built.status().code(),
+          absl::StrCat("jobs[", index, "].", built.status().message()));
     }
     genome = *std::move(built);
   }

@@ -324,8 +324,9 @@ TEST(LineageJobTest, WrongStoredHashIsDataLoss) {
   EvaluationService service(1, 0);
   auto got = service.Evaluate(LineageRequest(*c.node));
   EXPECT_EQ(got.status().code(), absl::StatusCode::kDataLoss);
-  EXPECT_NE(got.status().message().find("jobs[0].lineage: the genome after step 2"),
-            std::string::npos)
+  EXPECT_NE(
+      got.status().message().find("jobs[0].lineage: the genome after step 2"),
+      std::string::npos)
       << got.status();
   c.node->param_hash = ParamHash(c.genome);
   EXPECT_TRUE(service.Evaluate(LineageRequest(*c.node)).ok());
@@ -341,7 +342,9 @@ TEST(ValidateRequestTest, MalformedLineages) {
   };
   const std::vector<Case> cases = {
       {"jobs[0].lineage.init_kind",
-       [](v1::Lineage* l) { l->set_init_kind(static_cast<v1::PolicyInit>(7)); }},
+       [](v1::Lineage* l) {
+         l->set_init_kind(static_cast<v1::PolicyInit>(7));
+       }},
       {"jobs[0].lineage.init_sigma",
        [](v1::Lineage* l) { l->set_init_sigma(-1); }},
       {"jobs[0].lineage.init_learning_rate",
@@ -400,9 +403,8 @@ TEST(WorkerSpreadTest, ABatchUsesEverySlot) {
   std::vector<v1::GenomeResult> out(4);
   std::vector<std::thread> threads;
   for (int i = 0; i < 4; ++i) {
-    threads.emplace_back([&, i] {
-      EXPECT_TRUE(service.EvaluateJob(*v, i, &out[i]).ok());
-    });
+    threads.emplace_back(
+        [&, i] { EXPECT_TRUE(service.EvaluateJob(*v, i, &out[i]).ok()); });
   }
   for (auto& t : threads) t.join();
   for (int i = 1; i < 4; ++i) EXPECT_EQ(out[i].fitness(), out[0].fitness());

@@ -86,8 +86,7 @@ int Main() {
   LOG(INFO) << "mlin_worker " << info.version() << " serving on port "
             << handle->port << " (" << listen << "), " << threads
             << " threads, lineage cache " << cache_mb << " MiB, "
-            << NumericsDescription(info.numerics_hash()) << ", "
-            << info.isa();
+            << NumericsDescription(info.numerics_hash()) << ", " << info.isa();
   if (const std::string pf = absl::GetFlag(FLAGS_port_file); !pf.empty()) {
     absl::Status st = WritePortFile(pf, handle->port);
     if (!st.ok()) LOG(ERROR) << st;

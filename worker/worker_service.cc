@@ -1,10 +1,9 @@
 #include "worker/worker_service.h"
 
+#include <chrono>
 #include <memory>
 #include <string>
 #include <utility>
-
-#include <chrono>
 
 #include "absl/strings/str_cat.h"
 #include "glog/logging.h"
