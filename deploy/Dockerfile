@@ -21,6 +21,7 @@ WORKDIR /src
 COPY CMakeLists.txt ./
 COPY common common
 COPY proto proto
+COPY wire wire
 COPY worker worker
 COPY coordinator coordinator
 COPY tools tools
