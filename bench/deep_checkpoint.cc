@@ -63,14 +63,7 @@ int Main() {
     std::vector<std::shared_ptr<const LineageNode>> parents;
     for (int r = 0; r < ga.num_parents(); ++r)
       parents.push_back(nodes[order[r]]);
-    std::vector<std::shared_ptr<const LineageNode>> next{parents[0]};
-    for (int slot = 1; slot < ga.population; ++slot) {
-      int pick = 0;
-      const MutationStep step =
-          PlanChild(ga, x->seed, g, slot, ga.num_parents(), &pick);
-      next.push_back(LineageNode::Child(parents[pick], step));
-    }
-    nodes = std::move(next);
+    nodes = NextLineages(ga, x->seed, g, parents);
   }
   v1::Checkpoint c;
   *c.mutable_config() = x->proto;

@@ -14,7 +14,8 @@
 //  - BM_RowGemm / BM_WeightGrad: the PPO's 100 x 100 layer over 2,000
 //    samples (forward with tanh; weight gradient).
 //  - BM_MutationStep and BM_LineageRebuild/250: a lineage genome rebuilt
-//    from its parent (one mutation) and from its init (250 steps, no cache).
+//    from its parent (one mutation) and from its init (250 steps, no cache);
+//    BM_ParamHash: the genome hash every evaluation reports.
 //  - BM_MlpForwardBackward: actor + critic forward and backward on 2,000
 //    samples, mlin's kernels against the Eigen path the numerics used before
 //    version 2 (kept as this row for one release, to measure the ratio).
@@ -284,6 +285,13 @@ void BM_MutationStep(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_MutationStep)->Unit(benchmark::kMillisecond);
+
+// The hash every evaluation reports of its genome (common/lineage.h).
+void BM_ParamHash(benchmark::State& state) {
+  const Genome g = InitialGenome(GaConfig{}, 1, 0);
+  for (auto _ : state) benchmark::DoNotOptimize(ParamHash(g));
+}
+BENCHMARK(BM_ParamHash)->Unit(benchmark::kMicrosecond);
 
 void RegisterPerKernels() {
   for (const std::string& k : AvailableKernels()) {

@@ -90,9 +90,15 @@ class StubService final : public v1::Worker::CallbackService {
     }
     Clock::time_point done{};
     const Clock::time_point now = Clock::now();
-    std::vector<std::vector<uint64_t>> keys;
-    for (const v1::GenomeJob& job : req->jobs()) {
-      Answer(job, &keys, resp->add_results());
+    auto validated = ValidateRequest(*req);
+    if (!validated.ok()) {
+      LOG(ERROR) << "the coordinator sent an invalid request: "
+                 << validated.status();
+      reactor->Finish(ToGrpcStatus(validated.status()));
+      return reactor;
+    }
+    for (const ValidatedRequest::Job& job : validated->jobs) {
+      Answer(job, resp->add_results());
       std::lock_guard<std::mutex> lock(mu_);
       auto slot = std::min_element(w->slot_free.begin(), w->slot_free.end());
       *slot = std::max(*slot, now) + delay_;
@@ -128,53 +134,25 @@ class StubService final : public v1::Worker::CallbackService {
     return it == workers_.end() ? nullptr : &it->second;
   }
 
-  // `keys[i]`: the prefix keys (by depth) of the request's job i.
-  static void Answer(const v1::GenomeJob& job,
-                     std::vector<std::vector<uint64_t>>* keys,
-                     v1::GenomeResult* out) {
+  // The job as the worker's validation decodes it (lineage prefixes shared
+  // within the request resolved), so the coordinator's requests are checked
+  // here too.
+  static void Answer(const ValidatedRequest::Job& job, v1::GenomeResult* out) {
     uint64_t key = 0;
     bool hash_known = false;
     uint64_t hash = 0;
-    keys->emplace_back();
-    std::vector<uint64_t>& mine = keys->back();
-    if (job.has_lineage()) {
-      const v1::Lineage& l = job.lineage();
-      const int base = l.prefix_job() - 1;
-      if (base >= 0 && base + 1 < static_cast<int>(keys->size()) &&
-          l.prefix_steps() < static_cast<int>((*keys)[base].size())) {
-        const std::vector<uint64_t>& from = (*keys)[base];
-        mine.assign(from.begin(), from.begin() + l.prefix_steps() + 1);
-      } else {
-        LineageInit init;
-        init.seed = l.init_seed();
-        init.config.policy_init = l.init_kind() == v1::POLICY_INIT_ORTHOGONAL
-                                      ? PolicyInit::kOrthogonal
-                                      : PolicyInit::kDefault;
-        init.config.initial_sigma = l.init_sigma();
-        init.config.initial_learning_rate = l.init_learning_rate();
-        mine.push_back(LineageKey(init));
-      }
-      for (int k = 0; k < l.step_seed_size(); ++k) {
-        MutationStep s;
-        s.seed = l.step_seed(k);
-        s.sigma = l.step_sigma(k);
-        s.skip = l.step_skip(k);
-        s.lr_rule = static_cast<LearningRateRule>(
-            std::max(0, static_cast<int>(l.step_lr_rule(k)) - 1));
-        s.lr_sd = l.step_lr_sd(k);
-        mine.push_back(LineageKey(mine.back(), s));
-      }
-      key = mine.back();
-      hash_known = l.has_hash();
-      hash = l.hash();
+    if (job.has_lineage) {
+      key = LineageKey(job.lineage.init);
+      for (const MutationStep& s : job.lineage.steps) key = LineageKey(key, s);
+      hash_known = job.lineage.hash_known;
+      hash = job.lineage.hash;
     } else {
-      key = Mix64(job.genome().params().size() ^ job.id());
+      key = ParamHash(*job.genome);
     }
-    out->set_id(job.id());
+    out->set_id(job.id);
     double sum = 0;
-    for (const v1::TaskSpec& t : job.tasks()) {
-      const double u =
-          static_cast<double>(Mix64(key ^ t.seed()) >> 11) * 0x1p-53;
+    for (const TaskSpec& t : job.tasks) {
+      const double u = static_cast<double>(Mix64(key ^ t.seed) >> 11) * 0x1p-53;
       v1::TaskResult* r = out->add_tasks();
       r->set_eval_return(-(5 + 10 * u));
       r->set_fitness(r->eval_return());

@@ -328,20 +328,21 @@ absl::StatusOr<Experiment> ResolveExperiment(const v1::ExperimentConfig& p) {
   }
   MLIN_TAKE_POSITIVE(e, parent_fraction, g.parent_fraction,
                      "evolution.parent_fraction", 1);
-  MLIN_TAKE(e, generations, g.generations, "evolution.generations", 1, 1000000);
+  MLIN_TAKE(e, generations, g.generations, "evolution.generations", 1,
+            kMaxGenerations);
   MLIN_TAKE(e, tasks_per_genome, g.tasks_per_genome,
             "evolution.tasks_per_genome", 1, 16);
-  MLIN_TAKE(e, mutation_sd, g.mutation_sd, "evolution.mutation_sd", 0, 10);
+  MLIN_TAKE(e, mutation_sd, g.mutation_sd, "evolution.mutation_sd", 0, kMaxSd);
   MLIN_TAKE_POSITIVE(e, mutation_decay, g.mutation_decay,
                      "evolution.mutation_decay", 1);
   MLIN_TAKE(e, mutation_sd_min, g.mutation_sd_min, "evolution.mutation_sd_min",
-            0, 10);
+            0, kMaxSd);
   MLIN_TAKE(e, initial_learning_rate, g.init.initial_learning_rate,
             "evolution.initial_learning_rate", 0, kMaxLearningRate);
   MLIN_TAKE(e, lr_mutation_sd, g.lr_mutation_sd, "evolution.lr_mutation_sd", 0,
-            10);
+            kMaxSd);
   MLIN_TAKE_POSITIVE(e, initial_sigma, g.init.initial_sigma,
-                     "evolution.initial_sigma", 10);
+                     "evolution.initial_sigma", kMaxSd);
   if (e.has_lr_rule()) {
     auto rule = LearningRateRuleFromProto(e.lr_rule(), "evolution.lr_rule");
     if (!rule.ok()) return rule.status();

@@ -5,6 +5,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 
 namespace mlin {
 
@@ -20,6 +21,24 @@ class Fnv1a {
  private:
   static constexpr uint64_t kPrime = 0x100000001b3ULL;
   uint64_t h_ = 0xcbf29ce484222325ULL;  // the offset basis
+};
+
+// FNV-1a over 64-bit words instead of bytes (8x fewer multiplies: 21 us
+// over a genome, bench/lifetime_bench BM_ParamHash): lineage keys and ParamHash
+// (common/lineage.h), which finalise it with Mix64.
+class Fnv1aWords {
+ public:
+  void Mix(uint64_t w) { h_ = (h_ ^ w) * kPrime; }
+  void MixDouble(double d) {
+    uint64_t b;
+    std::memcpy(&b, &d, sizeof b);
+    Mix(b);
+  }
+  uint64_t value() const { return h_; }
+
+ private:
+  static constexpr uint64_t kPrime = 0x100000001b3ULL;
+  uint64_t h_ = 0xcbf29ce484222325ULL;
 };
 
 }  // namespace mlin

@@ -32,6 +32,13 @@ enum class LearningRateRule {
   kPaperText,    // |parent + N(0, sigma_m(g)^2)|
 };
 
+// Bounds of the GA's settings: the config is validated against them
+// (common/experiment_config.cc), and so are lineages from the wire and from
+// checkpoints (common/lineage.h), whose values come from those settings.
+inline constexpr int kMaxGenerations = 1000000;
+// mutation_sd, mutation_sd_min, lr_mutation_sd and initial_sigma.
+inline constexpr double kMaxSd = 10;
+
 struct GaConfig {
   int population = 480;            // paper: 60 CPUs x 8
   double parent_fraction = 0.1;    // paper: top 10%

@@ -13,25 +13,6 @@ namespace mlin {
 
 namespace {
 
-// Word-wise FNV-1a: the byte-wise form costs ~0.2 ms over a genome.
-class WordHash {
- public:
-  void Mix(uint64_t w) { h_ = (h_ ^ w) * 0x100000001b3ULL; }
-  void MixDouble(double d) {
-    uint64_t b;
-    std::memcpy(&b, &d, 8);
-    Mix(b);
-  }
-  uint64_t value() const { return Mix64(h_); }
-
- private:
-  uint64_t h_ = 0xcbf29ce484222325ULL;
-};
-
-}  // namespace
-
-namespace {
-
 absl::Status CheckRange(const std::string& f, double v, double lo, double hi,
                         bool open_lo = false) {
   if (std::isfinite(v) && (open_lo ? v > lo : v >= lo) && v <= hi) {
@@ -46,7 +27,7 @@ absl::Status CheckRange(const std::string& f, double v, double lo, double hi,
 
 absl::Status CheckInit(const LineageInit& init, const std::string& field) {
   if (absl::Status st = CheckRange(field + ".init_sigma",
-                                   init.config.initial_sigma, 0, 10, true);
+                                   init.config.initial_sigma, 0, kMaxSd, true);
       !st.ok()) {
     return st;
   }
@@ -55,13 +36,14 @@ absl::Status CheckInit(const LineageInit& init, const std::string& field) {
 }
 
 bool StepInRange(const MutationStep& step) {
-  return std::isfinite(step.sigma) && step.sigma >= 0 && step.sigma <= 10 &&
-         step.skip >= 1 && step.skip <= kMaxStepSkip &&
-         std::isfinite(step.lr_sd) && step.lr_sd >= 0 && step.lr_sd <= 10;
+  // (NaN fails every comparison.)
+  return step.sigma >= 0 && step.sigma <= kMaxSd && step.skip >= 1 &&
+         step.skip <= kMaxStepSkip && step.lr_sd >= 0 && step.lr_sd <= kMaxSd;
 }
 
 absl::Status CheckStep(const MutationStep& step, const std::string& field) {
-  if (absl::Status st = CheckRange(field + ".sigma", step.sigma, 0, 10);
+  if (StepInRange(step)) return absl::OkStatus();
+  if (absl::Status st = CheckRange(field + ".sigma", step.sigma, 0, kMaxSd);
       !st.ok()) {
     return st;
   }
@@ -70,32 +52,32 @@ absl::Status CheckStep(const MutationStep& step, const std::string& field) {
                                                    " is out of range [1, ",
                                                    kMaxStepSkip, "]"));
   }
-  return CheckRange(field + ".lr_sd", step.lr_sd, 0, 10);
+  return CheckRange(field + ".lr_sd", step.lr_sd, 0, kMaxSd);
 }
 
 uint64_t LineageKey(const LineageInit& init) {
-  WordHash h;
+  Fnv1aWords h;
   h.Mix(0x4c494e4954ULL);  // "LINIT"
   h.Mix(init.seed);
   h.Mix(static_cast<uint64_t>(init.config.policy_init));
   h.MixDouble(init.config.initial_sigma);
   h.MixDouble(init.config.initial_learning_rate);
-  return h.value();
+  return Mix64(h.value());
 }
 
 uint64_t LineageKey(uint64_t parent_key, const MutationStep& step) {
-  WordHash h;
+  Fnv1aWords h;
   h.Mix(parent_key);
   h.Mix(step.seed);
   h.MixDouble(step.sigma);
   h.Mix(step.skip);
   h.Mix(static_cast<uint64_t>(step.lr_rule));
   h.MixDouble(step.lr_sd);
-  return h.value();
+  return Mix64(h.value());
 }
 
 uint64_t ParamHash(const Genome& genome) {
-  WordHash h;
+  Fnv1aWords h;
   h.MixDouble(genome.learning_rate);
   const size_t n = genome.params.size();
   const float* p = genome.params.data();
@@ -112,7 +94,7 @@ uint64_t ParamHash(const Genome& genome) {
     h.Mix(a);
   }
   h.Mix(n);
-  return h.value();
+  return Mix64(h.value());
 }
 
 LineageInit InitOf(const GaConfig& config, uint64_t run_seed, int slot) {
@@ -136,16 +118,9 @@ MutationStep PlanChild(const GaConfig& config, uint64_t run_seed,
   EnsureIeeeEnvironment();
   MutationStep step;
   step.seed = DeriveSeed(run_seed, Stream::kSelect, generation, slot, 0);
-  // Rng::UniformInt's rejection loop, counted.
   Rng rng(step.seed);
-  const uint64_t n = static_cast<uint64_t>(num_parents);
-  const uint64_t threshold = (0 - n) % n;
-  uint64_t r;
-  do {
-    r = rng.Next();
-    ++step.skip;
-  } while (r < threshold);
-  *parent_index = static_cast<int>(r % n);
+  *parent_index = static_cast<int>(
+      rng.UniformInt(static_cast<uint64_t>(num_parents), &step.skip));
   step.sigma = MutationSd(config, generation);
   step.lr_rule = config.lr_rule;
   step.lr_sd = config.lr_rule == LearningRateRule::kPaperText
@@ -194,20 +169,39 @@ std::shared_ptr<const LineageNode> LineageNode::Child(
   return n;
 }
 
-std::vector<const LineageNode*> LineageNode::Path() const {
-  std::vector<const LineageNode*> path(depth + 1);
-  const LineageNode* n = this;
-  for (int d = depth; d >= 0; --d) {
-    path[d] = n;
-    n = n->parent.get();
+const LineageNode* CommonAncestor(const LineageNode* a, const LineageNode* b) {
+  if (!a || !b) return nullptr;
+  while (a->depth > b->depth) a = a->parent.get();
+  while (b->depth > a->depth) b = b->parent.get();
+  while (a != b && a && b) {
+    a = a->parent.get();
+    b = b->parent.get();
   }
-  return path;
+  return a == b ? a : nullptr;
+}
+
+std::vector<std::shared_ptr<const LineageNode>> NextLineages(
+    const GaConfig& config, uint64_t run_seed, int generation,
+    const std::vector<std::shared_ptr<const LineageNode>>& parents,
+    std::vector<int>* picks) {
+  std::vector<std::shared_ptr<const LineageNode>> next{parents[0]};
+  next.reserve(config.population);
+  if (picks) picks->assign(1, 0);
+  for (int slot = 1; slot < config.population; ++slot) {
+    int pick = 0;
+    const MutationStep step =
+        PlanChild(config, run_seed, generation, slot,
+                  static_cast<int>(parents.size()), &pick);
+    next.push_back(LineageNode::Child(parents[pick], step));
+    if (picks) picks->push_back(pick);
+  }
+  return next;
 }
 
 GenomeCache::GenomeCache(int64_t max_bytes) : max_bytes_(max_bytes) {}
 
 int64_t GenomeCache::EntryBytes() {
-  // Parameters, the Genome and list/map nodes (measured ~ 200 bytes).
+  // The parameters plus an allowance for the Genome, list and map nodes.
   return static_cast<int64_t>(layout::kGenomeSize) * 4 + 256;
 }
 
@@ -309,7 +303,6 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
   } else {
     from = 0;
     *g = BuildInitial(lineage.init);
-    if (stats) stats->init_built = true;
     if (absl::Status st = check(0, *g); !st.ok()) return st;
     if (cache && n > 0) cache->Insert(keys[0], std::make_shared<Genome>(*g));
   }

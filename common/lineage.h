@@ -52,7 +52,7 @@ struct MutationStep {
 // The most steps a lineage may have (evolution.generations' upper bound) and
 // the most draws a parent choice may skip (rejection sampling needs more than
 // 4 with probability < 2^-200).
-inline constexpr int kMaxLineageSteps = 1000000;
+inline constexpr int kMaxLineageSteps = kMaxGenerations;
 inline constexpr uint32_t kMaxStepSkip = 64;
 
 // Range checks of a lineage's values, the ranges of the config fields they
@@ -100,9 +100,20 @@ struct LineageNode {
   static std::shared_ptr<const LineageNode> Root(const LineageInit& init);
   static std::shared_ptr<const LineageNode> Child(
       std::shared_ptr<const LineageNode> parent, const MutationStep& step);
-  // The steps from the root to this node, oldest first.
-  std::vector<const LineageNode*> Path() const;
 };
+
+// The deepest node that is an ancestor of both (or either itself), or null
+// when they come from different inits.
+const LineageNode* CommonAncestor(const LineageNode* a, const LineageNode* b);
+
+// The next generation's lineages from the ranked parents of `generation`
+// (parents[0] the best): slot 0 the elite itself, every other slot a child
+// planned by PlanChild; `picks`, when given, gets each slot's parent index.
+// NextPopulation's plan without the mutation.
+std::vector<std::shared_ptr<const LineageNode>> NextLineages(
+    const GaConfig& config, uint64_t run_seed, int generation,
+    const std::vector<std::shared_ptr<const LineageNode>>& parents,
+    std::vector<int>* picks = nullptr);
 
 // Rebuilt genomes by lineage key, bounded in bytes, least recently used out.
 // Thread-safe.
@@ -141,7 +152,6 @@ FlatLineage Flatten(const LineageNode& node);
 
 struct BuildStats {
   int replayed = 0;  // mutation steps applied (0: the genome was cached)
-  bool init_built = false;
 };
 // Rebuilds `lineage` from the deepest cached prefix (or the init), checking
 // the stored hashes it passes (DataLoss on a mismatch, naming the step), and

@@ -84,14 +84,7 @@ TwoWayRun RunBothWays(const GaConfig& ga, int generations) {
       parent_nodes.push_back(nodes[order[r]]);
     }
     pop = NextPopulation(ga, 5, g, parents);
-    std::vector<std::shared_ptr<const LineageNode>> next{parent_nodes[0]};
-    for (int slot = 1; slot < ga.population; ++slot) {
-      int pick = 0;
-      const MutationStep step =
-          PlanChild(ga, 5, g, slot, ga.num_parents(), &pick);
-      next.push_back(LineageNode::Child(parent_nodes[pick], step));
-    }
-    nodes = next;
+    nodes = NextLineages(ga, 5, g, parent_nodes);
   }
   return run;
 }

@@ -56,10 +56,16 @@ uint64_t Rng::Next() {
 double Rng::Uniform() { return static_cast<double>(Next() >> 11) * 0x1.0p-53; }
 
 uint64_t Rng::UniformInt(uint64_t n) {
+  uint32_t draws = 0;
+  return UniformInt(n, &draws);
+}
+
+uint64_t Rng::UniformInt(uint64_t n, uint32_t* draws) {
   // Rejection sampling on the top of the range (Lemire's threshold).
   const uint64_t threshold = (0 - n) % n;
   for (;;) {
     const uint64_t r = Next();
+    ++*draws;
     if (r >= threshold) return r % n;
   }
 }

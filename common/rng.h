@@ -44,6 +44,9 @@ class Rng {
   double Uniform();
   // Uniform integer in [0, n) without modulo bias. n must be > 0.
   uint64_t UniformInt(uint64_t n);
+  // The same draw, adding to `*draws` the 64-bit values it consumed
+  // (rejection sampling: 1 almost always). A lineage records the count.
+  uint64_t UniformInt(uint64_t n, uint32_t* draws);
   // Standard normal N(0, 1), double precision (polar method; the second
   // value of each pair is cached).
   double Normal();

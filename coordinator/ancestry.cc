@@ -50,21 +50,24 @@ void EncodeAncestry(absl::Span<const std::shared_ptr<const LineageNode>> nodes,
   }
 }
 
+absl::Status CheckCheckpointFormat(const v1::Checkpoint& c) {
+  if (c.format() == kCheckpointFormat) return absl::OkStatus();
+  return absl::DataLossError(absl::StrCat(
+      "checkpoint: format ", c.format() == 0 ? 1 : c.format(),
+      c.format() == 0 ? " (parents stored as parameters, written before "
+                        "lineage genomes)"
+                      : "",
+      "; this build reads format ", kCheckpointFormat,
+      ": finish that run with the mlin release that wrote it, or start it "
+      "again in a new --run_dir"));
+}
+
 absl::StatusOr<std::vector<std::shared_ptr<const LineageNode>>> DecodeAncestry(
     const v1::Checkpoint& c) {
   auto bad = [](const std::string& what) {
     return absl::DataLossError(absl::StrCat("checkpoint: ", what));
   };
-  if (c.format() != kCheckpointFormat) {
-    return bad(absl::StrCat(
-        "format ", c.format() == 0 ? 1 : c.format(),
-        c.format() == 0 ? " (parents stored as parameters, written before "
-                          "lineage genomes)"
-                        : "",
-        "; this build reads format ", kCheckpointFormat,
-        ": finish that run with the mlin release that wrote it, or start it "
-        "again in a new --run_dir"));
-  }
+  if (absl::Status st = CheckCheckpointFormat(c); !st.ok()) return st;
   std::vector<std::shared_ptr<const LineageNode>> entries;
   entries.reserve(c.ancestry_size());
   for (int i = 0; i < c.ancestry_size(); ++i) {

@@ -21,8 +21,12 @@ inline constexpr int kCheckpointFormat = 2;
 void EncodeAncestry(absl::Span<const std::shared_ptr<const LineageNode>> nodes,
                     v1::Checkpoint* c);
 
+// DataLoss naming the format unless `c` is format 2 (format 1, from before
+// lineage genomes, cannot be resumed).
+absl::Status CheckCheckpointFormat(const v1::Checkpoint& c);
+
 // The parents' lineages of `c`, every entry checked (DataLoss naming the
-// field): a format-1 checkpoint is refused by name.
+// field), after CheckCheckpointFormat.
 absl::StatusOr<std::vector<std::shared_ptr<const LineageNode>>> DecodeAncestry(
     const v1::Checkpoint& c);
 

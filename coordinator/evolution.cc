@@ -123,7 +123,7 @@ absl::Status ValidateCheckpoint(const v1::Checkpoint& c, const GaConfig& ga) {
   auto bad = [](const std::string& what) {
     return absl::DataLossError(absl::StrCat("checkpoint: ", what));
   };
-  if (c.format() != kCheckpointFormat) return DecodeAncestry(c).status();
+  if (absl::Status st = CheckCheckpointFormat(c); !st.ok()) return st;
   if (c.generation() < 0 || c.generation() >= ga.generations) {
     return bad(absl::StrCat("generation = ", c.generation(),
                             " is out of range [0, ", ga.generations - 1,
@@ -180,22 +180,16 @@ void EvolutionRun::Breed(
   // NextPopulation in two halves (common/lineage.h): the plan is drawn here,
   // the mutation only where the parameters are needed.
   const GaConfig& ga = x_.ga;
-  const bool materialize = !parents.empty();
-  const int K = static_cast<int>(parent_nodes.size());
+  std::vector<int> picks;
+  *nodes = NextLineages(ga, x_.seed, generation, parent_nodes, &picks);
   std::vector<Genome> next;
-  nodes->assign(1, parent_nodes[0]);  // the elite, bit for bit
-  if (materialize) {
+  if (!parents.empty()) {
     next.reserve(ga.population);
-    next.push_back(parents[0]);
-  }
-  for (int slot = 1; slot < ga.population; ++slot) {
-    int pick = 0;
-    const MutationStep step =
-        PlanChild(ga, x_.seed, generation, slot, K, &pick);
-    nodes->push_back(LineageNode::Child(parent_nodes[pick], step));
-    if (materialize) {
-      next.push_back(parents[pick]);
-      ApplyStep(step, ga.init.initial_learning_rate, &next.back());
+    next.push_back(parents[0]);  // the elite, bit for bit
+    for (int slot = 1; slot < ga.population; ++slot) {
+      next.push_back(parents[picks[slot]]);
+      ApplyStep((*nodes)[slot]->step, ga.init.initial_learning_rate,
+                &next.back());
     }
   }
   *population = std::move(next);

@@ -152,7 +152,6 @@ TEST(EvolutionRunTest, LineageEvaluationIsTheFloatRun) {
   ASSERT_TRUE(RunTo(x, &local, nullptr).ok());
   const std::string want_metrics = Comparable(ReadOrDie(local.MetricsPath()));
   const std::string want_champion = ReadOrDie(local.ChampionPath());
-  const std::string want_checkpoint = ReadOrDie(local.CheckpointPath());
   int64_t cold = 0, warm = 0;
   for (int64_t cache :
        {int64_t{0}, 2 * GenomeCache::EntryBytes(), int64_t{1} << 28}) {
@@ -177,7 +176,6 @@ TEST(EvolutionRunTest, LineageEvaluationIsTheFloatRun) {
   // at most 5 children a generation after the first).
   EXPECT_LE(warm, 4 * 5);
   EXPECT_GT(cold, warm);
-  (void)want_checkpoint;
 
   // Kill after generation 2 on lineage evaluation, resume on local threads,
   // and the other way round.
@@ -241,14 +239,7 @@ TEST(EvolutionRunTest, AncestryOfAPaperScaleRunIsSmall) {
       RecordProperty("checkpoint_bytes", static_cast<int>(c.ByteSizeLong()));
       break;
     }
-    std::vector<std::shared_ptr<const LineageNode>> next{parents[0]};
-    for (int slot = 1; slot < ga.population; ++slot) {
-      int pick = 0;
-      const MutationStep step =
-          PlanChild(ga, 1, g, slot, ga.num_parents(), &pick);
-      next.push_back(LineageNode::Child(parents[pick], step));
-    }
-    nodes = std::move(next);
+    nodes = NextLineages(ga, 1, g, parents);
   }
 }
 

@@ -267,17 +267,7 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
     if (spec.lineage) {
       // The history it shares with the previous lineage job of this call
       // (their deepest common ancestor) goes on the wire once.
-      const LineageNode* a = spec.lineage;
-      const LineageNode* b = previous;
-      if (b) {
-        while (a && a->depth > b->depth) a = a->parent.get();
-        while (b && b->depth > a->depth) b = b->parent.get();
-        while (a && b && a != b) {
-          a = a->parent.get();
-          b = b->parent.get();
-        }
-      }
-      const LineageNode* shared = b && a == b ? a : nullptr;
+      const LineageNode* shared = CommonAncestor(spec.lineage, previous);
       ToProto(*spec.lineage, spec.tasks, static_cast<uint64_t>(j), job, shared,
               shared ? previous_index : -1);
       previous = spec.lineage;
@@ -310,11 +300,11 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
   const int64_t rounds =
       (w->in_flight + static_cast<int64_t>(batch.size()) + w->capacity - 1) /
       w->capacity;
-  const double per_round_tasks =
+  const double tasks_per_job =
       static_cast<double>(tasks) / static_cast<double>(batch.size());
-  const double deadline_s = options_.min_deadline_s +
-                            50.0 * expected_seconds_per_task_ *
-                                per_round_tasks * static_cast<double>(rounds);
+  const double deadline_s =
+      options_.min_deadline_s + 50.0 * expected_seconds_per_task_ *
+                                    tasks_per_job * static_cast<double>(rounds);
   c->ctx.set_deadline(
       std::chrono::system_clock::now() +
       std::chrono::milliseconds(static_cast<int64_t>(1000 * deadline_s)));
@@ -413,25 +403,30 @@ void RemoteEvaluator::DropAnswers(Worker* w, Generation* gen) {
   }
 }
 
-GenomeResult RemoteEvaluator::EvaluateHere(const EvalJob& job) {
+absl::StatusOr<std::shared_ptr<const Genome>> RemoteEvaluator::RebuildHere(
+    const EvalJob& job) {
+  // The coordinator rebuilds the genome itself, checking its stored hashes.
+  // Those are what workers reported when they built its ancestors: the
+  // coordinator's own rebuild disagreeing with one means a worker
+  // misreported it, and the run cannot tell which later answers are sound.
+  auto built = BuildLineage(Flatten(*job.lineage), &here_cache_, nullptr);
+  if (!built.ok()) {
+    return absl::DataLossError(absl::StrCat(
+        "genome ", job.slot, ": ", built.status().message(),
+        " on the coordinator as well: a worker misreported a hash earlier in "
+        "this run; resume from an earlier checkpoint"));
+  }
+  return built;
+}
+
+absl::StatusOr<GenomeResult> RemoteEvaluator::EvaluateHere(const EvalJob& job) {
   if (!arbiter_) {
     arbiter_ =
         std::make_unique<GenomeEvaluator>(options_.lifetime, kMaxTasksPerJob);
   }
   if (job.genome) return arbiter_->Evaluate(*job.genome, job.tasks);
-  // The coordinator rebuilds the genome itself, checking its stored hashes.
-  FlatLineage flat = Flatten(*job.lineage);
-  auto built = BuildLineage(flat, &here_cache_, nullptr);
-  if (!built.ok()) {
-    // The stored hash is what the workers reported: the coordinator's own
-    // rebuild disagreeing with it means they misreported it. Rebuild
-    // without the check: the coordinator's bits decide.
-    LOG(ERROR) << "genome " << job.slot << ": " << built.status()
-               << "; the coordinator's own rebuild decides";
-    flat.hash_known = flat.parent_hash_known = false;
-    built = BuildLineage(flat, &here_cache_, nullptr);
-    CHECK(built.ok()) << built.status();
-  }
+  auto built = RebuildHere(job);
+  if (!built.ok()) return built.status();
   return arbiter_->Evaluate(**built, job.tasks);
 }
 
@@ -485,8 +480,10 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
       here = *own;
     } else {
       mu_.Unlock();  // a lifetime takes a while: let the monitors read
-      here = EvaluateHere(jobs[j]);
+      auto computed = EvaluateHere(jobs[j]);
       mu_.Lock();
+      if (!computed.ok()) return computed.status();
+      here = *std::move(computed);
     }
     std::vector<std::pair<Worker*, GenomeResult>> all = s.answers;
     all.emplace_back(w, std::move(r));
@@ -540,8 +537,10 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
       // The audit: workers that agree may share a bug (one build, one
       // mistake), so the coordinator computes this one itself as well.
       mu_.Unlock();
-      GenomeResult here = EvaluateHere(jobs[j]);
+      auto computed = EvaluateHere(jobs[j]);
       mu_.Lock();
+      if (!computed.ok()) return computed.status();
+      GenomeResult here = *std::move(computed);
       if (!SameResultBits(s.answers.front().second, here)) {
         ++mismatches_;
         const std::vector<std::pair<Worker*, GenomeResult>> agreed = s.answers;
@@ -924,16 +923,16 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
         code == grpc::StatusCode::DATA_LOSS) {
       // DATA_LOSS: its rebuild of a lineage hashes otherwise than the
       // lineage says. The coordinator's own rebuild decides who is wrong.
-      if (code == grpc::StatusCode::DATA_LOSS && jobs[c->jobs[0]].lineage) {
-        const FlatLineage flat = Flatten(*jobs[c->jobs[0]].lineage);
-        mu_.Unlock();
-        auto built = BuildLineage(flat, &here_cache_, nullptr);
-        mu_.Lock();
-        if (!built.ok()) {
-          return absl::DataLossError(absl::StrCat(
-              "genome ", c->jobs[0], ": ", built.status().message(),
-              " on the coordinator as well: a worker misreported a hash "
-              "earlier in this run; resume from an earlier checkpoint"));
+      // Every lineage job of the call whose stored hashes a rebuild checks
+      // (the worker's message names one; all are cheap beside a lifetime).
+      if (code == grpc::StatusCode::DATA_LOSS) {
+        for (int j : c->jobs) {
+          const LineageNode* n = jobs[j].lineage;
+          if (!n || !(n->built || (n->parent && n->parent->built))) continue;
+          mu_.Unlock();
+          auto built = RebuildHere(jobs[j]);
+          mu_.Lock();
+          if (!built.ok()) return built.status();
         }
       }
       Quarantine(w,
@@ -1030,11 +1029,12 @@ absl::Status RemoteEvaluator::EvaluateAll(
       VLOG(0) << "genome " << j
               << ": no other worker can give its second answer; the "
                  "coordinator computes it";
-      GenomeResult r = EvaluateHere(jobs[j]);
+      auto r = EvaluateHere(jobs[j]);
+      if (!r.ok()) return r.status();
       int done_now;
       {
         absl::MutexLock lock(&mu_);
-        absl::Status st = Accept(nullptr, j, std::move(r), jobs, &gen);
+        absl::Status st = Accept(nullptr, j, *std::move(r), jobs, &gen);
         if (!st.ok()) return st;
         done_now = gen.done;
       }

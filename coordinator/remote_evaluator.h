@@ -167,7 +167,9 @@ class RemoteEvaluator : public PopulationEvaluator {
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The coordinator's own evaluation of a job (arbitration, or the second
   // evaluation when no other worker can take it).
-  GenomeResult EvaluateHere(const EvalJob& job);
+  // DataLoss when a stored hash disagrees with the coordinator's rebuild.
+  absl::StatusOr<GenomeResult> EvaluateHere(const EvalJob& job);
+  absl::StatusOr<std::shared_ptr<const Genome>> RebuildHere(const EvalJob& job);
 
   Options options_;
   v1::LifetimeConfig lifetime_proto_;  // the exported lifetime

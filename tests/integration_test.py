@@ -385,22 +385,27 @@ class IntegrationTest(unittest.TestCase):
             r"lineage jobs: (\d+), mutations replayed (\d+)", log)]
 
     def test_lineage_caches_warm_cold_and_evicting(self):
-        # Default caches: after the first generation a job replays about one
-        # mutation (its parent is cached). No cache: every job replays its
-        # whole lineage. A 1 MiB cache (7 genomes) evicts all the time. The
-        # run is the same in every case.
-        for case, cache_mb in (("warm", None), ("cold", "0"), ("evicting", "1")):
+        # Warm: one worker with the default cache holds every parent, so
+        # after the first generation a job replays at most its own mutation
+        # (one worker: which worker built a parent is not up to timing). No
+        # cache: every job replays its whole lineage. A 1 MiB cache (7
+        # genomes) on two workers evicts all the time. The run is the same in
+        # every case.
+        for case, cache_mb, n in (("warm", None, 1), ("cold", "0", 2),
+                                  ("evicting", "1", 2)):
             with self.subTest(case=case):
                 extra = [] if cache_mb is None else ["--lineage_cache_mb=" + cache_mb]
-                ports = [self.cluster.worker(extra=extra)[1] for _ in range(2)]
+                ports = [self.cluster.worker(threads=2 if n == 1 else 1,
+                                             extra=extra)[1] for _ in range(n)]
                 log = "coordinator_" + case
                 run_dir = self.run_to_end("slow", ports, log=log)
                 self.assert_same_run("slow", run_dir)
                 per_job = self.replays_per_job(self.coordinator_log(log))
+                print("mutations replayed per job, %s: %s" % (
+                    case, " ".join("%.2f" % x for x in per_job)), file=sys.stderr)
                 self.assertEqual(len(per_job), 8, per_job)
                 if case == "warm":
-                    # (a parent the other worker built costs a step more)
-                    self.assertLessEqual(max(per_job[1:]), 1.5, per_job)
+                    self.assertLessEqual(max(per_job[1:]), 1.0, per_job)
                 if case == "cold":
                     # Generation g's children have lineages of up to g steps.
                     self.assertGreater(per_job[-1], 3.0, per_job)

@@ -417,28 +417,6 @@ void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
   }
 }
 
-void ToProto(const FlatLineage& l, v1::Lineage* out) {
-  out->set_init_seed(l.init.seed);
-  out->set_init_kind(ToProto(l.init.config.policy_init));
-  out->set_init_sigma(l.init.config.initial_sigma);
-  out->set_init_learning_rate(l.init.config.initial_learning_rate);
-  const int n = static_cast<int>(l.steps.size());
-  out->mutable_step_seed()->Reserve(n);
-  out->mutable_step_sigma()->Reserve(n);
-  out->mutable_step_skip()->Reserve(n);
-  out->mutable_step_lr_rule()->Reserve(n);
-  out->mutable_step_lr_sd()->Reserve(n);
-  for (const MutationStep& s : l.steps) {
-    out->add_step_seed(s.seed);
-    out->add_step_sigma(s.sigma);
-    out->add_step_skip(s.skip);
-    out->add_step_lr_rule(ToProto(s.lr_rule));
-    out->add_step_lr_sd(s.lr_sd);
-  }
-  if (l.parent_hash_known) out->set_parent_hash(l.parent_hash);
-  if (l.hash_known) out->set_hash(l.hash);
-}
-
 void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
              uint64_t id, v1::GenomeJob* out, const LineageNode* prefix,
              int prefix_job) {

@@ -96,7 +96,6 @@ void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
 void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
              uint64_t id, v1::GenomeJob* out,
              const LineageNode* prefix = nullptr, int prefix_job = -1);
-void ToProto(const FlatLineage& lineage, v1::Lineage* out);
 
 }  // namespace mlin
 

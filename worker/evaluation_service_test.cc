@@ -392,14 +392,24 @@ TEST(ValidateRequestTest, MalformedLineages) {
   }
 }
 
-TEST(WorkerSpreadTest, ABatchUsesEverySlot) {
-  // Not a timing: four jobs on a two-slot service run two at a time, so
-  // the largest number of slots busy at once reaches 2.
-  EvaluationService service(2, 0);
-  v1::EvaluateRequest req = GoodRequest(50);
-  for (int i = 0; i < 3; ++i) *req.add_jobs() = req.jobs(0);
+TEST(EvaluationServiceTest, ConcurrentJobsShareSlotsAndCache) {
+  // How the worker runs a call: one EvaluateJob per job from its pool's
+  // threads, here four at once on two slots and one lineage cache. Every
+  // answer is the serial one.
+  const LineageCase c = MakeLineage(3);
+  v1::EvaluateRequest req = LineageRequest(*c.node);
+  GaConfig ga;
+  int pick = 0;
+  auto sibling =
+      LineageNode::Child(c.node->parent, PlanChild(ga, 4, 2, 9, 1, &pick));
+  ToProto(*sibling, TasksFor(ga, 1, 0, 1), 79, req.add_jobs());
+  for (int i = 0; i < 2; ++i) *req.add_jobs() = req.jobs(i);
   auto v = ValidateRequest(req);
-  ASSERT_TRUE(v.ok());
+  ASSERT_TRUE(v.ok()) << v.status();
+  EvaluationService serial(1, 0);
+  v1::EvaluateResponse want;
+  ASSERT_TRUE(serial.EvaluateJobs(*v, &want).ok());
+  EvaluationService service(2, int64_t{64} << 20);
   std::vector<v1::GenomeResult> out(4);
   std::vector<std::thread> threads;
   for (int i = 0; i < 4; ++i) {
@@ -407,7 +417,11 @@ TEST(WorkerSpreadTest, ABatchUsesEverySlot) {
         [&, i] { EXPECT_TRUE(service.EvaluateJob(*v, i, &out[i]).ok()); });
   }
   for (auto& t : threads) t.join();
-  for (int i = 1; i < 4; ++i) EXPECT_EQ(out[i].fitness(), out[0].fitness());
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_EQ(out[i].fitness(), want.results(i).fitness()) << i;
+    EXPECT_EQ(out[i].param_hash(), want.results(i).param_hash()) << i;
+  }
+  EXPECT_NE(out[0].param_hash(), out[1].param_hash());
 }
 
 TEST(EvaluationServiceTest, InfoCarriesFingerprint) {
