@@ -10,13 +10,19 @@ P (lineages of depth ~249, as a real run's), stub_workers serves N workers of
 `capacity` slots that answer each job after a delay, and the coordinator
 resumes it for generations 250-252 (--verify_fraction=0: the stub's answers
 are not real lifetimes; --testonly_unchecked_champion: its hashes are not
-real either, the champion is still rebuilt every generation). Generation 250
+real either, the champion is still rebuilt every generation). The stub's
+fitness is heritable (a child is its parent plus a step's draw), so the
+champion moves as in a real run; --random_fitness makes every genome an
+independent draw (every champion a new lineage: the worst case for the
+champion's rebuild). Generation 250
 warms the routing; 251-252 are measured:
 
   cpu/genome   the coordinator's own CPU per genome (its per-generation
                getrusage delta in the log: breeding, dispatch, checks,
                metrics, champion, checkpoint)
   bytes/job    request bytes per genome sent (the coordinator's counter)
+  jobs/call    genomes per Evaluate call (the population over the calls
+               the log counts)
   achieved     genomes/s over the measured generations, and its ratio to
                the ideal P / (ceil(P / (N c)) * delay)
   overhead     mean generation time minus ceil(P / (N c)) * delay
@@ -89,7 +95,8 @@ def row(args, n, population, tmp):
     stub = subprocess.Popen(
         ["taskset", "-c", "1", os.path.join(args.build_dir, "bench", "stub_workers"),
          "--workers=%d" % n, "--capacity=%d" % c, "--delay_ms=%g" % (1000 * delay),
-         "--port_file=" + port_file], stdout=stub_log, stderr=stub_log)
+         "--port_file=" + port_file] + (["--random_fitness"] if args.random_fitness else []),
+        stdout=stub_log, stderr=stub_log)
     try:
         wait_for_file(port_file, stub, 60)
         with open(port_file) as f:
@@ -107,7 +114,8 @@ def row(args, n, population, tmp):
                                                     "mlin_coordinator"),
                  "--run_dir=" + run_dir, "--resume", "--workers=" + workers,
                  "--listen=127.0.0.1:0", "--linger_s=0", "--verify_fraction=0",
-                 "--testonly_unchecked_champion", "--startup_resolve_s=60"],
+                 "--testonly_unchecked_champion", "--startup_resolve_s=60"]
+                + args.coordinator_flags.split(),
                 stdout=log, stderr=log, timeout=args.timeout_s)
         wall = time.time() - t0
         stub_cpu = proc_cpu_seconds(stub.pid) - stub_cpu0
@@ -134,6 +142,9 @@ def row(args, n, population, tmp):
     if len(measured) != 2:
         raise RuntimeError("generation lines missing: %s" % sorted(gens))
     wire = [float(x) for x in re.findall(r"wire ([0-9.]+) bytes per job", text)]
+    # "dispatch latency over N calls" ends each generation's dispatch: the
+    # last two are the measured generations.
+    calls = [int(x) for x in re.findall(r"dispatch latency over (\d+) calls", text)]
     gen_seconds = sum(s for s, _ in measured) / len(measured)
     cpu = sum(c for _, c in measured)
     out = {
@@ -143,6 +154,7 @@ def row(args, n, population, tmp):
         "achieved_per_s": population / gen_seconds,
         "ideal_per_s": population / ideal_gen,
         "overhead_s": gen_seconds - ideal_gen,
+        "jobs_per_call": (2 * population / sum(calls[-2:])) if len(calls) >= 2 else None,
         "stub_core_use": stub_cpu / wall,
         "saturated": stub_cpu / wall > 0.85,
         "wall_s": wall,
@@ -163,13 +175,21 @@ def main():
     ap.add_argument("--min_delay", type=float, default=0.1)
     ap.add_argument("--timeout_s", type=float, default=300)
     ap.add_argument("--out", default="")
+    ap.add_argument("--coordinator_flags", default="",
+                    help="extra mlin_coordinator flags, space-separated "
+                         "(e.g. --max_jobs_per_call=0)")
+    ap.add_argument("--keep", action="store_true",
+                    help="keep the rows' run dirs and logs (the path is printed)")
+    ap.add_argument("--random_fitness", action="store_true",
+                    help="the stub draws each genome's fitness independently "
+                         "(every champion a new lineage) instead of a heritable one")
     args = ap.parse_args()
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
     resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))  # thousands of channels
     print("CPU: %s, %d cores; RLIMIT_NOFILE %d" % (cpu_model(), os.cpu_count(), hard))
     print("| workers × slots | population | delay | cpu µs/genome | bytes/job | "
-          "achieved/s | ideal/s | ratio | overhead s/gen | stub core |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "jobs/call | achieved/s | ideal/s | ratio | overhead s/gen | stub core |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     tmp = tempfile.mkdtemp(prefix="mlin_scale_")
     rows = []
     try:
@@ -178,14 +198,18 @@ def main():
                 r = row(args, n, p, tmp)
                 rows.append(r)
                 note = " (stub saturated: dropped)" if r["saturated"] else ""
-                print("| %d × %d | %d | %.3f s | %s | %.0f | %.0f | %.0f | %s | %.3f | %.0f%%%s |" % (
+                print("| %d × %d | %d | %.3f s | %s | %.0f | %.1f | %.0f | %.0f | %s | %.3f | %.0f%%%s |" % (
                     n, r["capacity"], p, r["delay_s"],
                     "—" if r["saturated"] else "%.1f" % r["cpu_us_per_genome"],
-                    r["bytes_per_job"] or 0, r["achieved_per_s"], r["ideal_per_s"],
+                    r["bytes_per_job"] or 0, r["jobs_per_call"] or 0,
+                    r["achieved_per_s"], r["ideal_per_s"],
                     "—" if r["saturated"] else "%.1f%%" % (100 * r["ratio"]),
                     r["overhead_s"], 100 * r["stub_core_use"], note), flush=True)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if args.keep:
+            print("kept " + tmp)
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
     if args.out:
         with open(args.out, "w") as f:
             for r in rows:

@@ -8,12 +8,17 @@
 // and C slots; a job occupies a slot for D ms (queued behind the slot's
 // earlier jobs) and a call is answered when its last job is done. Answers
 // are derived from the job (its lineage key and task seeds), so a run is
-// deterministic: the fitness of a task is -(5 + 10 u) with u from the key,
-// the genome's hash is the lineage's stored hash where it has one (an
-// elite), else a mix of its key, and its learning rate is 0.01. The port
-// file lists one port per line; SIGTERM stops it and prints its CPU time.
+// deterministic: the fitness of a task is q - (50 + 0.1 u), with q the sum
+// over the lineage's steps of a draw in [-0.5, 0.5) from each step's key
+// (heritable, as a real landscape, clamped to [-40, 40]; --random_fitness:
+// 0) and u from the key
+// and the task seed (--random_fitness: 10 u), the genome's hash is the
+// lineage's stored hash where it has one (an elite), else a mix of its key, and
+// its learning rate is 0.01. The port file lists one port per line; SIGTERM
+// stops it and prints its CPU time.
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
@@ -39,6 +44,8 @@ ABSL_FLAG(int, workers, 32, "simulated workers (one port each)");
 ABSL_FLAG(int, capacity, 4, "slots per simulated worker (its threads)");
 ABSL_FLAG(double, delay_ms, 100, "time one job holds a slot");
 ABSL_FLAG(std::string, port_file, "", "write the ports here, one per line");
+ABSL_FLAG(bool, random_fitness, false,
+          "an independent fitness per genome instead of a heritable one");
 
 namespace mlin {
 namespace {
@@ -58,8 +65,9 @@ struct Due {
 
 class StubService final : public v1::Worker::CallbackService {
  public:
-  StubService(int capacity, double delay_ms)
+  StubService(int capacity, double delay_ms, bool random_fitness)
       : capacity_(capacity),
+        random_fitness_(random_fitness),
         delay_(std::chrono::duration_cast<Clock::duration>(
             std::chrono::duration<double, std::milli>(delay_ms))),
         timer_([this] { TimerLoop(); }) {}
@@ -137,24 +145,43 @@ class StubService final : public v1::Worker::CallbackService {
   // The job as the worker's validation decodes it (lineage prefixes shared
   // within the request resolved), so the coordinator's requests are checked
   // here too.
-  static void Answer(const ValidatedRequest::Job& job, v1::GenomeResult* out) {
+  static double Unit(uint64_t bits) {
+    return static_cast<double>(bits >> 11) * 0x1p-53;
+  }
+
+  void Answer(const ValidatedRequest::Job& job, v1::GenomeResult* out) const {
     uint64_t key = 0;
     bool hash_known = false;
     uint64_t hash = 0;
+    // Heritable quality: each mutation step adds a uniform draw from its
+    // key, so a child is its parent plus one step, as in a real run's
+    // landscape (selection keeps improving lines, and a champion is mostly
+    // a recent descendant of the last one), not an independent draw per
+    // genome (--random_fitness).
+    double quality = 0;
     if (job.has_lineage) {
       key = LineageKey(job.lineage.init);
-      for (const MutationStep& s : job.lineage.steps) key = LineageKey(key, s);
+      for (const MutationStep& s : job.lineage.steps) {
+        key = LineageKey(key, s);
+        quality += Unit(Mix64(key)) - 0.5;
+      }
       hash_known = job.lineage.hash_known;
       hash = job.lineage.hash;
     } else {
       key = ParamHash(*job.genome);
     }
+    if (random_fitness_) quality = 0;
     out->set_id(job.id);
     double sum = 0;
     for (const TaskSpec& t : job.tasks) {
-      const double u = static_cast<double>(Mix64(key ^ t.seed) >> 11) * 0x1p-53;
+      const double u = Unit(Mix64(key ^ t.seed));
       v1::TaskResult* r = out->add_tasks();
-      r->set_eval_return(-(5 + 10 * u));
+      // The task noise is small next to a step's quality unless
+      // --random_fitness, where it is all there is.
+      // Inside the plausible range (the best any path can score, and the
+      // worst) whatever the depth.
+      r->set_eval_return(std::clamp(quality, -40.0, 40.0) -
+                         (50 + (random_fitness_ ? 10 : 0.1) * u));
       r->set_fitness(r->eval_return());
       r->set_episodes(1);
       r->set_final_distance(0.5);
@@ -186,6 +213,7 @@ class StubService final : public v1::Worker::CallbackService {
   }
 
   const int capacity_;
+  const bool random_fitness_;
   const Clock::duration delay_;
   std::map<int, SimWorker> workers_;
   std::mutex mu_;
@@ -202,7 +230,8 @@ int Main() {
     std::fprintf(stderr, "--workers in [1, 8192], --capacity in [1, 64]\n");
     return 2;
   }
-  StubService service(capacity, absl::GetFlag(FLAGS_delay_ms));
+  StubService service(capacity, absl::GetFlag(FLAGS_delay_ms),
+                      absl::GetFlag(FLAGS_random_fitness));
   grpc::ServerBuilder builder;
   std::vector<int> ports(n, 0);
   for (int i = 0; i < n; ++i) {

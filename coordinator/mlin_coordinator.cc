@@ -63,6 +63,12 @@ ABSL_FLAG(double, verify_fraction, kDefaultVerifyFraction,
           "genomes evaluated a second time on a different worker and compared "
           "bit for bit (remote workers only; not counted in evaluations; 0 "
           "turns it and the coordinator's audit off)");
+ABSL_FLAG(int, max_jobs_per_call, 64,
+          "most genomes in one Evaluate call, in [0, 64]; a call carries a "
+          "worker's capacity, or more (up to this) while each worker's share "
+          "of the generation is large: fewer calls cost the coordinator less, "
+          "but with workers of mixed speeds the slowest one's last call can "
+          "lengthen a generation. 0: the worker's capacity, never more");
 ABSL_FLAG(bool, testonly_unchecked_champion, false,
           "benchmarks only: rebuild the champion without checking its stored "
           "hash (the stub workers of bench/coordinator_scale.py report fake "
@@ -175,6 +181,8 @@ int Main() {
       {"--verify_fraction", verify_fraction, 0, 1},
       {"--startup_resolve_s", startup_resolve_s, 0, 86400},
       {"--threads", static_cast<double>(threads_flag), 0, 1024},
+      {"--max_jobs_per_call",
+       static_cast<double>(absl::GetFlag(FLAGS_max_jobs_per_call)), 0, 64},
       {"--min_deadline_s", absl::GetFlag(FLAGS_min_deadline_s), 0.1, 86400},
       {"--resolve_interval", absl::GetFlag(FLAGS_resolve_interval), 0.1, 86400},
       {"--linger_s", absl::GetFlag(FLAGS_linger_s), 0, 864000},
@@ -353,6 +361,7 @@ int Main() {
     o.targets = worker_targets;
     o.resolve_interval_s = absl::GetFlag(FLAGS_resolve_interval);
     o.min_deadline_s = absl::GetFlag(FLAGS_min_deadline_s);
+    o.max_jobs_per_call = absl::GetFlag(FLAGS_max_jobs_per_call);
     o.local = LocalWorkerInfo(threads);
     LOG(INFO) << "coordinator " << NumericsDescription(o.local.numerics_hash())
               << ", " << o.local.isa()

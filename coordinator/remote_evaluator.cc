@@ -80,7 +80,9 @@ struct RemoteEvaluator::Call {
   uint64_t epoch = 0;
   grpc::ClientContext ctx;
   grpc::Status status;
-  v1::EvaluateResponse response;
+  // From spare_responses_ and back: parsing into a cleared response reuses
+  // its results' memory.
+  std::unique_ptr<v1::EvaluateResponse> response;
   v1::WorkerInfo info;
   std::unique_ptr<grpc::ClientAsyncResponseReader<v1::EvaluateResponse>>
       eval_rpc;
@@ -315,7 +317,13 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
   c->jobs = std::move(batch);
   c->eval_rpc = w->stub->PrepareAsyncEvaluate(&c->ctx, req, &cq_);
   c->eval_rpc->StartCall();
-  c->eval_rpc->Finish(&c->response, &c->status, c);
+  if (spare_responses_.empty()) {
+    c->response = std::make_unique<v1::EvaluateResponse>();
+  } else {
+    c->response = std::move(spare_responses_.back());
+    spare_responses_.pop_back();
+  }
+  c->eval_rpc->Finish(c->response.get(), &c->status, c);
   outstanding_.insert(c);
   return absl::OkStatus();
 }
@@ -615,6 +623,7 @@ void RemoteEvaluator::StartGeneration(const std::vector<EvalJob>& jobs,
     for (int k = 0; k < s.need; ++k) gen->pending.push_back(i);
   }
   holders_.clear();  // rebuilt from this generation's answers
+  holders_.reserve(jobs.size());
   for (auto& w : workers_) w->evaluations_before = w->evaluations;
 }
 
@@ -652,20 +661,13 @@ std::vector<int> RemoteEvaluator::TakeBatch(Worker* w, int max,
     batch.push_back(*it);
     it = gen->pending.erase(it);
   }
-  if (static_cast<int>(batch.size()) < max) {
-    // Steal from the longest preferred list of another worker (from its
-    // back: the jobs its owner would reach last).
-    // (The first list with a call's worth to spare will do: a scan of every
-    // list per call would cost O(workers) each.)
-    std::deque<int>* victim = nullptr;
-    for (auto& [owner, list] : gen->preferred) {
-      if (owner != w && !list.empty() &&
-          (!victim || list.size() > victim->size())) {
-        victim = &list;
-        if (static_cast<int>(list.size()) >= 2 * max) break;
-      }
-    }
-    if (victim) take_preferred(victim, true);
+  // Then steal from the other workers' preferred lists, from their backs
+  // (the jobs their owners would reach last), list after list until the
+  // batch is full; a list found empty is dropped, so the scan stays short.
+  for (auto it = gen->preferred.begin();
+       static_cast<int>(batch.size()) < max && it != gen->preferred.end();) {
+    if (it->first != w) take_preferred(&it->second, true);
+    it = it->second.empty() ? gen->preferred.erase(it) : std::next(it);
   }
   return batch;
 }
@@ -679,19 +681,35 @@ absl::Status RemoteEvaluator::Dispatch(const std::vector<EvalJob>& jobs,
   int tickets = static_cast<int>(gen->pending.size());
   for (const auto& [owner, list] : gen->preferred)
     tickets += static_cast<int>(list.size());
-  // Round-robin one call at a time so load spreads over workers. A call
-  // carries up to a worker's capacity, and a worker holds at most two calls
-  // (one computing, one in reserve); near a generation's end batches shrink
-  // so the last jobs spread over every worker.
+  // Round-robin one call at a time so load spreads over workers. A worker
+  // holds at most two calls (one computing, one in reserve). A call carries
+  // a worker's capacity, or more while each worker's share of what is left
+  // is large (a quarter of that share, up to kMaxJobsPerRequest: fewer
+  // calls, each costing the coordinator far more than a job does), or the
+  // whole share when it is at most two calls' worth; near a generation's
+  // end batches shrink so the last jobs spread over every worker.
   bool progressed = true;
   while (tickets > 0 && progressed) {
     progressed = false;
+    // Each worker's share of what is left, fixed for the pass (recomputed
+    // per worker it would shrink along the pass and give the last workers
+    // crumbs).
+    const int spread = (tickets + up - 1) / up;
     for (auto& w : workers_) {
       if (tickets <= 0) break;
       if (w->state != State::kUp || w->calls_in_flight >= 2) continue;
-      const int room = 2 * w->capacity - w->in_flight;
-      const int spread = (tickets + up - 1) / up;
-      const int max = std::min({room, w->capacity, kMaxJobsPerRequest, spread});
+      // A share that fits the two-call window goes in one call (both calls
+      // would leave in this pass anyway).
+      const int cap = options_.max_jobs_per_call == 0
+                          ? std::min(kMaxJobsPerRequest, w->capacity)
+                          : std::min(kMaxJobsPerRequest,
+                                     std::max(1, options_.max_jobs_per_call));
+      const int per_call =
+          spread <= 2 * w->capacity
+              ? std::min(cap, spread)
+              : std::min(cap, std::max(w->capacity, spread / 4));
+      const int room = 2 * per_call - w->in_flight;
+      const int max = std::min({room, per_call, spread});
       if (max <= 0) continue;
       std::vector<int> batch = TakeBatch(w.get(), max, gen);
       if (batch.empty()) continue;
@@ -826,9 +844,7 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
   w->capacity = std::max(1, c->info.threads());
   if (w->instance != 0 && w->instance != c->info.instance()) {
     // Another process at the same address: its cache is not the old one's.
-    for (auto it = holders_.begin(); it != holders_.end();) {
-      it = it->second == w ? holders_.erase(it) : std::next(it);
-    }
+    absl::erase_if(holders_, [w](const auto& kv) { return kv.second == w; });
   }
   w->instance = c->info.instance();
   w->next_check =
@@ -845,14 +861,14 @@ absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
                                            const std::vector<EvalJob>& jobs,
                                            std::vector<GenomeResult>* out) {
   const int n = static_cast<int>(c.jobs.size());
-  if (c.response.results_size() != n) {
+  if (c.response->results_size() != n) {
     return absl::DataLossError(
-        absl::StrCat("malformed response: ", c.response.results_size(),
+        absl::StrCat("malformed response: ", c.response->results_size(),
                      " results for ", n, " genomes"));
   }
   out->resize(n);
   for (int k = 0; k < n; ++k) {
-    const v1::GenomeResult& p = c.response.results(k);
+    const v1::GenomeResult& p = c.response->results(k);
     const int j = c.jobs[k];
     if (p.id() != static_cast<uint64_t>(j)) {
       return absl::DataLossError(absl::StrCat("malformed response: result ", k,
@@ -1074,6 +1090,10 @@ absl::Status RemoteEvaluator::EvaluateAll(
           if (!st.ok()) return st;
         }
         done_now = gen.done;
+      }
+      if (c->response) {
+        c->response->Clear();
+        spare_responses_.push_back(std::move(c->response));
       }
       report(done_now);
     }

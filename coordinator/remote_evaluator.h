@@ -49,6 +49,8 @@
 #include <vector>
 
 #include "absl/base/thread_annotations.h"
+#include "absl/container/flat_hash_map.h"
+#include "absl/container/flat_hash_set.h"
 #include "absl/synchronization/mutex.h"
 #include "common/lineage.h"
 #include "coordinator/population_evaluator.h"
@@ -74,7 +76,10 @@ class RemoteEvaluator : public PopulationEvaluator {
     double max_backoff_s = 30;
     double recheck_interval_s = 30;  // re-probe live workers (numerics)
     int max_attempts = 100;          // per genome, before the run fails
-    v1::WorkerInfo local;            // the coordinator's own fingerprint
+    // Most jobs per call (<= kMaxJobsPerRequest); 0: exactly the worker's
+    // capacity.
+    int max_jobs_per_call = 64;
+    v1::WorkerInfo local;  // the coordinator's own fingerprint
     LifetimeConfig lifetime;
   };
   explicit RemoteEvaluator(Options options);
@@ -178,7 +183,9 @@ class RemoteEvaluator : public PopulationEvaluator {
   GenomeCache here_cache_;  // genomes the coordinator rebuilt (arbitration)
   double expected_seconds_per_task_;
   grpc::CompletionQueue cq_;
-  std::set<Call*> outstanding_;  // owned; only the dispatch thread touches
+  absl::flat_hash_set<Call*> outstanding_;  // owned; the dispatch thread's
+  // Parsed-into responses kept for reuse (the dispatch thread's).
+  std::vector<std::unique_ptr<v1::EvaluateResponse>> spare_responses_;
   Clock::time_point last_resolve_{};
   std::unique_ptr<GenomeEvaluator> arbiter_;  // dispatch thread; lazily made
   mutable absl::Mutex mu_;
@@ -191,7 +198,7 @@ class RemoteEvaluator : public PopulationEvaluator {
   std::string warning_ ABSL_GUARDED_BY(mu_);  // the latest run-level warning
   Clock::time_point last_none_log_ ABSL_GUARDED_BY(mu_){};
   // Which worker last evaluated each lineage (by key): it caches it.
-  std::unordered_map<uint64_t, Worker*> holders_ ABSL_GUARDED_BY(mu_);
+  absl::flat_hash_map<uint64_t, Worker*> holders_ ABSL_GUARDED_BY(mu_);
   int64_t replayed_ ABSL_GUARDED_BY(mu_) = 0;      // mutations, all jobs
   int64_t lineage_jobs_ ABSL_GUARDED_BY(mu_) = 0;  // answers to lineage jobs
   int64_t replayed_logged_ ABSL_GUARDED_BY(mu_) = 0;

@@ -7,6 +7,7 @@ set(MLIN_INTEGRATION_CASES
   worker_killed_mid_run
   lineage_caches_warm_cold_and_evicting
   worker_restarted_with_an_empty_cache
+  calls_carry_more_than_capacity_while_shares_are_large
   hung_worker_times_out_and_work_moves
   coordinator_killed_at_ten_moments
   coordinator_killed_and_resumed

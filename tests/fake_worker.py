@@ -20,6 +20,12 @@ passes). Evaluate is forwarded, then changed according to --mode:
             recomputed as eval_return - penalty * violations, the genome
             fitness as the in-order sum 0.0 + f0 + f1 + ...: every internal
             consistency check passes, only re-evaluation can catch it
+  hashlie   every result's param_hash with its lowest bit flipped (a genome
+            other than the one asked for, or a corrupt cache): fitness and
+            learning rate untouched; the coordinator catches it where it
+            knows the genome's hash (an elite), by replication where it
+            does not (a new child), and a lineage stored with the lie is
+            contradicted when a rebuild checks it
   invalid   every Evaluate answered INVALID_ARGUMENT
 
 The Python stubs are generated from proto/mlin/v1/*.proto (protoc and
@@ -39,7 +45,7 @@ import threading
 
 SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODES = ("honest", "nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
-         "invalid")
+         "hashlie", "invalid")
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024  # above the C++ side's 16 MiB
 DEFAULT_VIOLATION_PENALTY = 10.0  # proto/mlin/v1/config.proto, SPEC default
 
@@ -85,6 +91,9 @@ def corrupt(mode, request, response):
     if env.HasField("violation_penalty"):
         penalty = env.violation_penalty
     for r in response.results:
+        if mode == "hashlie":
+            r.param_hash ^= 1
+            continue
         if not r.tasks:
             continue
         t0 = r.tasks[0]

@@ -50,7 +50,7 @@ FAKE_WORKER = os.path.join(SRC, "tests", "fake_worker.py")
 # The brief's seven, plus two that only a range check catches (absurd: a
 # consistent 1e300; evalviol: eval_violations beyond the episode length).
 FAULT_MODES = ("nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
-               "invalid")
+               "hashlie", "invalid")
 
 _stub_dir = None
 
@@ -410,6 +410,27 @@ class IntegrationTest(unittest.TestCase):
                     # Generation g's children have lineages of up to g steps.
                     self.assertGreater(per_job[-1], 3.0, per_job)
 
+    def test_calls_carry_more_than_capacity_while_shares_are_large(self):
+        # Population 48 on one 1-thread worker: its share starts at 48, so a
+        # call carries a quarter of what is left (12, 9, ...) rather than
+        # one genome; --max_jobs_per_call=0 keeps calls at the capacity. The
+        # run is the same either way.
+        self.tiny_variant("tiny48", "population: 8", "population: 48")
+        calls = {}
+        for case, extra in (("batched", []), ("capacity", ["--max_jobs_per_call=0"])):
+            with self.subTest(case=case):
+                port = self.cluster.worker(threads=1)[1]
+                log = "coordinator_" + case
+                run_dir = self.run_to_end("tiny48", [port], extra=extra, log=log)
+                self.assert_same_run("tiny48", run_dir)
+                per_gen = [int(m.group(1)) for m in re.finditer(
+                    r"dispatch latency over (\d+) calls", self.coordinator_log(log))]
+                self.assertEqual(len(per_gen), 5, per_gen)
+                calls[case] = per_gen
+        print("calls per generation: %s" % calls, file=sys.stderr)
+        self.assertEqual(calls["capacity"], [48] * 5)
+        self.assertLessEqual(max(calls["batched"]), 16, calls)
+
     def test_worker_restarted_with_an_empty_cache(self):
         procs = [self.cluster.worker() for _ in range(2)]
         run_dir = os.path.join(self.tmp, "run_restart_worker")
@@ -747,7 +768,9 @@ class IntegrationTest(unittest.TestCase):
                         self.assertIn("127.0.0.1:%d" % fake, full_log)
                         for r in rows:
                             self.assertIn("quarantined", r, w.stdout)
-                    if mode == "lie":
+                    if mode in ("lie", "hashlie"):
+                        # Generation 0 has no elite whose hash is known:
+                        # replication against the honest worker catches it.
                         self.assertGreaterEqual(last["mismatches"], 1)
                 finally:
                     self.cluster.kill(procs)

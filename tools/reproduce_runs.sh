@@ -11,6 +11,14 @@
 # min); copied to docs/runs/scale/, out of Fig. 2.
 # --pilots runs the three 50-generation profile pilots instead (~3 min each),
 # copied to docs/runs/pilots/.
+# --paper runs issue 14's five seeds of MLIN and of meta-learning without
+# instincts at the paper's budget (~72 min each on 2 cores), interleaved,
+# copied to docs/runs/paper/. These take several sittings, so:
+#   tools/reproduce_runs.sh --paper --snapshot
+# copies each unfinished run's checkpoint (and the metrics it owns) to
+# docs/runs/paper/<run>/resume/ for committing; it pauses the running
+# coordinator (SIGSTOP) for the copy, so the pair is consistent. A later
+# --paper on a fresh checkout resumes from there; a finished run drops it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUTROOT=docs/runs
@@ -26,6 +34,37 @@ elif [ "${1:-}" = "--pilots" ]; then
   OUTROOT=docs/runs/pilots
   RUNS=(pilot_mlin_hazards_asrun:1 pilot_mlin_hazards_orth_inherited:1
         pilot_mlin_hazards_default_authorslr:1)
+elif [ "${1:-}" = "--paper" ]; then
+  shift
+  OUTROOT=docs/runs/paper
+  RUNS=()
+  for s in 1 2 3 4 5; do
+    RUNS+=(mlin_hazards_paper:$s noinst_hazards_paper:$s)
+  done
+  if [ "${1:-}" = "--snapshot" ]; then
+    for spec in "${RUNS[@]}"; do
+      name=${spec%%:*}_s${spec##*:}
+      run=runs/repro/$name
+      out=$OUTROOT/$name
+      [ -f "$run/checkpoint.pb" ] || continue
+      [ -f "$out/metrics.jsonl" ] && [ ! -d "$out/resume" ] && continue
+      pid=""
+      if [ -f "$run/LOCK" ] && ! flock -n "$run/LOCK" true; then
+        pid=$(head -c 32 "$run/LOCK" | tr -dc 0-9)
+      fi
+      mkdir -p "$out/resume.new"
+      [ -n "$pid" ] && kill -STOP "$pid"
+      trap '[ -n "$pid" ] && kill -CONT "$pid"' EXIT
+      cp "$run/checkpoint.pb" "$run/metrics.jsonl" "$run/input.textproto" \
+        "$out/resume.new/"
+      [ -f "$run/checkpoint.prev.pb" ] && cp "$run/checkpoint.prev.pb" "$out/resume.new/"
+      [ -n "$pid" ] && kill -CONT "$pid"
+      trap - EXIT
+      rm -rf "$out/resume"; mv "$out/resume.new" "$out/resume"
+      echo "== $name: snapshot of $(wc -l < "$out/resume/metrics.jsonl") generations (metrics may run one past the checkpoint; a resume drops it)"
+    done
+    exit 0
+  fi
 fi
 BUILD=${1:-build}
 for spec in "${RUNS[@]}"; do
@@ -38,6 +77,10 @@ for spec in "${RUNS[@]}"; do
   fi
   run=runs/repro/$name
   mkdir -p "$run"
+  if [ ! -f "$run/checkpoint.pb" ] && [ -f "$out/resume/checkpoint.pb" ]; then
+    echo "== $name: restoring the committed snapshot"
+    cp "$out"/resume/* "$run/"
+  fi
   sed -e "s/^seed: .*/seed: $seed/" -e "s/^name: .*/name: \"$name\"/" \
     configs/repro/$cond.textproto > "$run/input.textproto"
   echo "== $name: running ($(date -u +%H:%M:%S))"
@@ -47,5 +90,6 @@ for spec in "${RUNS[@]}"; do
   mkdir -p "$out/best"
   cp "$run/metrics.jsonl" "$run/config.textproto" "$run/champion.mlg" "$out/"
   cp "$run"/best/*.mlg "$out/best/"
+  rm -rf "$out/resume"
   echo "== $name: finished in $((SECONDS - t0)) s"
 done
