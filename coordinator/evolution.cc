@@ -38,6 +38,9 @@ v1::RunStatus RunMonitor::Status() const {
     if (k.wire_jobs > 0) {
       s.set_wire_bytes_per_job(static_cast<double>(k.wire_bytes) / k.wire_jobs);
     }
+    for (double b : kLatencyBoundsSeconds) s.add_latency_bounds_seconds(b);
+    for (int64_t c : k.latency.counts) s.add_latency_counts(c);
+    s.set_latency_sum_seconds(k.latency.sum_seconds);
     if (s.state() == v1::RUN_STATE_RUNNING) {
       if (std::string note = e->Note(); !note.empty()) s.set_message(note);
     }
@@ -387,8 +390,12 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     ckpt.set_elapsed_seconds(
         elapsed_before +
         std::chrono::duration<double>(Clock::now() - run_start).count());
+    const auto ckpt_start = Clock::now();
     st = store_->SaveCheckpoint(ckpt);
     if (!st.ok()) return st;
+    const double ckpt_seconds =
+        std::chrono::duration<double>(Clock::now() - ckpt_start).count();
+    const int64_t ckpt_bytes = static_cast<int64_t>(ckpt.ByteSizeLong());
     CrashPoint(g, "checkpointed");
 
     v1::Champion champion;
@@ -414,6 +421,10 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
       s->set_evaluations_done(evaluations);
       s->set_eta_seconds((ga.generations - 1 - g) * gen_seconds_sum /
                          gens_timed);
+      s->set_checkpoints_written(s->checkpoints_written() + 1);
+      s->set_checkpoint_seconds_total(s->checkpoint_seconds_total() +
+                                      ckpt_seconds);
+      s->set_checkpoint_bytes(ckpt_bytes);
     });
     // The coordinator's own CPU over the last loop (breeding, dispatch,
     // checking, checkpoint): what bounds how many workers one can feed.

@@ -24,6 +24,7 @@
 #include "coordinator/coordinator_service.h"
 #include "coordinator/crash_points.h"
 #include "coordinator/evolution.h"
+#include "coordinator/http_endpoints.h"
 #include "coordinator/remote_evaluator.h"
 #include "glog/logging.h"
 #include "google/protobuf/text_format.h"
@@ -51,6 +52,15 @@ ABSL_FLAG(double, resolve_interval, 10,
 ABSL_FLAG(double, min_deadline_s, 10,
           "minimum deadline of one evaluation call");
 ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
+constexpr char kDefaultHttpListen[] = "127.0.0.1:8470";
+ABSL_FLAG(std::string, http_listen, kDefaultHttpListen,
+          "host:port of the HTTP dashboard (/), its JSON API (/api/...) and "
+          "Prometheus /metrics; plain HTTP, read-only: keep it on loopback or "
+          "a cluster-internal address. Empty: off. If the default port is "
+          "taken, a free one is used (the log names it); an explicit port "
+          "that cannot be bound stops the coordinator");
+ABSL_FLAG(std::string, http_port_file, "",
+          "write the bound HTTP port here once serving");
 ABSL_FLAG(double, linger_s, 2, "keep serving this long after the run ends");
 ABSL_FLAG(bool, check, false,
           "validate --config, print its resolved summary, exit");
@@ -388,6 +398,27 @@ int Main() {
     if (absl::Status st = WritePortFile(pf, server->port); !st.ok())
       LOG(ERROR) << st;
   }
+  HttpServer http;
+  if (const std::string hl = absl::GetFlag(FLAGS_http_listen); !hl.empty()) {
+    const v1::WorkerInfo local = LocalWorkerInfo(0);
+    AddCoordinatorEndpoints(&http, &monitor, run_dir, local);
+    auto port = http.Start(hl);
+    if (!port.ok() && hl == kDefaultHttpListen &&
+        port.status().code() == absl::StatusCode::kUnavailable) {
+      LOG(WARNING) << hl << " is taken (another coordinator?); the dashboard "
+                   << "uses a free port instead";
+      port = http.Start("127.0.0.1:0");
+    }
+    if (!port.ok()) return Fail(std::string(port.status().message()));
+    const std::string host = hl.substr(0, hl.rfind(':'));
+    LOG(INFO) << "dashboard on http://" << host << ":" << *port
+              << "/ (metrics at /metrics)";
+    if (const std::string pf = absl::GetFlag(FLAGS_http_port_file);
+        !pf.empty()) {
+      if (absl::Status st = WritePortFile(pf, *port); !st.ok())
+        LOG(ERROR) << st;
+    }
+  }
   std::thread([&server] {
     const int sig = WaitForTerminationSignal();
     LOG(WARNING) << "signal " << sig
@@ -412,6 +443,7 @@ int Main() {
   std::this_thread::sleep_for(std::chrono::milliseconds(
       static_cast<int>(1000 * absl::GetFlag(FLAGS_linger_s))));
   service.Stop();
+  http.Stop();
   server->server->Shutdown(std::chrono::system_clock::now() +
                            std::chrono::seconds(2));
   evaluator.reset();

@@ -1,9 +1,17 @@
 #include "coordinator/population_evaluator.h"
 
+#include <chrono>
 #include <mutex>
 #include <thread>
 
 namespace mlin {
+
+void LatencyHistogram::Add(double seconds) {
+  int b = 0;
+  while (b < kLatencyBuckets - 1 && seconds > kLatencyBoundsSeconds[b]) ++b;
+  ++counts[b];
+  sum_seconds += seconds;
+}
 
 LocalEvaluator::LocalEvaluator(const LifetimeConfig& lifetime, int threads,
                                int max_tasks) {
@@ -26,8 +34,16 @@ absl::Status LocalEvaluator::EvaluateAll(
     for (;;) {
       const size_t i = next.fetch_add(1);
       if (i >= jobs.size()) return;
+      const auto t0 = std::chrono::steady_clock::now();
       (*results)[i] = ev->Evaluate(*jobs[i].genome, jobs[i].tasks);
+      const double s =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+              .count();
       ++evaluations_;
+      {
+        absl::MutexLock lock(&latency_mu_);
+        latency_.Add(s);
+      }
       std::lock_guard<std::mutex> lock(progress_mu);
       if (progress) progress(++done);
     }
@@ -39,6 +55,12 @@ absl::Status LocalEvaluator::EvaluateAll(
   work(evaluators_[0].get());
   for (std::thread& t : threads) t.join();
   return absl::OkStatus();
+}
+
+void LocalEvaluator::Counters(EvaluatorCounters* out) const {
+  *out = {};
+  absl::MutexLock lock(&latency_mu_);
+  out->latency = latency_;
 }
 
 v1::WorkerList LocalEvaluator::Workers() const {

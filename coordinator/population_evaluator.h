@@ -12,7 +12,9 @@
 #include <string>
 #include <vector>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
+#include "absl/synchronization/mutex.h"
 #include "common/lifetime.h"
 #include "common/lineage.h"
 #include "mlin/v1/service.pb.h"
@@ -32,11 +34,27 @@ struct EvalJob {
 };
 
 // Dispatch counters for the progress API (cumulative).
+// Upper bounds (seconds) of the evaluation-latency histogram's buckets.
+inline constexpr double kLatencyBoundsSeconds[] = {
+    0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 300};
+inline constexpr int kLatencyBuckets =
+    sizeof(kLatencyBoundsSeconds) / sizeof(kLatencyBoundsSeconds[0]) + 1;
+
+// A histogram over kLatencyBoundsSeconds (counts per bucket, not
+// cumulative; the last bucket is above every bound).
+struct LatencyHistogram {
+  int64_t counts[kLatencyBuckets] = {};
+  double sum_seconds = 0;
+  void Add(double seconds);
+};
+
 struct EvaluatorCounters {
   int64_t lineage_jobs = 0;        // answers to lineage jobs
   int64_t mutations_replayed = 0;  // mutation steps the workers replayed
   int64_t wire_bytes = 0;          // request bytes sent
   int64_t wire_jobs = 0;           // genomes in those requests
+  // Remote: each Evaluate call's round trip; local threads: each genome.
+  LatencyHistogram latency;
 };
 
 class PopulationEvaluator {
@@ -75,10 +93,13 @@ class LocalEvaluator : public PopulationEvaluator {
   v1::WorkerList Workers() const override;
   int WorkersUp() const override { return 1; }
   int64_t Retries() const override { return 0; }
+  void Counters(EvaluatorCounters* out) const override;
 
  private:
   std::vector<std::unique_ptr<GenomeEvaluator>> evaluators_;
   std::atomic<int64_t> evaluations_{0};
+  mutable absl::Mutex latency_mu_;
+  LatencyHistogram latency_ ABSL_GUARDED_BY(latency_mu_);
 };
 
 }  // namespace mlin

@@ -994,6 +994,7 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
   }
   latencies_ms_.push_back(
       std::chrono::duration<double, std::milli>(t - c->started).count());
+  latency_.Add(std::chrono::duration<double>(t - c->started).count());
   w->consecutive_failures = 0;
   for (size_t k = 0; k < c->jobs.size(); ++k) {
     const int j = c->jobs[k];
@@ -1172,6 +1173,7 @@ void RemoteEvaluator::Counters(EvaluatorCounters* out) const {
   out->mutations_replayed = replayed_;
   out->wire_bytes = wire_bytes_;
   out->wire_jobs = wire_jobs_;
+  out->latency = latency_;
 }
 
 int64_t RemoteEvaluator::Mismatches() const {

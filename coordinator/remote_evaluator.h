@@ -203,8 +203,9 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t lineage_jobs_ ABSL_GUARDED_BY(mu_) = 0;  // answers to lineage jobs
   int64_t replayed_logged_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t lineage_jobs_logged_ ABSL_GUARDED_BY(mu_) = 0;
-  int64_t wire_bytes_ ABSL_GUARDED_BY(mu_) = 0;  // request bytes sent
-  int64_t wire_jobs_ ABSL_GUARDED_BY(mu_) = 0;   // genomes in them
+  int64_t wire_bytes_ ABSL_GUARDED_BY(mu_) = 0;    // request bytes sent
+  int64_t wire_jobs_ ABSL_GUARDED_BY(mu_) = 0;     // genomes in them
+  LatencyHistogram latency_ ABSL_GUARDED_BY(mu_);  // answered calls
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
   // Latencies of the successful calls of the last EvaluateAll.
   std::vector<double> latencies_ms_;

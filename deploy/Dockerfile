@@ -15,13 +15,14 @@ ARG MLIN_ARCH=x86-64-v2
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y \
       --no-install-recommends build-essential cmake pkg-config \
       libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler \
-      libeigen3-dev libabsl-dev libgoogle-glog-dev \
+      libeigen3-dev libabsl-dev libgoogle-glog-dev libcpp-httplib-dev \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY CMakeLists.txt ./
 COPY common common
 COPY proto proto
 COPY wire wire
+COPY http http
 COPY worker worker
 COPY coordinator coordinator
 COPY tools tools
@@ -36,7 +37,7 @@ RUN cmake -S . -B /build -DCMAKE_BUILD_TYPE=Release -DMLIN_ARCH=${MLIN_ARCH} \
 FROM debian:bookworm-slim
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y \
       --no-install-recommends libgrpc++1.51 libgrpc29 libprotobuf32 \
-      libgoogle-glog0v6 libabsl20220623 \
+      libgoogle-glog0v6 libabsl20220623 libcpp-httplib0.11 \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --create-home --home-dir /home/mlin mlin \
     && mkdir -p /runs && chown mlin:mlin /runs
@@ -51,5 +52,5 @@ ENV GLOG_logtostderr=1
 HEALTHCHECK --interval=5s --timeout=3s --start-period=5s --retries=3 \
   CMD mlinctl --timeout_s=2 --coordinator=127.0.0.1:50051 health \
       || mlinctl --timeout_s=2 --coordinator=127.0.0.1:50050 health
-EXPOSE 50050 50051
+EXPOSE 50050 50051 8470
 CMD ["mlin_worker", "--listen=0.0.0.0:50051"]

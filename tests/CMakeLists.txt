@@ -42,6 +42,17 @@ foreach(c ${MLIN_INTEGRATION_CASES})
     SKIP_RETURN_CODE 77)
 endforeach()
 
+# The HTTP endpoints: /metrics against metrics.jsonl, the JSON API, bad
+# input, the dashboard in headless Chromium (tests/http_test.py).
+foreach(c metrics_and_api_match_the_run bad_http_input_leaves_both_servers_serving
+        explicit_http_port_in_use_is_refused_by_name dashboard_in_a_real_browser)
+  add_test(NAME http.${c}
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/http_test.py
+      --build_dir=${CMAKE_BINARY_DIR} HttpTest.test_${c})
+  set_tests_properties(http.${c} PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE
+    SKIP_RETURN_CODE 77)
+endforeach()
+
 # deploy/k8s structural checks (no cluster needed).
 add_test(NAME k8s_manifests
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/k8s_manifest_test.py

@@ -268,7 +268,8 @@ class Cluster:
             os.remove(pf)
         args = [binary("mlin_coordinator"), "--config=" + config,
                 "--run_dir=" + run_dir, "--listen=127.0.0.1:0",
-                "--port_file=" + pf, "--linger_s=0", "--threads=2"] + list(extra)
+                "--port_file=" + pf, "--linger_s=0", "--threads=2",
+                "--http_listen=127.0.0.1:0"] + list(extra)
         if workers:
             args.append("--workers=" + ",".join("127.0.0.1:%d" % w for w in workers))
         p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=self.log(name))

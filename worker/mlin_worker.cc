@@ -15,6 +15,8 @@
 #include "common/cli.h"
 #include "common/numerics.h"
 #include "glog/logging.h"
+#include "http/http_server.h"
+#include "http/prometheus.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
 #include "worker/evaluation_service.h"
@@ -24,6 +26,11 @@ ABSL_FLAG(std::string, listen, "127.0.0.1:50051",
           "address to serve on (host:port; port 0 picks a free one)");
 ABSL_FLAG(int, threads, 0, "evaluations run at once (0: the machine's cores)");
 ABSL_FLAG(std::string, port_file, "", "write the bound port here once serving");
+ABSL_FLAG(std::string, http_listen, "",
+          "host:port for Prometheus /metrics (plain HTTP, read-only; empty: "
+          "off)");
+ABSL_FLAG(std::string, http_port_file, "",
+          "write the bound HTTP port here once serving");
 ABSL_FLAG(uint64_t, testonly_numerics_hash, 0,
           "testing only: report this numerics hash instead of the build's, to "
           "exercise the coordinator's refusal of mismatched workers");
@@ -91,12 +98,35 @@ int Main() {
     absl::Status st = WritePortFile(pf, handle->port);
     if (!st.ok()) LOG(ERROR) << st;
   }
+  HttpServer http;
+  if (const std::string hl = absl::GetFlag(FLAGS_http_listen); !hl.empty()) {
+    http.Get("/metrics", [&impl, &service, info](const HttpRequest&) {
+      HttpResponse r;
+      r.content_type = kPrometheusContentType;
+      r.body =
+          WorkerMetrics(impl.GetCounters(), info, service.mutations_replayed());
+      return r;
+    });
+    auto port = http.Start(hl);
+    if (!port.ok()) {
+      std::fprintf(stderr, "mlin_worker: %s\n",
+                   std::string(port.status().message()).c_str());
+      return 1;
+    }
+    LOG(INFO) << "metrics on http port " << *port << " (/metrics)";
+    if (const std::string pf = absl::GetFlag(FLAGS_http_port_file);
+        !pf.empty()) {
+      if (absl::Status st = WritePortFile(pf, *port); !st.ok())
+        LOG(ERROR) << st;
+    }
+  }
   const int sig = WaitForTerminationSignal();
   LOG(INFO) << "signal " << sig << ": draining (NOT_SERVING)";
   handle->server->GetHealthCheckService()->SetServingStatus(false);
   handle->server->Shutdown(
       std::chrono::system_clock::now() +
       std::chrono::seconds(absl::GetFlag(FLAGS_shutdown_grace_s)));
+  http.Stop();
   LOG(INFO) << "stopped";
   return 0;
 }

@@ -6,7 +6,9 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "glog/logging.h"
+#include "http/prometheus.h"
 #include "proto/grpc_util.h"
 
 namespace mlin {
@@ -58,6 +60,13 @@ int WorkerServiceImpl::admitted() const {
   return admitted_;
 }
 
+WorkerServiceImpl::Counters WorkerServiceImpl::GetCounters() const {
+  absl::MutexLock lock(&mu_);
+  Counters c = counters_;
+  c.admitted = admitted_;
+  return c;
+}
+
 void WorkerServiceImpl::Leave() {
   absl::MutexLock lock(&mu_);
   --admitted_;
@@ -70,6 +79,7 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
   {
     absl::MutexLock lock(&mu_);
     if (admitted_ >= max_admitted_) {
+      ++counters_.rejected_busy;
       const std::string msg = absl::StrCat(
           "worker busy: ", admitted_, " calls admitted (", service_->threads(),
           " computing + ", max_admitted_ - service_->threads(),
@@ -79,8 +89,12 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
     }
     ++admitted_;
   }
-  auto reject = [&](const absl::Status& st) {
+  auto reject = [&](const absl::Status& st, int64_t Counters::*reason) {
     LOG(WARNING) << "rejected request from " << ctx->peer() << ": " << st;
+    {
+      absl::MutexLock lock(&mu_);
+      ++(counters_.*reason);
+    }
     Leave();
     reactor->Finish(ToGrpcStatus(st));
     return reactor;
@@ -91,7 +105,8 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
     if (!request->Dump(&slices).ok()) {
       // Our failure, not the client's: never INVALID_ARGUMENT (a coordinator
       // quarantines a worker that refuses a valid request).
-      return reject(absl::InternalError("cannot read the request's bytes"));
+      return reject(absl::InternalError("cannot read the request's bytes"),
+                    &Counters::rejected_unreadable);
     }
     bytes.reserve(request->Length());
     for (const grpc::Slice& s : slices) {
@@ -100,16 +115,21 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
   }
   // Counts first, on the raw bytes: a request of millions of empty entries
   // is refused before it becomes millions of messages.
-  if (absl::Status st = PreScanRequest(bytes); !st.ok()) return reject(st);
+  if (absl::Status st = PreScanRequest(bytes); !st.ok()) {
+    return reject(st, &Counters::rejected_too_large);
+  }
   v1::EvaluateRequest req;
   if (!req.ParseFromString(bytes)) {
-    return reject(absl::InvalidArgumentError(
-        absl::StrCat("request (", bytes.size(),
-                     " bytes) is not a valid mlin.v1.EvaluateRequest")));
+    return reject(absl::InvalidArgumentError(absl::StrCat(
+                      "request (", bytes.size(),
+                      " bytes) is not a valid mlin.v1.EvaluateRequest")),
+                  &Counters::rejected_unparseable);
   }
   std::string().swap(bytes);
   auto validated = ValidateRequest(req);
-  if (!validated.ok()) return reject(validated.status());
+  if (!validated.ok()) {
+    return reject(validated.status(), &Counters::rejected_invalid);
+  }
   req.Clear();
   // The call's jobs spread over the pool (one task each, so a batch uses
   // every slot); the last one to finish answers.
@@ -139,8 +159,15 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
       }
       absl::Status st;
       if (!failed) {
+        {
+          absl::MutexLock lock(&mu_);
+          ++counters_.busy_slots;
+        }
         st = service_->EvaluateJob(call->req, i, &call->results[i],
                                    [ctx] { return ctx->IsCancelled(); });
+        absl::MutexLock lock(&mu_);
+        --counters_.busy_slots;
+        if (st.ok()) ++counters_.evaluations;
       }
       absl::Status error;
       {
@@ -148,6 +175,10 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
         if (!st.ok() && call->error.ok()) call->error = st;
         if (--call->remaining > 0) return;
         error = call->error;
+      }
+      {
+        absl::MutexLock lock(&mu_);
+        ++(error.ok() ? counters_.calls_ok : counters_.calls_failed);
       }
       Leave();
       if (!error.ok()) {
@@ -177,6 +208,60 @@ grpc::Status WorkerServiceImpl::GetInfo(grpc::ServerContext*,
   *info = LocalWorkerInfo(service_->threads(), service_->cache_bytes());
   if (hash_override_ != 0) info->set_numerics_hash(hash_override_);
   return grpc::Status::OK;
+}
+
+std::string WorkerMetrics(const WorkerServiceImpl::Counters& c,
+                          const v1::WorkerInfo& info,
+                          int64_t mutations_replayed) {
+  PrometheusText p;
+  p.Family("mlin_build_info", "gauge",
+           "The worker's build: version, numerics version and fingerprint, "
+           "kernels (value 1).");
+  p.Sample(
+      "mlin_build_info",
+      {{"version", info.version()},
+       {"numerics_version", absl::StrCat(info.numerics_version())},
+       {"numerics_fingerprint", absl::StrFormat("%016x", info.numerics_hash())},
+       {"kernels", info.isa()}},
+      1);
+  p.Family("mlin_worker_slots", "gauge",
+           "Evaluations run at once (--threads).");
+  p.Sample("mlin_worker_slots", info.threads());
+  p.Family("mlin_worker_busy_slots", "gauge", "Slots computing a genome now.");
+  p.Sample("mlin_worker_busy_slots", c.busy_slots);
+  p.Family("mlin_worker_calls_admitted", "gauge",
+           "Evaluate calls computing or waiting.");
+  p.Sample("mlin_worker_calls_admitted", c.admitted);
+  p.Family("mlin_worker_evaluations_total", "counter",
+           "Genomes evaluated and answered.");
+  p.Sample("mlin_worker_evaluations_total", static_cast<double>(c.evaluations));
+  p.Family("mlin_worker_calls_total", "counter",
+           "Evaluate calls admitted, by outcome.");
+  p.Sample("mlin_worker_calls_total", {{"result", "ok"}},
+           static_cast<double>(c.calls_ok));
+  p.Sample("mlin_worker_calls_total", {{"result", "failed"}},
+           static_cast<double>(c.calls_failed));
+  p.Family("mlin_worker_request_rejections_total", "counter",
+           "Evaluate calls refused before any work, by reason.");
+  const std::pair<const char*, int64_t> reasons[] = {
+      {"busy", c.rejected_busy},
+      {"unreadable", c.rejected_unreadable},
+      {"too_large", c.rejected_too_large},
+      {"unparseable", c.rejected_unparseable},
+      {"invalid", c.rejected_invalid}};
+  for (const auto& [reason, n] : reasons) {
+    p.Sample("mlin_worker_request_rejections_total", {{"reason", reason}},
+             static_cast<double>(n));
+  }
+  p.Family("mlin_worker_lineage_cache_bytes", "gauge",
+           "The bound of the cache of rebuilt genomes (--lineage_cache_mb).");
+  p.Sample("mlin_worker_lineage_cache_bytes",
+           static_cast<double>(info.lineage_cache_bytes()));
+  p.Family("mlin_worker_mutations_replayed_total", "counter",
+           "Mutation steps replayed to rebuild lineage jobs.");
+  p.Sample("mlin_worker_mutations_replayed_total",
+           static_cast<double>(mutations_replayed));
+  return p.text();
 }
 
 }  // namespace mlin

@@ -56,6 +56,21 @@ class WorkerServiceImpl final
 
   int admitted() const;
 
+  // What /metrics reports (a snapshot).
+  struct Counters {
+    int64_t evaluations = 0;   // jobs answered
+    int64_t calls_ok = 0;      // Evaluate calls answered
+    int64_t calls_failed = 0;  // failed after admission (cancelled, ...)
+    int busy_slots = 0;        // jobs computing now
+    int admitted = 0;          // calls computing or waiting
+    // Calls refused before any work, by reason: busy (the queue is full),
+    // unreadable, too_large (counts over the limits), unparseable, invalid
+    // (a field out of range; the message names it).
+    int64_t rejected_busy = 0, rejected_unreadable = 0, rejected_too_large = 0,
+            rejected_unparseable = 0, rejected_invalid = 0;
+  };
+  Counters GetCounters() const;
+
  private:
   void Leave();
 
@@ -64,8 +79,16 @@ class WorkerServiceImpl final
   uint64_t hash_override_;
   mutable absl::Mutex mu_;
   int admitted_ ABSL_GUARDED_BY(mu_) = 0;  // computing + waiting calls
+  Counters counters_ ABSL_GUARDED_BY(mu_);
   TaskPool pool_;  // last: joined first, while the rest is alive
 };
+
+// The worker's /metrics page (Prometheus text format): build info, slots,
+// busy slots, admitted calls, evaluations, calls, refusals by reason, the
+// lineage cache's bound and the mutations replayed.
+std::string WorkerMetrics(const WorkerServiceImpl::Counters& c,
+                          const v1::WorkerInfo& info,
+                          int64_t mutations_replayed);
 
 }  // namespace mlin
 

@@ -1,0 +1,100 @@
+#include "http/prometheus.h"
+
+#include <cmath>
+#include <cstdlib>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+
+namespace mlin {
+
+std::string PromEscapeLabel(absl::string_view v) {
+  std::string out;
+  out.reserve(v.size());
+  for (char c : v) {
+    if (c == '\\') {
+      out += "\\\\";
+    } else if (c == '"') {
+      out += "\\\"";
+    } else if (c == '\n') {
+      out += "\\n";
+    } else {
+      out += c;
+    }
+  }
+  return out;
+}
+
+namespace {
+
+std::string EscapeHelp(absl::string_view v) {
+  std::string out;
+  for (char c : v) {
+    if (c == '\\') {
+      out += "\\\\";
+    } else if (c == '\n') {
+      out += "\\n";
+    } else {
+      out += c;
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::string PromValue(double v) {
+  if (std::isnan(v)) return "NaN";
+  if (std::isinf(v)) return v > 0 ? "+Inf" : "-Inf";
+  if (v == std::floor(v) && std::fabs(v) < 9.007199254740992e15) {
+    return absl::StrFormat("%.0f", v);
+  }
+  // The shortest of 15-17 significant digits that reads back as v.
+  for (int digits = 15; digits < 17; ++digits) {
+    std::string s = absl::StrFormat("%.*g", digits, v);
+    if (std::strtod(s.c_str(), nullptr) == v) return s;
+  }
+  return absl::StrFormat("%.17g", v);
+}
+
+void PrometheusText::Family(absl::string_view name, absl::string_view type,
+                            absl::string_view help) {
+  absl::StrAppend(&out_, "# HELP ", name, " ", EscapeHelp(help), "\n",
+                  "# TYPE ", name, " ", type, "\n");
+}
+
+void PrometheusText::Sample(absl::string_view name, const PromLabels& labels,
+                            double value) {
+  absl::StrAppend(&out_, name);
+  if (!labels.empty()) {
+    out_ += '{';
+    for (size_t i = 0; i < labels.size(); ++i) {
+      if (i) out_ += ',';
+      absl::StrAppend(&out_, labels[i].first, "=\"",
+                      PromEscapeLabel(labels[i].second), "\"");
+    }
+    out_ += '}';
+  }
+  absl::StrAppend(&out_, " ", PromValue(value), "\n");
+}
+
+void PrometheusText::Histogram(absl::string_view name, absl::string_view help,
+                               const std::vector<double>& bounds,
+                               const std::vector<long long>& counts,
+                               double sum) {
+  Family(name, "histogram", help);
+  long long cumulative = 0;
+  const std::string bucket = absl::StrCat(name, "_bucket");
+  for (size_t i = 0; i < bounds.size(); ++i) {
+    if (i < counts.size()) cumulative += counts[i];
+    Sample(bucket, {{"le", PromValue(bounds[i])}},
+           static_cast<double>(cumulative));
+  }
+  for (size_t i = bounds.size(); i < counts.size(); ++i)
+    cumulative += counts[i];
+  Sample(bucket, {{"le", "+Inf"}}, static_cast<double>(cumulative));
+  Sample(absl::StrCat(name, "_sum"), sum);
+  Sample(absl::StrCat(name, "_count"), static_cast<double>(cumulative));
+}
+
+}  // namespace mlin
