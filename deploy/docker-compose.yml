@@ -3,6 +3,7 @@
 #   cd deploy
 #   docker-compose up -d --build --scale worker=3
 #   ../build/tools/mlinctl watch           # or: docker-compose exec coordinator mlinctl watch
+#   xdg-open http://127.0.0.1:8470/        # the live dashboard (and /metrics)
 #   docker-compose up -d --no-recreate --scale worker=5    # more workers, mid-run
 #   ../build/tools/mlinctl champion --out=champion.mlg
 #   docker-compose down -v
@@ -34,10 +35,13 @@ services:
       - --workers=worker:50051
       - --resolve_interval=2
       - --listen=0.0.0.0:50050
+      - --http_listen=0.0.0.0:8470
       - --resume
       - --linger_s=${MLIN_LINGER_S:-86400}
     ports:
       - "127.0.0.1:${MLIN_PORT:-50050}:50050"
+      # The dashboard and /metrics: http://127.0.0.1:8470/
+      - "127.0.0.1:${MLIN_HTTP_PORT:-8470}:8470"
     volumes:
       - runs:/runs
     depends_on:

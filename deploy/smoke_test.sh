@@ -104,7 +104,8 @@ log "reference run: $(wc -l < "$TMPD/ref_metrics.jsonl") generations, champion $
 
 # ---- cluster
 PORT=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
-export MLIN_IMAGE=$IMAGE MLIN_CONFIG=smoke MLIN_PORT=$PORT MLIN_LINGER_S=600
+HTTP_PORT=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+export MLIN_IMAGE=$IMAGE MLIN_CONFIG=smoke MLIN_PORT=$PORT MLIN_HTTP_PORT=$HTTP_PORT MLIN_LINGER_S=600
 "${COMPOSE[@]}" up -d --no-build --scale worker=3 >/dev/null 2>&1 || fail "docker-compose up"
 log "cluster up: coordinator on 127.0.0.1:$PORT, 3 workers"
 if [ -x "$BUILD/tools/mlinctl" ]; then
@@ -123,6 +124,14 @@ wait_generation() {  # wait until generation $1's metrics are out
   done
 }
 wait_generation 2
+# The dashboard's port, published by compose: /metrics from the container.
+/usr/bin/python3 - "$HTTP_PORT" <<'PY' || fail "the coordinator's /metrics on 127.0.0.1:$HTTP_PORT"
+import sys, urllib.request
+page = urllib.request.urlopen("http://127.0.0.1:%s/metrics" % sys.argv[1], timeout=5).read().decode()
+line = [l for l in page.splitlines() if l.startswith("mlin_generations_completed_total ")]
+assert line and float(line[0].split()[1]) >= 3, line
+print("smoke: /metrics says %s" % line[0])
+PY
 victim=$("${COMPOSE[@]}" ps -q worker | sed -n 1p)
 docker kill "$victim" >/dev/null
 log "generation 2 done: killed worker ${victim:0:12}"

@@ -9,6 +9,7 @@ always resumes, and the ConfigMap's experiment is a valid config.
 """
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -28,6 +29,43 @@ def load_all():
             with open(os.path.join(K8S, name)) as f:
                 objs += [d for d in yaml.safe_load_all(f) if d]
     return objs
+
+
+def flag(args, name):
+    """The value of --name=V in a command (the test fails if absent)."""
+    vals = [a.split("=", 1)[1] for a in args if a.startswith(name + "=")]
+    if len(vals) != 1:
+        raise AssertionError("%s appears %d times in %s" % (name, len(vals), args))
+    return vals[0]
+
+
+def strategic_merge(base, patch):
+    """kubectl's strategic merge for what deploy/k8s-mtls patches: maps merge,
+    a null deletes, lists of named maps (containers, volumes, volumeMounts)
+    merge by name, other lists are replaced."""
+    import copy
+    if isinstance(base, dict) and isinstance(patch, dict):
+        out = copy.deepcopy(base)
+        for k, v in patch.items():
+            if v is None:
+                out.pop(k, None)
+            elif k in out:
+                out[k] = strategic_merge(out[k], v)
+            else:
+                out[k] = copy.deepcopy(v)
+        return out
+    if isinstance(base, list) and isinstance(patch, list) and patch and \
+            all(isinstance(x, dict) and "name" in x for x in base + patch):
+        out = [copy.deepcopy(x) for x in base]
+        for item in patch:
+            for i, x in enumerate(out):
+                if x["name"] == item["name"]:
+                    out[i] = strategic_merge(x, item)
+                    break
+            else:
+                out.append(copy.deepcopy(item))
+        return out
+    return copy.deepcopy(patch)
 
 
 class K8sManifestTest(unittest.TestCase):
@@ -95,11 +133,86 @@ class K8sManifestTest(unittest.TestCase):
         self.assertTrue(any(a.startswith("--config=" + mounts["config"]) for a in cmd))
 
     def test_resources_and_probes(self):
-        for dep in ("mlin-worker", "mlin-coordinator"):
+        for dep, probes in (("mlin-worker", ("readinessProbe", "livenessProbe")),
+                            ("mlin-coordinator",
+                             ("startupProbe", "readinessProbe", "livenessProbe"))):
             c = self.container(dep)
             self.assertIn("cpu", c["resources"]["requests"])
             self.assertIn("memory", c["resources"]["requests"])
-            self.assertIn("health", c["readinessProbe"]["exec"]["command"])
+            grpc_port = [p["containerPort"] for p in c["ports"] if p["name"] == "grpc"][0]
+            listen = flag(c["command"], "--listen")
+            self.assertEqual(int(listen.rsplit(":", 1)[1]), grpc_port)
+            # The kubelet's native gRPC probe (plaintext base) on the gRPC
+            # port, whose server runs the standard health service.
+            for name in probes:
+                self.assertEqual(c[name], dict(c[name], grpc={"port": grpc_port}),
+                                 (dep, name))
+                self.assertNotIn("exec", c[name], (dep, name))
+        # The startup probe outlasts the coordinator's wait for its workers.
+        c = self.container("mlin-coordinator")
+        sp = c["startupProbe"]
+        self.assertGreaterEqual(sp["periodSeconds"] * sp["failureThreshold"],
+                                float(flag(c["command"], "--startup_resolve_s")))
+
+    def test_prometheus_scrapes_the_http_port(self):
+        for dep in ("mlin-worker", "mlin-coordinator"):
+            d = self.get("Deployment", dep)
+            ann = d["spec"]["template"]["metadata"]["annotations"]
+            c = self.container(dep)
+            http_port = [p["containerPort"] for p in c["ports"] if p["name"] == "http"][0]
+            self.assertEqual(ann["prometheus.io/scrape"], "true")
+            self.assertEqual(ann["prometheus.io/path"], "/metrics")
+            self.assertEqual(int(ann["prometheus.io/port"]), http_port)
+            self.assertEqual(flag(c["command"], "--http_listen"), "0.0.0.0:%d" % http_port)
+
+    def test_mtls_overlay_uses_exec_probes_and_the_secret(self):
+        overlay = os.path.join(SRC, "deploy", "k8s-mtls")
+        with open(os.path.join(overlay, "kustomization.yaml")) as f:
+            k = yaml.safe_load(f)
+        self.assertEqual(k["resources"], ["../k8s"])
+        rendered = {}
+        kubectl = shutil.which("kubectl")
+        if kubectl:  # the real merge, offline
+            r = subprocess.run([kubectl, "kustomize", overlay], capture_output=True,
+                               text=True, timeout=60)
+            self.assertEqual(r.returncode, 0, r.stderr)
+            rendered = {d["metadata"]["name"]: d for d in yaml.safe_load_all(r.stdout)
+                        if d and d["kind"] == "Deployment"}
+        merges = []
+        for patch in k["patches"]:
+            with open(os.path.join(overlay, patch["path"])) as f:
+                p = yaml.safe_load(f)
+            base = self.get("Deployment", p["metadata"]["name"])
+            merges.append((base, strategic_merge(base, p)))
+            if kubectl:
+                merges.append((base, rendered[p["metadata"]["name"]]))
+        self.assertEqual(len(merges), 4 if kubectl else 2)
+        for base, merged in merges:
+            spec = merged["spec"]["template"]["spec"]
+            c = spec["containers"][0]
+            base_c = base["spec"]["template"]["spec"]["containers"][0]
+            # Every base argument kept, the three TLS flags added.
+            self.assertEqual([a for a in c["command"] if not a.startswith("--tls_")],
+                             base_c["command"])
+            certs = {flag(c["command"], f) for f in ("--tls_cert", "--tls_key", "--tls_ca")}
+            mount = [m for m in c["volumeMounts"] if m["name"] == "tls"][0]["mountPath"]
+            self.assertTrue(all(x.startswith(mount + "/") for x in certs), certs)
+            vol = [v for v in spec["volumes"] if v["name"] == "tls"][0]
+            self.assertEqual(vol["secret"]["secretName"], "mlin-tls")
+            for name in ("startupProbe", "readinessProbe", "livenessProbe"):
+                if name not in base_c:
+                    continue
+                probe = c[name]
+                self.assertNotIn("grpc", probe, name)
+                cmd = probe["exec"]["command"]
+                self.assertEqual(cmd[0], "mlinctl")
+                self.assertEqual(cmd[-1], "health")
+                self.assertEqual({flag(cmd, f) for f in ("--tls_cert", "--tls_key", "--tls_ca")},
+                                 certs)
+                # The base's timing is kept.
+                for key in ("periodSeconds", "failureThreshold"):
+                    if key in base_c[name]:
+                        self.assertEqual(probe[key], base_c[name][key])
         # A worker pod requests the cores its --threads uses.
         c = self.container("mlin-worker")
         threads = [a for a in c["command"] if a.startswith("--threads=")][0].split("=")[1]

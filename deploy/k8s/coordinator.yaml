@@ -28,6 +28,11 @@ spec:
     metadata:
       labels:
         app: mlin-coordinator
+      annotations:
+        # Prometheus's kubernetes_sd "pod" role, the common relabelling.
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "8470"
+        prometheus.io/path: /metrics
     spec:
       securityContext:
         runAsNonRoot: true
@@ -47,12 +52,17 @@ spec:
             # headless Service's name that long before giving up.
             - --startup_resolve_s=600
             - --listen=0.0.0.0:50050
+            # Dashboard, JSON API and /metrics: plain HTTP inside the
+            # cluster (kubectl port-forward for a browser).
+            - --http_listen=0.0.0.0:8470
             - --resume
             - --threads=1
             - --linger_s=86400
           ports:
             - containerPort: 50050
               name: grpc
+            - containerPort: 8470
+              name: http
           resources:
             requests:
               cpu: "1"
@@ -64,10 +74,24 @@ spec:
               mountPath: /runs
             - name: config
               mountPath: /etc/mlin
+          # Kubernetes' own gRPC health probes (>= 1.24; plaintext only: the
+          # mTLS overlay, deploy/k8s-mtls/, uses exec probes instead). The
+          # startup probe covers a resume: loading the checkpoint and waiting
+          # up to --startup_resolve_s for the workers' name.
+          startupProbe:
+            grpc:
+              port: 50050
+            periodSeconds: 10
+            failureThreshold: 70
           readinessProbe:
-            exec:
-              command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50050", "health"]
+            grpc:
+              port: 50050
             periodSeconds: 5
+          livenessProbe:
+            grpc:
+              port: 50050
+            periodSeconds: 20
+            failureThreshold: 3
       volumes:
         - name: runs
           persistentVolumeClaim:
@@ -88,3 +112,6 @@ spec:
     - name: grpc
       port: 50050
       targetPort: 50050
+    - name: http
+      port: 8470
+      targetPort: 8470

@@ -33,6 +33,10 @@ spec:
     metadata:
       labels:
         app: mlin-worker
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "8471"
+        prometheus.io/path: /metrics
     spec:
       terminationGracePeriodSeconds: 40
       securityContext:
@@ -43,10 +47,13 @@ spec:
           image: mlin:latest
           imagePullPolicy: IfNotPresent
           command: ["mlin_worker", "--listen=0.0.0.0:50051", "--threads=2",
-                    "--lineage_cache_mb=64", "--shutdown_grace_s=30"]
+                    "--lineage_cache_mb=64", "--shutdown_grace_s=30",
+                    "--http_listen=0.0.0.0:8471"]
           ports:
             - containerPort: 50051
               name: grpc
+            - containerPort: 8471
+              name: http
           resources:
             requests:
               cpu: "2"
@@ -57,12 +64,16 @@ spec:
               # when flooded (admission control + resource quota), plus its
               # 64 MiB lineage cache.
               memory: 384Mi
+          # Kubernetes' gRPC health probes (>= 1.24; plaintext only: the
+          # mTLS overlay, deploy/k8s-mtls/, uses exec probes instead). A
+          # draining worker (SIGTERM) says NOT_SERVING and leaves the
+          # Service's endpoints.
           readinessProbe:
-            exec:
-              command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50051", "health"]
+            grpc:
+              port: 50051
             periodSeconds: 5
           livenessProbe:
-            exec:
-              command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50051", "health"]
+            grpc:
+              port: 50051
             periodSeconds: 20
             failureThreshold: 3
