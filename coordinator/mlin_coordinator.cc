@@ -419,7 +419,7 @@ int Main() {
         LOG(ERROR) << st;
     }
   }
-  std::thread([&server] {
+  std::thread([] {
     const int sig = WaitForTerminationSignal();
     LOG(WARNING) << "signal " << sig
                  << ": stopping; the last checkpoint is intact "
