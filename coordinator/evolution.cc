@@ -397,6 +397,7 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
         std::chrono::duration<double>(Clock::now() - ckpt_start).count();
     const int64_t ckpt_bytes = static_cast<int64_t>(ckpt.ByteSizeLong());
     CrashPoint(g, "checkpointed");
+    if (on_generation_) on_generation_(m);
 
     v1::Champion champion;
     champion.set_generation(g);

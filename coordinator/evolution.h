@@ -90,6 +90,11 @@ class EvolutionRun {
   void set_verify_fraction(double f) { verify_fraction_ = f; }
   // Benchmarks only: rebuild champions without checking their stored hashes.
   void set_unchecked_champion(bool u) { unchecked_champion_ = u; }
+  // Called with each generation's metrics once its checkpoint is written
+  // (e.g. the TensorBoard writer). Runs on the evolution's thread.
+  void set_on_generation(std::function<void(const GenerationMetrics&)> f) {
+    on_generation_ = std::move(f);
+  }
 
   // Runs to the last generation. `resume_from` continues after a checkpoint.
   absl::Status Run(const v1::Checkpoint* resume_from);
@@ -110,6 +115,7 @@ class EvolutionRun {
   RunMonitor* monitor_;
   double verify_fraction_ = 0;
   bool unchecked_champion_ = false;
+  std::function<void(const GenerationMetrics&)> on_generation_;
   // Champions rebuilt from lineages (remote evaluation): every 8th ancestor
   // of a 250-step lineage and then some (~9 MB), so a new champion replays
   // only the steps since it parted from an earlier one.

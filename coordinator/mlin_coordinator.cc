@@ -26,6 +26,7 @@
 #include "coordinator/evolution.h"
 #include "coordinator/http_endpoints.h"
 #include "coordinator/remote_evaluator.h"
+#include "coordinator/tensorboard.h"
 #include "glog/logging.h"
 #include "google/protobuf/text_format.h"
 #include "google/protobuf/util/message_differencer.h"
@@ -59,6 +60,11 @@ ABSL_FLAG(std::string, http_listen, kDefaultHttpListen,
           "a cluster-internal address. Empty: off. If the default port is "
           "taken, a free one is used (the log names it); an explicit port "
           "that cannot be bound stops the coordinator");
+ABSL_FLAG(std::string, tensorboard_dir, "",
+          "also write each generation's scalars (fitness best/mean/median/sd, "
+          "the best's violations and distance, sigma_m, learning rates, "
+          "evaluations, seconds) as TensorBoard event files here (a new file "
+          "per coordinator start); empty: off");
 ABSL_FLAG(std::string, http_port_file, "",
           "write the bound HTTP port here once serving");
 ABSL_FLAG(double, linger_s, 2, "keep serving this long after the run ends");
@@ -430,6 +436,33 @@ int Main() {
   EvolutionRun run(*experiment, &store, evaluator.get(), &monitor);
   if (!worker_targets.empty()) run.set_verify_fraction(verify_fraction);
   run.set_unchecked_champion(absl::GetFlag(FLAGS_testonly_unchecked_champion));
+  std::unique_ptr<TensorBoardWriter> tensorboard;
+  if (const std::string tb = absl::GetFlag(FLAGS_tensorboard_dir);
+      !tb.empty()) {
+    auto w = TensorBoardWriter::Open(tb);
+    if (!w.ok()) return Fail(std::string(w.status().message()));
+    tensorboard = *std::move(w);
+    LOG(INFO) << "TensorBoard events in " << tensorboard->path();
+    run.set_on_generation([&tensorboard](const GenerationMetrics& m) {
+      const std::vector<std::pair<std::string, float>> scalars = {
+          {"fitness/best", static_cast<float>(m.fitness.best)},
+          {"fitness/mean", static_cast<float>(m.fitness.mean)},
+          {"fitness/median", static_cast<float>(m.fitness.median)},
+          {"fitness/sd", static_cast<float>(m.fitness.sd)},
+          {"best/distance_fitness", static_cast<float>(m.best_eval_return)},
+          {"best/violations", static_cast<float>(m.best_violations)},
+          {"ga/sigma_m", static_cast<float>(m.sigma_m)},
+          {"ga/lr_best", static_cast<float>(m.lr_best)},
+          {"ga/lr_mean", static_cast<float>(m.lr_mean)},
+          {"run/evaluations", static_cast<float>(m.evaluations)},
+          {"run/generation_seconds", static_cast<float>(m.seconds)},
+      };
+      if (absl::Status st = tensorboard->Write(m.generation, scalars);
+          !st.ok()) {
+        LOG(WARNING) << "TensorBoard: " << st;
+      }
+    });
+  }
   const absl::Status st = run.Run(resuming ? &checkpoint : nullptr);
   if (!st.ok()) {
     monitor.Update([&](v1::RunStatus* s) {

@@ -33,7 +33,8 @@ set(MLIN_INTEGRATION_CASES
   startup_errors_are_clear
   startup_unresolvable_worker_name
   resume_with_different_config
-  no_false_no_worker_warning)
+  no_false_no_worker_warning
+  tensorboard_events_match_metrics)
 foreach(c ${MLIN_INTEGRATION_CASES})
   add_test(NAME integration.${c}
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration_test.py

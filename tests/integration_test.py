@@ -218,6 +218,97 @@ def record_case(where, case, code, stderr, needle=None, tmp=None):
         f.write("%s\t%s\texit %d\t%s\n" % (where, printable(case), code, msg))
 
 
+def crc32c(data):
+    c = 0xFFFFFFFF
+    for b in data:
+        c ^= b
+        for _ in range(8):
+            c = (c >> 1) ^ (0x82F63B78 if c & 1 else 0)
+    return c ^ 0xFFFFFFFF
+
+
+def masked_crc(data):
+    c = crc32c(data)
+    return (((c >> 15) | (c << 17)) + 0xa282ead8) & 0xFFFFFFFF
+
+
+def read_tfrecords(path):
+    """The records of a TFRecord file, both checksums verified."""
+    with open(path, "rb") as f:
+        data = f.read()
+    out, i = [], 0
+    while i < len(data):
+        header = data[i:i + 8]
+        (n,) = struct.unpack("<Q", header)
+        (len_crc,) = struct.unpack("<I", data[i + 8:i + 12])
+        assert len_crc == masked_crc(header), "length checksum at %d" % i
+        rec = data[i + 12:i + 12 + n]
+        (crc,) = struct.unpack("<I", data[i + 12 + n:i + 16 + n])
+        assert crc == masked_crc(rec), "record checksum at %d" % i
+        out.append(rec)
+        i += 16 + n
+    return out
+
+
+def proto_fields(data):
+    """(field, wire type, value) of a protobuf message's top level."""
+    i = 0
+
+    def varint():
+        nonlocal i
+        v, shift = 0, 0
+        while True:
+            b = data[i]
+            i += 1
+            v |= (b & 0x7f) << shift
+            shift += 7
+            if b < 0x80:
+                return v
+    while i < len(data):
+        key = varint()
+        field, wt = key >> 3, key & 7
+        if wt == 0:
+            yield field, wt, varint()
+        elif wt == 1:
+            yield field, wt, data[i:i + 8]
+            i += 8
+        elif wt == 5:
+            yield field, wt, data[i:i + 4]
+            i += 4
+        elif wt == 2:
+            n = varint()
+            yield field, wt, data[i:i + n]
+            i += n
+        else:
+            raise AssertionError("wire type %d" % wt)
+
+
+def decode_event(data):
+    """tensorflow.Event: {1: wall_time, 2: step, 3: file_version,
+    5: {tag: simple_value}}."""
+    out = {}
+    for field, _, v in proto_fields(data):
+        if field == 1:
+            out[1] = struct.unpack("<d", v)[0]
+        elif field == 2:
+            out[2] = v
+        elif field == 3:
+            out[3] = v.decode()
+        elif field == 5:
+            values = {}
+            for f2, _, val in proto_fields(v):
+                assert f2 == 1
+                tag, x = None, None
+                for f3, _, y in proto_fields(val):
+                    if f3 == 1:
+                        tag = y.decode()
+                    elif f3 == 2:
+                        x = struct.unpack("<f", y)[0]
+                values[tag] = x
+            out[5] = values
+    return out
+
+
 class Cluster:
     """Processes started by one test; all killed at the end."""
 
@@ -1136,6 +1227,42 @@ class IntegrationTest(unittest.TestCase):
         self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log("extend"))
         self.assertEqual(metrics(run_dir)[:5], before)
         self.assert_same_run("tiny7", run_dir)
+
+    def test_tensorboard_events_match_metrics(self):
+        # --tensorboard_dir: TFRecord framing with both CRC-32Cs checked by
+        # an independent reader here, the Event/Summary fields decoded, and
+        # every scalar equal to metrics.jsonl's value rounded to float32.
+        tb = os.path.join(self.tmp, "tb")
+        run_dir = self.run_to_end("tiny", extra=["--tensorboard_dir=" + tb])
+        self.assert_same_run("tiny", run_dir)
+        files = os.listdir(tb)
+        self.assertEqual(len(files), 1, files)
+        self.assertTrue(files[0].startswith("events.out.tfevents."), files)
+        events = [decode_event(r) for r in read_tfrecords(os.path.join(tb, files[0]))]
+        self.assertEqual(events[0].get(3), "brain.Event:2")
+        scalars = events[1:]
+        rows = raw_metrics(run_dir)
+        self.assertEqual([e.get(2, 0) for e in scalars], [r["generation"] for r in rows])
+        f32 = lambda x: struct.unpack("<f", struct.pack("<f", x))[0]
+        for e, r in zip(scalars, rows):
+            v = e[5]
+            for tag, key in (("fitness/best", "best"), ("fitness/mean", "mean"),
+                             ("fitness/median", "median"), ("fitness/sd", "sd"),
+                             ("best/violations", "best_violations"),
+                             ("best/distance_fitness", "best_eval_return"),
+                             ("ga/sigma_m", "sigma_m"), ("ga/lr_best", "lr_best"),
+                             ("run/evaluations", "evaluations")):
+                self.assertEqual(v[tag], f32(r[key]), (tag, r["generation"]))
+        # A bad directory is refused by name.
+        blocker = os.path.join(self.tmp, "file")
+        open(blocker, "w").close()
+        r = subprocess.run([binary("mlin_coordinator"), "--config=" + self.config("tiny"),
+                            "--run_dir=" + os.path.join(self.tmp, "run_tb_bad"),
+                            "--listen=127.0.0.1:0", "--http_listen=", "--linger_s=0",
+                            "--tensorboard_dir=" + blocker + "/x"],
+                           capture_output=True, text=True, timeout=TIMEOUT)
+        self.assertNotEqual(r.returncode, 0)
+        self.assertIn("--tensorboard_dir=" + blocker + "/x", r.stderr)
 
     def test_no_false_no_worker_warning(self):
         ports = [self.cluster.worker()[1] for _ in range(2)]
