@@ -258,6 +258,10 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     s->set_population(P);
     s->set_generation(first_generation);
     s->set_evaluations_done(evaluations);
+    // The run's totals so far, so a resumed run's counters do not drop.
+    s->set_retries(retries_before);
+    s->set_verifications(verifications_before);
+    s->set_mismatches(mismatches_before);
   });
 
   const auto run_start = Clock::now();

@@ -98,8 +98,9 @@ std::string CoordinatorMetrics(const v1::RunStatus& s,
   const bool has_last = s.has_last();
   p.Family("mlin_generations_completed_total", "counter",
            "Generations evaluated, checkpointed and reported.");
-  p.Sample("mlin_generations_completed_total",
-           has_last ? s.last().generation() + 1 : 0);
+  // The generation in flight is the number completed (after a resume too;
+  // at the end it is the total).
+  p.Sample("mlin_generations_completed_total", s.generation());
   p.Family("mlin_run_generations", "gauge", "Generations the run asks for.");
   p.Sample("mlin_run_generations", s.generations_total());
   p.Family("mlin_population", "gauge", "Genomes per generation.");
@@ -175,7 +176,9 @@ std::string CoordinatorMetrics(const v1::RunStatus& s,
   p.Family("mlin_checkpoint_bytes", "gauge", "Size of the last checkpoint.");
   p.Sample("mlin_checkpoint_bytes", static_cast<double>(s.checkpoint_bytes()));
 
-  // Workers: a count per state, then one series per address.
+  // Workers: a count per state, then one series per address the run has
+  // known (as the coordinator sees them: mlin_dispatch_*, apart from the
+  // workers' own mlin_worker_* series).
   std::map<std::string, int> by_state;
   for (const char* st :
        {"new", "probing", "up", "down", "refused", "quarantined"}) {
@@ -187,26 +190,29 @@ std::string CoordinatorMetrics(const v1::RunStatus& s,
   p.Family("mlin_workers", "gauge", "Workers known, by state.");
   for (const auto& [st, n] : by_state)
     p.Sample("mlin_workers", {{"state", st}}, n);
-  p.Family("mlin_worker_up", "gauge", "1 if the worker is usable.");
+  p.Family("mlin_dispatch_worker_up", "gauge", "1 if the worker is usable.");
   for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_worker_up", {{"worker", w.address()}}, w.up() ? 1 : 0);
-  p.Family("mlin_worker_slots", "gauge",
+    p.Sample("mlin_dispatch_worker_up", {{"worker", w.address()}},
+             w.up() ? 1 : 0);
+  p.Family("mlin_dispatch_worker_slots", "gauge",
            "Evaluations the worker runs at once.");
   for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_worker_slots", {{"worker", w.address()}}, w.capacity());
-  p.Family("mlin_worker_in_flight", "gauge",
+    p.Sample("mlin_dispatch_worker_slots", {{"worker", w.address()}},
+             w.capacity());
+  p.Family("mlin_dispatch_worker_in_flight", "gauge",
            "Genomes in the worker's calls now.");
   for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_worker_in_flight", {{"worker", w.address()}}, w.in_flight());
-  p.Family("mlin_worker_evaluations_total", "counter",
+    p.Sample("mlin_dispatch_worker_in_flight", {{"worker", w.address()}},
+             w.in_flight());
+  p.Family("mlin_dispatch_worker_evaluations_total", "counter",
            "Evaluations the worker answered.");
   for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_worker_evaluations_total", {{"worker", w.address()}},
-             static_cast<double>(w.evaluations()));
-  p.Family("mlin_worker_failures_total", "counter",
+    p.Sample("mlin_dispatch_worker_evaluations_total",
+             {{"worker", w.address()}}, static_cast<double>(w.evaluations()));
+  p.Family("mlin_dispatch_worker_failures_total", "counter",
            "Failed calls to the worker.");
   for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_worker_failures_total", {{"worker", w.address()}},
+    p.Sample("mlin_dispatch_worker_failures_total", {{"worker", w.address()}},
              static_cast<double>(w.failures()));
   return p.text();
 }

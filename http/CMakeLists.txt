@@ -1,8 +1,6 @@
 # HTTP for the read-only endpoints (/metrics, the dashboard, its JSON API):
-# cpp-httplib 0.11, Debian's compiled library, with its pkg-config flags
-# (its feature macros must match how the library was built).
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+# mlin's own small server on POSIX sockets (http_server.h says why not
+# Debian's cpp-httplib 0.11).
 
 # The dashboard page, compiled in (re-generated when the page changes).
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
@@ -18,10 +16,10 @@ add_library(mlin_http http_server.cc prometheus.cc
   ${CMAKE_CURRENT_BINARY_DIR}/dashboard.cc)
 target_include_directories(mlin_http PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_http PUBLIC absl::status absl::statusor absl::strings
-  absl::str_format PRIVATE PkgConfig::HTTPLIB glog::glog)
+  absl::str_format PRIVATE glog::glog)
 
 if(MLIN_BUILD_TESTS)
   add_executable(http_test http_test.cc)
-  target_link_libraries(http_test PRIVATE mlin_http PkgConfig::HTTPLIB GTest::gtest_main)
+  target_link_libraries(http_test PRIVATE mlin_http GTest::gtest_main)
   gtest_discover_tests(http_test DISCOVERY_TIMEOUT 60)
 endif()

@@ -1,20 +1,25 @@
 // A small HTTP/1.1 server for the coordinator's and the worker's read-only
-// endpoints (/metrics, the dashboard, its JSON API), on cpp-httplib. Only GET
-// is served; every connection is bounded in time and size, so a bad or slow
-// client costs one pool thread for a few seconds, never the server:
+// endpoints (/metrics, the dashboard, its JSON API). GET only, one request
+// per connection (Connection: close), and every connection bounded in time
+// and size, so no client, slow, malformed or many, costs more than its
+// bounded share:
 //
-//   - a request's line and headers must arrive within the read timeout of
-//     each read (5 s), and fit cpp-httplib's 8 KiB header limit;
-//   - a body is refused past 8 KiB (GET needs none);
-//   - a keep-alive connection serves at most 100 requests, idle at most 5 s;
-//   - at most kHttpThreads requests are served at once; more connections
-//     queue in the kernel's accept backlog.
+//   - the request line and headers must arrive whole within
+//     `request_deadline_ms` of the accept (5 s; not per read, so trickling
+//     bytes does not extend it) and fit `max_request_bytes` (8 KiB): 408 or
+//     431 otherwise, then the connection is closed;
+//   - any body is ignored (GET needs none), so none is buffered;
+//   - `threads` connections are served at once and at most `max_queued`
+//     more wait; past that a connection is answered 503 at once and closed
+//     (its file descriptor never waits in the process);
+//   - the response is written within `write_deadline_ms`.
+//
+// Debian's cpp-httplib 0.11 was the first choice; it bounds neither a
+// request line's length nor its accept queue (docs/DEPLOY.md), so this
+// server is mlin's own, on POSIX sockets.
 //
 // The port is plain HTTP: bind it to loopback or a cluster-internal address
 // (the gRPC ports' --tls_* settings do not cover it; docs/DEPLOY.md).
-//
-// httplib.h stays out of this header (it is large); handlers see the path's
-// query parameters only.
 #ifndef MLIN_HTTP_HTTP_SERVER_H_
 #define MLIN_HTTP_HTTP_SERVER_H_
 
@@ -27,11 +32,9 @@
 
 namespace mlin {
 
-inline constexpr int kHttpThreads = 8;
-
 struct HttpRequest {
-  std::string path;
-  std::map<std::string, std::string> params;  // the query string's
+  std::string path;                           // percent-decoded
+  std::map<std::string, std::string> params;  // the query string's, decoded
 };
 
 struct HttpResponse {
@@ -40,11 +43,19 @@ struct HttpResponse {
   std::string body;
 };
 
+struct HttpServerOptions {
+  int threads = 8;
+  int max_queued = 16;
+  int request_deadline_ms = 5000;
+  int write_deadline_ms = 5000;
+  int max_request_bytes = 8192;
+};
+
 class HttpServer {
  public:
   using Handler = std::function<HttpResponse(const HttpRequest&)>;
 
-  HttpServer();
+  explicit HttpServer(HttpServerOptions options = {});
   ~HttpServer();  // Stop()
   HttpServer(const HttpServer&) = delete;
   HttpServer& operator=(const HttpServer&) = delete;
@@ -53,16 +64,18 @@ class HttpServer {
   // path is 404, any other method 405.
   void Get(const std::string& path, Handler handler);
 
-  // Binds `listen` ("host:port"; port 0 picks a free one) and serves on a
-  // background thread. Returns the bound port. InvalidArgument names `flag`
-  // for a malformed address; Unavailable if it cannot bind.
+  // Binds `listen` ("host:port", "[v6]:port"; port 0 picks a free one) and
+  // serves on background threads. Returns the bound port. InvalidArgument
+  // names `flag` for a malformed address; Unavailable if it cannot bind.
   absl::StatusOr<int> Start(const std::string& listen,
                             const std::string& flag = "--http_listen");
-  // Stops accepting, finishes the requests in flight, joins. Idempotent.
+  // Stops accepting, lets the requests in flight finish (within their
+  // deadlines), closes the rest, joins. Idempotent.
   void Stop();
 
- private:
   struct Impl;
+
+ private:
   std::unique_ptr<Impl> impl_;
 };
 

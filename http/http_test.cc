@@ -1,6 +1,13 @@
-#include <httplib.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <string>
+#include <thread>
+#include <vector>
 
 #include "gtest/gtest.h"
 #include "http/dashboard.h"
@@ -9,6 +16,8 @@
 
 namespace mlin {
 namespace {
+
+using Clock = std::chrono::steady_clock;
 
 TEST(PrometheusTest, FamiliesSamplesAndEscaping) {
   PrometheusText p;
@@ -45,9 +54,55 @@ TEST(PrometheusTest, HistogramBucketsAreCumulative) {
             "mlin_x_seconds_sum 9.5\nmlin_x_seconds_count 9\n");
 }
 
-TEST(HttpServerTest, ServesGetRefusesTheRest) {
-  HttpServer s;
-  s.Get("/hello", [](const HttpRequest& r) {
+int Connect(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  EXPECT_EQ(::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  return fd;
+}
+
+// Everything the server sends until it closes (at most 5 s).
+std::string ReadAll(int fd) {
+  std::string out;
+  char buf[4096];
+  const auto end = Clock::now() + std::chrono::seconds(5);
+  while (Clock::now() < end) {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 100) <= 0) continue;
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) break;
+    out.append(buf, static_cast<size_t>(n));
+  }
+  return out;
+}
+
+std::string Exchange(int port, const std::string& request) {
+  const int fd = Connect(port);
+  ::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
+  std::string r = ReadAll(fd);
+  ::close(fd);
+  return r;
+}
+
+std::string Get(int port, const std::string& target) {
+  return Exchange(port, "GET " + target + " HTTP/1.1\r\nHost: x\r\n\r\n");
+}
+
+int Status(const std::string& response) {
+  if (response.size() < 12) return 0;
+  return std::stoi(response.substr(9, 3));
+}
+
+std::string Body(const std::string& response) {
+  const size_t at = response.find("\r\n\r\n");
+  return at == std::string::npos ? "" : response.substr(at + 4);
+}
+
+HttpServer::Handler Echo() {
+  return [](const HttpRequest& r) {
     HttpResponse out;
     auto n = IntParam(r, "n", 7, 0, 100);
     if (!n.ok()) {
@@ -56,33 +111,35 @@ TEST(HttpServerTest, ServesGetRefusesTheRest) {
       return out;
     }
     out.body = "n=" + std::to_string(*n);
+    auto w = r.params.find("w");
+    if (w != r.params.end()) out.body += " w=" + w->second;
     return out;
-  });
+  };
+}
+
+TEST(HttpServerTest, ServesGetRefusesTheRest) {
+  HttpServer s;
+  s.Get("/hello", Echo());
   auto port = s.Start("127.0.0.1:0");
   ASSERT_TRUE(port.ok()) << port.status();
-  httplib::Client c("127.0.0.1", *port);
-  c.set_connection_timeout(5);
-  c.set_read_timeout(5);
-  auto r = c.Get("/hello");
-  ASSERT_TRUE(r);
-  EXPECT_EQ(r->status, 200);
-  EXPECT_EQ(r->body, "n=7");
-  EXPECT_EQ(r->get_header_value("Cache-Control"), "no-store");
-  r = c.Get("/hello?n=42");
-  ASSERT_TRUE(r);
-  EXPECT_EQ(r->body, "n=42");
-  r = c.Get("/hello?n=101");
-  ASSERT_TRUE(r);
-  EXPECT_EQ(r->status, 400);
-  EXPECT_NE(r->body.find("n=101: must be an integer in [0, 100]"),
+  std::string r = Get(*port, "/hello");
+  EXPECT_EQ(Status(r), 200) << r;
+  EXPECT_EQ(Body(r), "n=7");
+  EXPECT_NE(r.find("Cache-Control: no-store\r\n"), std::string::npos);
+  EXPECT_NE(r.find("Connection: close\r\n"), std::string::npos);
+  EXPECT_NE(r.find("Content-Length: 3\r\n"), std::string::npos);
+  EXPECT_EQ(Body(Get(*port, "/hello?n=42&w=a%20b+c")), "n=42 w=a b c");
+  r = Get(*port, "/hello?n=101");
+  EXPECT_EQ(Status(r), 400);
+  EXPECT_NE(Body(r).find("n=101: must be an integer in [0, 100]"),
             std::string::npos)
-      << r->body;
-  r = c.Get("/nothing");
-  ASSERT_TRUE(r);
-  EXPECT_EQ(r->status, 404);
-  r = c.Post("/hello", "x", "text/plain");
-  ASSERT_TRUE(r);
-  EXPECT_EQ(r->status, 405);
+      << r;
+  EXPECT_EQ(Status(Get(*port, "/hello?n=%zz")), 400);
+  EXPECT_EQ(Status(Get(*port, "/nothing")), 404);
+  r = Exchange(*port, "POST /hello HTTP/1.1\r\nContent-Length: 1\r\n\r\nx");
+  EXPECT_EQ(Status(r), 405);
+  EXPECT_NE(r.find("Allow: GET\r\n"), std::string::npos);
+  EXPECT_EQ(Status(Exchange(*port, "nonsense\r\n\r\n")), 400);
   s.Stop();
   s.Stop();  // idempotent
 }
@@ -95,15 +152,102 @@ TEST(HttpServerTest, BadListenAddressNamesTheFlag) {
   EXPECT_NE(port.status().message().find("--http_listen=nonsense"),
             std::string::npos);
   HttpServer t;
-  port = t.Start("127.0.0.1:99999");
-  EXPECT_EQ(port.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(t.Start("127.0.0.1:99999").status().code(),
+            absl::StatusCode::kInvalidArgument);
+  HttpServer u;
+  auto first = u.Start("127.0.0.1:0");
+  ASSERT_TRUE(first.ok());
+  HttpServer v;
+  EXPECT_EQ(v.Start("127.0.0.1:" + std::to_string(*first)).status().code(),
+            absl::StatusCode::kUnavailable);
 }
 
 TEST(HttpServerTest, StopRightAfterStartReturns) {
-  for (int i = 0; i < 5; ++i) {
+  for (int i = 0; i < 20; ++i) {
     HttpServer s;
     ASSERT_TRUE(s.Start("127.0.0.1:0").ok());
   }
+}
+
+TEST(HttpServerTest, OversizedOrEndlessHeadersAre431) {
+  HttpServer s;
+  s.Get("/hello", Echo());
+  auto port = s.Start("127.0.0.1:0");
+  ASSERT_TRUE(port.ok());
+  EXPECT_EQ(Status(Exchange(*port, "GET /hello HTTP/1.1\r\nX-Big: " +
+                                       std::string(20000, 'a') + "\r\n\r\n")),
+            431);
+  // One line that never ends: the server stops reading at its cap.
+  const int fd = Connect(*port);
+  const std::string chunk(65536, 'a');
+  ::send(fd, "GET /", 5, MSG_NOSIGNAL);
+  for (int i = 0; i < 16; ++i) {
+    if (::send(fd, chunk.data(), chunk.size(), MSG_NOSIGNAL | MSG_DONTWAIT) <=
+        0)
+      break;
+  }
+  EXPECT_EQ(Status(ReadAll(fd)), 431);
+  ::close(fd);
+  EXPECT_EQ(Status(Get(*port, "/hello")), 200);
+}
+
+TEST(HttpServerTest, TricklingClientHitsTheWholeRequestDeadline) {
+  HttpServerOptions o;
+  o.request_deadline_ms = 300;
+  HttpServer s(o);
+  s.Get("/hello", Echo());
+  auto port = s.Start("127.0.0.1:0");
+  ASSERT_TRUE(port.ok());
+  const int fd = Connect(*port);
+  const auto t0 = Clock::now();
+  std::string got;
+  // A byte every 50 ms, far inside any per-read timeout: the deadline is
+  // for the whole request, so the server answers 408 after ~300 ms.
+  const std::string req = "GET /hello HTTP/1.1\r\nX-Slow: abcdefghijklmnop";
+  for (char c : req) {
+    if (::send(fd, &c, 1, MSG_NOSIGNAL) <= 0) break;
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 50) > 0) break;
+  }
+  got = ReadAll(fd);
+  ::close(fd);
+  EXPECT_EQ(Status(got), 408) << got;
+  EXPECT_LT(Clock::now() - t0, std::chrono::seconds(3));
+}
+
+TEST(HttpServerTest, FloodOfIdleConnectionsIsBoundedAndPasses) {
+  HttpServerOptions o;
+  o.threads = 2;
+  o.max_queued = 2;
+  o.request_deadline_ms = 300;
+  HttpServer s(o);
+  s.Get("/hello", Echo());
+  auto port = s.Start("127.0.0.1:0");
+  ASSERT_TRUE(port.ok());
+  std::vector<int> idle;
+  for (int i = 0; i < 30; ++i) idle.push_back(Connect(*port));
+  // Past the two served and two queued, connections are refused at once.
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  int refused = 0;
+  for (int fd : idle) {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 0) > 0) {
+      char buf[64];
+      const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+      if (n >= 12 && std::string(buf, 12) == "HTTP/1.1 503") ++refused;
+    }
+  }
+  EXPECT_GE(refused, 20);
+  // The idle ones run out of time; a real request then gets through.
+  int status = 0;
+  for (int i = 0; i < 40 && status != 200; ++i) {
+    status = Status(Get(*port, "/hello"));
+    if (status != 200) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  }
+  EXPECT_EQ(status, 200);
+  for (int fd : idle) ::close(fd);
 }
 
 TEST(DashboardTest, PageIsSelfContained) {

@@ -5,7 +5,7 @@ set -euo pipefail
 PKGS=(build-essential cmake pkg-config python3 python3-yaml python3-grpcio python3-protobuf
       libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
       libeigen3-dev libabsl-dev libgtest-dev libgmock-dev libbenchmark-dev
-      libgoogle-glog-dev libcpp-httplib-dev python3-prometheus-client python3-pytest
+      libgoogle-glog-dev python3-prometheus-client python3-pytest
       python3-numpy python3-setuptools python3-venv)
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO=sudo; fi

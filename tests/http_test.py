@@ -135,7 +135,7 @@ class HttpTest(unittest.TestCase):
         self.assertEqual([v for _, v in buckets], sorted(v for _, v in buckets))
         # Per worker: every evaluation (and replica) answered by one of them.
         per_worker = {dict(k[1])["worker"]: v for k, v in page.items()
-                      if k[0] == "mlin_worker_evaluations_total"}
+                      if k[0] == "mlin_dispatch_worker_evaluations_total"}
         self.assertEqual(set(per_worker),
                          {"127.0.0.1:%d" % w[1] for w in workers})
         # The workers' own counts agree with the coordinator's view of them.
@@ -185,32 +185,45 @@ class HttpTest(unittest.TestCase):
         c.close()
         # Oversized headers: a 4xx or a closed connection, never a hang.
         with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
-            s.sendall(b"GET /metrics HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 65536 +
-                      b"\r\n\r\n")
             try:
+                s.sendall(b"GET /metrics HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 65536 +
+                          b"\r\n\r\n")
                 reply = s.recv(4096)
             except (ConnectionResetError, BrokenPipeError):
                 reply = b""
             if reply:
                 self.assertRegex(reply.split(b"\r\n")[0], rb"^HTTP/1\.[01] 4\d\d", what)
-        # Requests that never complete (slowloris): held open while the
-        # server goes on serving others, then closed by its read timeout.
+        # Requests that never complete (slowloris), more of them than the
+        # server's threads and queue: the surplus is refused at once (503),
+        # the rest get 408 when their whole-request deadline (5 s) passes,
+        # and a real request gets through within that.
         slow = []
-        for _ in range(3):
+        for _ in range(40):
             s = socket.create_connection(("127.0.0.1", port), timeout=30)
             s.sendall(b"GET /metrics HTTP/1.1\r\nHost: x\r\n")  # no blank line
             slow.append(s)
         t0 = time.time()
-        self.assertEqual(get(port, "/metrics")[0], 200, what)
+        status = 0
+        while status != 200 and time.time() - t0 < 20:
+            try:
+                status = get(port, "/metrics", timeout=10)[0]
+            except (ConnectionError, socket.timeout, http.client.HTTPException):
+                status = 0
+            if status != 200:
+                time.sleep(0.2)
+        self.assertEqual(status, 200, what)
+        codes = []
         for s in slow:
             try:
-                data = s.recv(4096)  # the server's close (or a 4xx, then close)
+                data = s.recv(4096)
             except (ConnectionResetError, socket.timeout):
                 data = b""
-            if data:
-                self.assertRegex(data.split(b"\r\n")[0], rb"^HTTP/1\.[01] 4\d\d", what)
+            m = re.match(rb"^HTTP/1\.1 (\d\d\d)", data)
+            codes.append(int(m.group(1)) if m else None)
             s.close()
-        self.assertLess(time.time() - t0, 30, what)
+        self.assertTrue(all(c in (408, 503) for c in codes), (what, codes))
+        self.assertGreaterEqual(codes.count(503), 40 - 8 - 16, (what, codes))
+        self.assertLess(time.time() - t0, 20, what)
         self.assertEqual(get(port, "/metrics")[0], 200, what)
 
     def test_bad_http_input_leaves_both_servers_serving(self):

@@ -148,6 +148,10 @@ class K8sManifestTest(unittest.TestCase):
                 self.assertEqual(c[name], dict(c[name], grpc={"port": grpc_port}),
                                  (dep, name))
                 self.assertNotIn("exec", c[name], (dep, name))
+        # A worker pod requests the cores its --threads uses.
+        c = self.container("mlin-worker")
+        threads = [a for a in c["command"] if a.startswith("--threads=")][0].split("=")[1]
+        self.assertEqual(str(c["resources"]["requests"]["cpu"]), threads)
         # The startup probe outlasts the coordinator's wait for its workers.
         c = self.container("mlin-coordinator")
         sp = c["startupProbe"]
@@ -213,10 +217,14 @@ class K8sManifestTest(unittest.TestCase):
                 for key in ("periodSeconds", "failureThreshold"):
                     if key in base_c[name]:
                         self.assertEqual(probe[key], base_c[name][key])
-        # A worker pod requests the cores its --threads uses.
-        c = self.container("mlin-worker")
-        threads = [a for a in c["command"] if a.startswith("--threads=")][0].split("=")[1]
-        self.assertEqual(str(c["resources"]["requests"]["cpu"]), threads)
+                # The probe outlives mlinctl's own deadline (the kubelet's
+                # default timeout is 1 s).
+                self.assertGreater(probe["timeoutSeconds"], float(flag(cmd, "--timeout_s")))
+            # The non-root user reads the mounted key: the pod's fsGroup owns
+            # the Secret's files (mode 0440).
+            self.assertEqual(spec["securityContext"]["fsGroup"],
+                             spec["securityContext"]["runAsUser"])
+            self.assertEqual(vol["secret"]["defaultMode"], 0o440)
 
     def test_configmap_experiment_is_valid(self):
         cm = self.get("ConfigMap", "mlin-config")

@@ -23,12 +23,14 @@ spec:
               command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50051",
                         "--tls_cert=/etc/mlin-tls/node.crt", "--tls_key=/etc/mlin-tls/node.key",
                         "--tls_ca=/etc/mlin-tls/ca.crt", "health"]
+            timeoutSeconds: 3
           livenessProbe:
             grpc: null
             exec:
               command: ["mlinctl", "--timeout_s=2", "--coordinator=127.0.0.1:50051",
                         "--tls_cert=/etc/mlin-tls/node.crt", "--tls_key=/etc/mlin-tls/node.key",
                         "--tls_ca=/etc/mlin-tls/ca.crt", "health"]
+            timeoutSeconds: 3
       volumes:
         - name: tls
           secret:

@@ -42,6 +42,7 @@ spec:
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
+        fsGroup: 10001   # the mTLS overlay's Secret files are group-readable
       containers:
         - name: worker
           image: mlin:latest

@@ -57,7 +57,8 @@ class Client:
     def watch(self, max_seconds=None):
         """Yields a RunStatus now and on every change until the run finishes
         or fails (the last one yielded says which). `max_seconds` bounds the
-        whole watch (None: until the run ends)."""
+        whole watch (None: until the run ends); past it grpc.RpcError
+        (DEADLINE_EXCEEDED) is raised."""
         stream = self._stub.Watch(service_pb2.WatchRequest(), timeout=max_seconds)
         try:
             for s in stream:

@@ -2,7 +2,7 @@
 
     MLIN_BUILD_DIR=build /usr/bin/python3 -m pytest -q python/tests
 
-Starts a tiny run on local threads (configs/tiny.textproto), watches it to
+Starts a short run on local threads (tests/data/slow.textproto), watches it to
 the end, fetches the champion and reads the run dir. Every wait is bounded.
 """
 import json
@@ -85,7 +85,7 @@ def test_status_watch_champion_and_run_dir(run):
         rows = mlin.read_run(run_dir)
         assert len(rows) == 8
         assert [r["generation"] for r in rows] == list(range(8))
-        assert champ.fitness == max(rows[-1]["best"], champ.fitness)
+        assert champ.fitness == rows[-1]["best"]
         assert rows[-1]["best"] == seen[-1].last.best
         w = c.workers()
         assert w.local and w.workers[0].address == "local"
