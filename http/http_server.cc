@@ -272,24 +272,18 @@ void HttpServer::Impl::Serve(int fd, Clock::time_point accepted) {
            Clock::now() + std::chrono::milliseconds(options.write_deadline_ms));
 }
 
-HttpResponse HttpServer::Impl::Route(absl::string_view head,
-                                     bool* allow_header) {
+int ParseRequestHead(absl::string_view head, HttpRequest* out) {
   const absl::string_view line = head.substr(0, head.find("\r\n"));
   std::vector<absl::string_view> parts = absl::StrSplit(line, ' ');
   if (parts.size() != 3 || !absl::StartsWith(parts[2], "HTTP/1.") ||
       parts[1].empty() || parts[1][0] != '/') {
-    return Plain(400, "400 not an HTTP/1.x request line\n");
+    return 400;
   }
-  if (parts[0] != "GET") {
-    *allow_header = true;
-    return Plain(405, "405 method not allowed: only GET is served\n");
-  }
+  if (parts[0] != "GET") return 405;
   const absl::string_view target = parts[1];
   const size_t q = target.find('?');
-  HttpRequest req;
-  if (!Decode(target.substr(0, q), false, &req.path)) {
-    return Plain(400, "400 bad percent-escape in the path\n");
-  }
+  out->params.clear();
+  if (!Decode(target.substr(0, q), false, &out->path)) return 400;
   if (q != absl::string_view::npos) {
     for (absl::string_view kv :
          absl::StrSplit(target.substr(q + 1), '&', absl::SkipEmpty())) {
@@ -298,10 +292,26 @@ HttpResponse HttpServer::Impl::Route(absl::string_view head,
       if (!Decode(kv.substr(0, eq), true, &k) ||
           (eq != absl::string_view::npos &&
            !Decode(kv.substr(eq + 1), true, &v))) {
-        return Plain(400, "400 bad percent-escape in the query\n");
+        return 400;
       }
-      req.params.emplace(std::move(k), std::move(v));
+      out->params.emplace(std::move(k), std::move(v));
     }
+  }
+  return 0;
+}
+
+HttpResponse HttpServer::Impl::Route(absl::string_view head,
+                                     bool* allow_header) {
+  HttpRequest req;
+  switch (ParseRequestHead(head, &req)) {
+    case 0:
+      break;
+    case 405:
+      *allow_header = true;
+      return Plain(405, "405 method not allowed: only GET is served\n");
+    default:
+      return Plain(400,
+                   "400 not a GET request line with a well-formed target\n");
   }
   auto it = handlers.find(req.path);
   if (it == handlers.end()) {

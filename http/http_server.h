@@ -29,6 +29,7 @@
 #include <string>
 
 #include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 
 namespace mlin {
 
@@ -78,6 +79,12 @@ class HttpServer {
  private:
   std::unique_ptr<Impl> impl_;
 };
+
+// Parses a request head (the bytes before the blank line): the request
+// line must be "GET <target> HTTP/1.x" with a target starting with '/'.
+// Returns 0 and fills `out` (path and query percent-decoded), else the HTTP
+// status to answer: 400 (malformed), 405 (another method).
+int ParseRequestHead(absl::string_view head, HttpRequest* out);
 
 // The path's query parameter `name` as an integer in [lo, hi], or `fallback`
 // when absent. InvalidArgument names it and the range otherwise.

@@ -13,10 +13,10 @@ CXX=clang++ CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo 
   -DMLIN_BUILD_FUZZERS=ON -DMLIN_BUILD_TESTS=OFF -DMLIN_BUILD_BENCH=OFF >/dev/null
 # The service binaries too: this clang build is where -Wthread-safety checks
 # the lock annotations (a violation fails the build).
-cmake --build build-fuzz -j"$(nproc)" --target request_fuzzer config_fuzzer checkpoint_fuzzer \
+cmake --build build-fuzz -j"$(nproc)" --target request_fuzzer config_fuzzer checkpoint_fuzzer http_fuzzer \
   mlin_coordinator mlin_worker
 mkdir -p build-fuzz/artifacts
-for f in request config checkpoint; do
+for f in request config checkpoint http; do
   work=$(mktemp -d)
   cp tests/fuzz/corpus/$f/* "$work/" 2>/dev/null || true
   [ $f = config ] && cp configs/*.textproto configs/repro/*.textproto "$work/"
