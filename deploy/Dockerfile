@@ -28,6 +28,7 @@ COPY coordinator coordinator
 COPY tools tools
 COPY bench bench
 COPY tests tests
+COPY python python
 RUN cmake -S . -B /build -DCMAKE_BUILD_TYPE=Release -DMLIN_ARCH=${MLIN_ARCH} \
       -DMLIN_BUILD_TESTS=OFF -DMLIN_BUILD_BENCH=OFF \
     && cmake --build /build -j"$(nproc)" --target mlin_coordinator mlin_worker mlinctl mlin_eval \
