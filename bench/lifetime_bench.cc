@@ -27,6 +27,8 @@
 #include "common/lifetime.h"
 #include "common/lineage.h"
 #include "common/mlp.h"
+#include "common/nav_env.h"
+#include "common/point_goal_env.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -292,6 +294,41 @@ void BM_ParamHash(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(ParamHash(g));
 }
 BENCHMARK(BM_ParamHash)->Unit(benchmark::kMicrosecond);
+
+// One environment step with its observation, as a lifetime takes it: the
+// navigation task (SPEC §1) and PointGoal (SPEC §6). items/s = env steps/s.
+void BM_NavEnvStep(benchmark::State& state) {
+  const NavEnvConfig cfg;
+  NavEnv env(&cfg, cfg.goals[0]);
+  double obs[kObsDim];
+  int64_t n = 0;
+  for (auto _ : state) {
+    const StepOutcome o = env.Step(0.07 * ((n & 3) - 1.5), 0.05);
+    env.Observe(obs);
+    benchmark::DoNotOptimize(obs[3]);
+    if (o.done) env.Reset();
+    ++n;
+  }
+  state.SetItemsProcessed(n);
+}
+BENCHMARK(BM_NavEnvStep);
+
+void BM_PointGoalStep(benchmark::State& state) {
+  const PointGoalConfig cfg;
+  const PointGoalTask task = *MakePointGoalTask(cfg, 7);
+  PointGoalEnv env(&cfg, &task);
+  double obs[kPointGoalObsDim];
+  int64_t n = 0;
+  for (auto _ : state) {
+    const PointGoalStep o = env.Step(0.8, 0.3 * ((n & 3) - 1.5));
+    env.Observe(obs);
+    benchmark::DoNotOptimize(obs[7]);
+    if (o.done) env.Reset();
+    ++n;
+  }
+  state.SetItemsProcessed(n);
+}
+BENCHMARK(BM_PointGoalStep);
 
 void RegisterPerKernels() {
   for (const std::string& k : AvailableKernels()) {
