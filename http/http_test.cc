@@ -4,6 +4,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <string>
 #include <thread>
@@ -226,12 +227,18 @@ TEST(HttpServerTest, FloodOfIdleConnectionsIsBoundedAndPasses) {
   ASSERT_TRUE(port.ok());
   std::vector<int> idle;
   for (int i = 0; i < 30; ++i) idle.push_back(Connect(*port));
-  // Past the two served and two queued, connections are refused at once.
-  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  // Past the two served and two queued, connections are refused at once
+  // (the others get 408 at their deadline); each first answer is awaited,
+  // bounded, whatever the machine's speed.
   int refused = 0;
+  const auto wait_end = Clock::now() + std::chrono::seconds(5);
   for (int fd : idle) {
     pollfd p{fd, POLLIN, 0};
-    if (::poll(&p, 1, 0) > 0) {
+    const int ms = static_cast<int>(std::max<int64_t>(
+        0, std::chrono::duration_cast<std::chrono::milliseconds>(wait_end -
+                                                                 Clock::now())
+               .count()));
+    if (::poll(&p, 1, ms) > 0) {
       char buf[64];
       const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
       if (n >= 12 && std::string(buf, 12) == "HTTP/1.1 503") ++refused;

@@ -267,14 +267,15 @@ class HttpTest(unittest.TestCase):
             if os.environ.get("MLIN_REQUIRE_BROWSER"):
                 self.fail(CHROMIUM + " is missing (apt-get install chromium)")
             self.skipTest("no " + CHROMIUM + " (apt-get install chromium)")
-        # tests/data/slow.textproto made 40 generations long (a few hundred
-        # ms each), so the first snapshot sees a run in progress.
+        # tests/data/slow.textproto made 150 generations long (a few hundred
+        # ms each here), so the first snapshot sees a run in progress even on
+        # a much faster machine.
         with open(os.path.join(it.SRC, "tests", "data", "slow.textproto")) as f:
             text = f.read()
         self.assertIn("generations: 8", text)
-        config = os.path.join(self.tmp, "slow40.textproto")
+        config = os.path.join(self.tmp, "slow150.textproto")
         with open(config, "w") as f:
-            f.write(text.replace("generations: 8", "generations: 40"))
+            f.write(text.replace("generations: 8", "generations: 150"))
         p, run_dir, hport = self.coordinator(config, [], linger_s=120)
         it.wait_for(lambda: it.generations_done(run_dir) >= 2, "two generations")
 
@@ -288,15 +289,15 @@ class HttpTest(unittest.TestCase):
             return int(done.group(1)), int(done.group(2)), int(curve.group(2))
 
         g1, total, points1 = drawn(self.dump_dom(hport))
-        self.assertEqual(total, 40)
+        self.assertEqual(total, 150)
         self.assertGreaterEqual(g1, 2)
-        self.assertLess(g1, 40, "the run ended before the first snapshot")
+        self.assertLess(g1, 150, "the run ended before the first snapshot")
         # The curve's rows come a moment after the count: one more at most.
         self.assertIn(points1, (g1, g1 + 1))
-        it.wait_for(lambda: it.generations_done(run_dir) >= 40, "the run's end")
+        it.wait_for(lambda: it.generations_done(run_dir) >= 150, "the run's end")
         g2, _, points2 = drawn(self.dump_dom(hport))
-        self.assertEqual(g2, 40)
-        self.assertEqual(points2, 40)
+        self.assertEqual(g2, 150)
+        self.assertEqual(points2, 150)
         self.assertGreater(points2, points1)
         if os.environ.get("MLIN_SCREENSHOT"):
             subprocess.run(
