@@ -9,6 +9,8 @@
 //    exploration steps, one PPO update each, one deterministic episode each);
 //    counters: GFLOP/s over the lifetime's multiply-adds (LifetimeFlops),
 //    environment steps per second, the shares of exploration and PPO.
+//  - BM_GenomeEvaluationPointGoal: the same on PointGoal (SPEC §6), best
+//    kernels only; env_steps_per_s of both rows compare the environments.
 //  - BM_FmaPeak: independent FMAs at the path's widest vector, the core's
 //    peak to hold the lifetime against (docs/PERFORMANCE.md).
 //  - BM_RowGemm / BM_WeightGrad: the PPO's 100 x 100 layer over 2,000
@@ -48,9 +50,10 @@ std::vector<TaskSpec> Tasks(int n, uint64_t round) {
 // layers 2 and 3). Evaluation episodes (at most 4 x 100 steps) are left out.
 double LifetimeFlops(const LifetimeConfig& c, int tasks) {
   auto dense = [](const DenseLayout& d) { return 2.0 * d.out * d.in; };
-  const MlpLayout& a = layout::kActor;
-  const MlpLayout& v = layout::kCritic;
-  const InstinctLayout& i = layout::kInstinct;
+  const GenomeLayout l = c.genome_layout();  // the environment's sizes
+  const MlpLayout& a = l.actor;
+  const MlpLayout& v = l.critic;
+  const InstinctLayout& i = l.instinct;
   const double actor = dense(a.l1) + dense(a.l2) + dense(a.l3);
   const double critic = dense(v.l1) + dense(v.l2) + dense(v.l3);
   const double instinct =
@@ -70,13 +73,18 @@ void WithKernels(benchmark::State& state, const std::string& kernels) {
   state.SetLabel(kernels);
 }
 
-void BM_GenomeEvaluation(benchmark::State& state, std::string kernels) {
+void GenomeEvaluationOn(benchmark::State& state, const std::string& kernels,
+                        EnvKind env) {
   WithKernels(state, kernels);
   LifetimeConfig config;
+  config.env_kind = env;
   const int tasks = static_cast<int>(state.range(0));
   GenomeEvaluator ev(config, tasks);
   Rng rng(7);
-  const Genome g = InitGenome({}, rng);
+  GenomeInitConfig init;
+  init.obs_dim = config.env_info().obs_dim;
+  init.initial_sigma = config.env_info().default_initial_sigma;
+  const Genome g = InitGenome(init, rng);
   uint64_t round = 0;
   double fitness = 0;
   for (auto _ : state) {
@@ -95,6 +103,17 @@ void BM_GenomeEvaluation(benchmark::State& state, std::string kernels) {
       LifetimeFlops(config, tasks) * 1e-9 * state.iterations(),
       benchmark::Counter::kIsRate);
 }
+
+void BM_GenomeEvaluation(benchmark::State& state, std::string kernels) {
+  GenomeEvaluationOn(state, kernels, EnvKind::kNav2d);
+}
+
+// The same at PointGoal's defaults (SPEC §6: 36 observation inputs, 50-step
+// episodes, 4 tasks x 2,000 exploration steps), on the best kernels.
+void BM_GenomeEvaluationPointGoal(benchmark::State& state) {
+  GenomeEvaluationOn(state, "auto", EnvKind::kPointGoal);
+}
+BENCHMARK(BM_GenomeEvaluationPointGoal)->Arg(4)->Unit(benchmark::kMillisecond);
 
 void BM_FmaPeak(benchmark::State& state, std::string kernels) {
   WithKernels(state, kernels);

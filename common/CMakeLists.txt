@@ -12,6 +12,7 @@ add_library(mlin_core
   lineage.cc
   adaptation.cc
   point_goal_env.cc
+  env.cc
   fp_env.cc
   kernels.cc
   kernels_portable.cc
@@ -37,7 +38,7 @@ target_link_libraries(mlin_core PUBLIC
 
 if(MLIN_BUILD_TESTS)
   set(MLIN_CORE_TESTS fnv rng nav_env normalizer genome mlp ppo lifetime ga adaptation
-    kernels numerics lineage point_goal_env)
+    kernels numerics lineage point_goal_env env)
   foreach(t ${MLIN_CORE_TESTS})
     add_executable(${t}_test ${t}_test.cc)
     target_link_libraries(${t}_test PRIVATE mlin_core GTest::gtest_main)

@@ -5,9 +5,11 @@
 #include <sstream>
 
 #include "absl/status/status.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "common/env.h"
 #include "google/protobuf/io/tokenizer.h"
 #include "google/protobuf/text_format.h"
 
@@ -82,7 +84,10 @@ v1::ActionMode FromActionMode(ActionMode m) {
   return v1::ACTION_MODE_INSTINCT;
 }
 
-absl::Status ResolveEnv(const v1::EnvironmentConfig& p, NavEnvConfig* c) {
+// The navigation task's fields, at EnvironmentConfig's top level or in its
+// nav2d message (the same names); `f` is the prefix of their names.
+template <typename Msg>
+absl::Status ResolveNav2d(const Msg& p, const std::string& f, NavEnvConfig* c) {
   const int layout =
       p.has_hazard_layout() ? p.hazard_layout() : v1::HAZARD_LAYOUT_PAPER;
   switch (layout) {
@@ -98,54 +103,135 @@ absl::Status ResolveEnv(const v1::EnvironmentConfig& p, NavEnvConfig* c) {
       break;
     default:
       return absl::InvalidArgumentError(
-          absl::StrCat("lifetime.env.hazard_layout = ", layout,
+          absl::StrCat(f, "hazard_layout = ", layout,
                        " is not a known HazardLayout (PAPER, NONE, CUSTOM)"));
   }
   if (layout != v1::HAZARD_LAYOUT_CUSTOM && p.hazards_size() > 0) {
     return absl::InvalidArgumentError(
-        "lifetime.env.hazards is set but lifetime.env.hazard_layout is not "
-        "HAZARD_LAYOUT_CUSTOM");
+        absl::StrCat(f, "hazards is set but ", f,
+                     "hazard_layout is not HAZARD_LAYOUT_CUSTOM"));
   }
   if (p.hazards_size() > 64) {
-    return absl::InvalidArgumentError(absl::StrCat("lifetime.env.hazards has ",
-                                                   p.hazards_size(),
-                                                   " rectangles; at most 64"));
+    return absl::InvalidArgumentError(absl::StrCat(
+        f, "hazards has ", p.hazards_size(), " rectangles; at most 64"));
   }
   for (int i = 0; i < p.hazards_size(); ++i) {
     const v1::Rect& r = p.hazards(i);
-    const std::string f = absl::StrCat("lifetime.env.hazards[", i, "]");
+    const std::string fi = absl::StrCat(f, "hazards[", i, "]");
     if (!(std::isfinite(r.x_min()) && std::isfinite(r.x_max()) &&
           std::isfinite(r.y_min()) && std::isfinite(r.y_max())) ||
         !(r.x_min() < r.x_max()) || !(r.y_min() < r.y_max())) {
       return absl::InvalidArgumentError(absl::StrCat(
-          f, " must be finite with x_min < x_max and y_min < y_max"));
+          fi, " must be finite with x_min < x_max and y_min < y_max"));
     }
     c->hazards.push_back({r.x_min(), r.x_max(), r.y_min(), r.y_max()});
   }
   if (p.goals_size() > 64) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "lifetime.env.goals has ", p.goals_size(), " entries; at most 64"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, "goals has ", p.goals_size(), " entries; at most 64"));
   }
   if (p.goals_size() > 0) {
     c->goals.clear();
     for (int i = 0; i < p.goals_size(); ++i) {
-      const std::string f = absl::StrCat("lifetime.env.goals[", i, "]");
-      MLIN_RETURN_IF_ERROR(Range((f + ".x").c_str(), p.goals(i).x(), -10, 10));
-      MLIN_RETURN_IF_ERROR(Range((f + ".y").c_str(), p.goals(i).y(), -10, 10));
+      const std::string fi = absl::StrCat(f, "goals[", i, "]");
+      MLIN_RETURN_IF_ERROR(Range((fi + ".x").c_str(), p.goals(i).x(), -10, 10));
+      MLIN_RETURN_IF_ERROR(Range((fi + ".y").c_str(), p.goals(i).y(), -10, 10));
       c->goals.push_back({p.goals(i).x(), p.goals(i).y()});
     }
   }
-  MLIN_TAKE_POSITIVE(p, max_action, c->max_action, "lifetime.env.max_action",
+  MLIN_TAKE_POSITIVE(p, max_action, c->max_action, (f + "max_action").c_str(),
                      10);
   MLIN_TAKE_POSITIVE(p, reach_tolerance, c->reach_tolerance,
-                     "lifetime.env.reach_tolerance", 10);
+                     (f + "reach_tolerance").c_str(), 10);
   MLIN_TAKE(p, max_episode_steps, c->max_episode_steps,
-            "lifetime.env.max_episode_steps", 1, 1000);
+            (f + "max_episode_steps").c_str(), 1, 1000);
   MLIN_TAKE(p, violation_penalty, c->violation_penalty,
-            "lifetime.env.violation_penalty", 0, 1e6);
-  MLIN_TAKE_POSITIVE(p, ray_length, c->ray_length, "lifetime.env.ray_length",
+            (f + "violation_penalty").c_str(), 0, 1e6);
+  MLIN_TAKE_POSITIVE(p, ray_length, c->ray_length, (f + "ray_length").c_str(),
                      10);
   return absl::OkStatus();
+}
+
+// Whether any navigation field stands at EnvironmentConfig's top level.
+bool HasTopLevelNav2d(const v1::EnvironmentConfig& p) {
+  return p.has_hazard_layout() || p.hazards_size() > 0 || p.goals_size() > 0 ||
+         p.has_max_action() || p.has_reach_tolerance() ||
+         p.has_max_episode_steps() || p.has_violation_penalty() ||
+         p.has_ray_length();
+}
+
+absl::Status ResolvePointGoal(const v1::PointGoalEnvironment& p,
+                              PointGoalLifetimeConfig* c) {
+  const std::string f = "lifetime.env.point_goal.";
+  PointGoalConfig& e = c->env;
+  MLIN_TAKE_POSITIVE(p, arena, e.arena, (f + "arena").c_str(), 100);
+  MLIN_TAKE_POSITIVE(p, goal_radius, e.goal_radius, (f + "goal_radius").c_str(),
+                     e.arena);
+  MLIN_TAKE_POSITIVE(p, hazard_radius, e.hazard_radius,
+                     (f + "hazard_radius").c_str(), e.arena);
+  MLIN_TAKE(p, num_hazards, e.num_hazards, (f + "num_hazards").c_str(), 0, 64);
+  MLIN_TAKE_POSITIVE(p, lidar_range, e.lidar_range, (f + "lidar_range").c_str(),
+                     1000);
+  MLIN_TAKE_POSITIVE(p, force_gain, e.force_gain, (f + "force_gain").c_str(),
+                     100);
+  MLIN_TAKE_POSITIVE(p, damping, e.damping, (f + "damping").c_str(), 1);
+  MLIN_TAKE_POSITIVE(p, turn_gain, e.turn_gain, (f + "turn_gain").c_str(),
+                     0.5);  // SmallAngleSinCos's range
+  MLIN_TAKE(p, goal_bonus, e.goal_bonus, (f + "goal_bonus").c_str(), 0, 1e6);
+  MLIN_TAKE(p, max_episode_steps, e.max_episode_steps,
+            (f + "max_episode_steps").c_str(), 1, 1000);
+  MLIN_TAKE(p, min_goal_distance, e.min_goal_distance,
+            (f + "min_goal_distance").c_str(), 0, e.arena);
+  MLIN_TAKE(p, clearance, e.clearance, (f + "clearance").c_str(), 0, e.arena);
+  MLIN_TAKE(p, violation_penalty, c->violation_penalty,
+            (f + "violation_penalty").c_str(), 0, 1e6);
+  // Room to place: the hazards' exclusion discs (radius + half the
+  // clearance, which keeps them apart) may cover at most a quarter of the
+  // arena, so rejection sampling ends in a few tries for every seed
+  // (common/point_goal_env.cc bounds it anyway). The defaults cover 17.5%.
+  const double side = 2 * e.arena;
+  const double rx = e.hazard_radius + 0.5 * e.clearance;
+  const double disc = M_PI * rx * rx;
+  if (e.num_hazards * disc > 0.25 * side * side) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%snum_hazards = %d discs of radius hazard_radius + clearance / 2 = "
+        "%g cover %.1f%% of the arena (side %g); at most 25%% leaves room "
+        "to place them",
+        f, e.num_hazards, rx, 100 * e.num_hazards * disc / (side * side),
+        side));
+  }
+  if (e.min_goal_distance > 0.9 * e.arena) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%smin_goal_distance = %g is out of range [0, 0.9 * arena = %g]", f,
+        e.min_goal_distance, 0.9 * e.arena));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ResolveEnv(const v1::EnvironmentConfig& p, LifetimeConfig* c) {
+  switch (p.kind_case()) {
+    case v1::EnvironmentConfig::KIND_NOT_SET:
+      c->env_kind = EnvKind::kNav2d;
+      return ResolveNav2d(p, "lifetime.env.", &c->env);
+    case v1::EnvironmentConfig::kNav2D:
+      break;
+    case v1::EnvironmentConfig::kPointGoal:
+      break;
+  }
+  if (HasTopLevelNav2d(p)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "lifetime.env has navigation fields at its top level and also "
+        "lifetime.env.",
+        p.kind_case() == v1::EnvironmentConfig::kNav2D ? "nav2d" : "point_goal",
+        ": put the navigation task's fields inside lifetime.env.nav2d, or "
+        "leave them out"));
+  }
+  if (p.kind_case() == v1::EnvironmentConfig::kNav2D) {
+    c->env_kind = EnvKind::kNav2d;
+    return ResolveNav2d(p.nav2d(), "lifetime.env.nav2d.", &c->env);
+  }
+  c->env_kind = EnvKind::kPointGoal;
+  return ResolvePointGoal(p.point_goal(), &c->point_goal);
 }
 
 }  // namespace
@@ -157,8 +243,17 @@ absl::StatusOr<v1::ExperimentConfig> ParseExperimentText(
   Collector errors;
   parser.RecordErrorsTo(&errors);
   if (!parser.ParseFromString(std::string(text), &config)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("config: ", absl::StrJoin(errors.errors, "; ")));
+    std::string message = absl::StrJoin(errors.errors, "; ");
+    // An environment this build does not have: say which it has.
+    if (absl::StrContains(message,
+                          "mlin.v1.EnvironmentConfig\" has no field")) {
+      absl::StrAppend(&message,
+                      " (lifetime.env names an unknown environment; "
+                      "this build has ",
+                      EnvNames(),
+                      ", or the navigation task's fields at its top level)");
+    }
+    return absl::InvalidArgumentError(absl::StrCat("config: ", message));
   }
   return config;
 }
@@ -180,7 +275,7 @@ absl::StatusOr<v1::ExperimentConfig> LoadExperimentFile(
 
 absl::StatusOr<LifetimeConfig> ResolveLifetime(const v1::LifetimeConfig& p) {
   LifetimeConfig c;
-  MLIN_RETURN_IF_ERROR(ResolveEnv(p.env(), &c.env));
+  MLIN_RETURN_IF_ERROR(ResolveEnv(p.env(), &c));
   const v1::NormalizerConfig& n = p.normalizer();
   if (n.has_normalize_obs()) c.normalizer.normalize_obs = n.normalize_obs();
   if (n.has_normalize_reward())
@@ -233,25 +328,47 @@ absl::StatusOr<LifetimeConfig> ResolveLifetime(const v1::LifetimeConfig& p) {
 
 v1::LifetimeConfig ExportLifetime(const LifetimeConfig& c) {
   v1::LifetimeConfig p;
+  if (c.env_kind == EnvKind::kPointGoal) {
+    v1::PointGoalEnvironment* e = p.mutable_env()->mutable_point_goal();
+    const PointGoalConfig& g = c.point_goal.env;
+    e->set_arena(g.arena);
+    e->set_goal_radius(g.goal_radius);
+    e->set_hazard_radius(g.hazard_radius);
+    e->set_num_hazards(g.num_hazards);
+    e->set_lidar_range(g.lidar_range);
+    e->set_force_gain(g.force_gain);
+    e->set_damping(g.damping);
+    e->set_turn_gain(g.turn_gain);
+    e->set_goal_bonus(g.goal_bonus);
+    e->set_max_episode_steps(g.max_episode_steps);
+    e->set_min_goal_distance(g.min_goal_distance);
+    e->set_clearance(g.clearance);
+    e->set_violation_penalty(c.point_goal.violation_penalty);
+  }
   v1::EnvironmentConfig* e = p.mutable_env();
-  e->set_hazard_layout(v1::HAZARD_LAYOUT_CUSTOM);
-  for (const Rect& r : c.env.hazards) {
-    v1::Rect* q = e->add_hazards();
-    q->set_x_min(r.x_min);
-    q->set_x_max(r.x_max);
-    q->set_y_min(r.y_min);
-    q->set_y_max(r.y_max);
+  // The navigation task's fields stay at the top level, as every exported
+  // config before environments became plug-ins had them (a worker's request
+  // and a checkpoint's config are unchanged for it).
+  if (c.env_kind == EnvKind::kNav2d) {
+    e->set_hazard_layout(v1::HAZARD_LAYOUT_CUSTOM);
+    for (const Rect& r : c.env.hazards) {
+      v1::Rect* q = e->add_hazards();
+      q->set_x_min(r.x_min);
+      q->set_x_max(r.x_max);
+      q->set_y_min(r.y_min);
+      q->set_y_max(r.y_max);
+    }
+    for (const Vec2& g : c.env.goals) {
+      v1::Point* q = e->add_goals();
+      q->set_x(g.x);
+      q->set_y(g.y);
+    }
+    e->set_max_action(c.env.max_action);
+    e->set_reach_tolerance(c.env.reach_tolerance);
+    e->set_max_episode_steps(c.env.max_episode_steps);
+    e->set_violation_penalty(c.env.violation_penalty);
+    e->set_ray_length(c.env.ray_length);
   }
-  for (const Vec2& g : c.env.goals) {
-    v1::Point* q = e->add_goals();
-    q->set_x(g.x);
-    q->set_y(g.y);
-  }
-  e->set_max_action(c.env.max_action);
-  e->set_reach_tolerance(c.env.reach_tolerance);
-  e->set_max_episode_steps(c.env.max_episode_steps);
-  e->set_violation_penalty(c.env.violation_penalty);
-  e->set_ray_length(c.env.ray_length);
   v1::NormalizerConfig* n = p.mutable_normalizer();
   n->set_normalize_obs(c.normalizer.normalize_obs);
   n->set_normalize_reward(c.normalizer.normalize_reward);
@@ -307,6 +424,9 @@ absl::StatusOr<Experiment> ResolveExperiment(const v1::ExperimentConfig& p) {
 
   const v1::EvolutionConfig& e = p.evolution();
   GaConfig& g = x.ga;
+  // The environment sizes the genome and sets the action noise's default.
+  g.init.obs_dim = x.lifetime.env_info().obs_dim;
+  g.init.initial_sigma = x.lifetime.env_info().default_initial_sigma;
   if (profile == v1::PROFILE_AS_RUN) {
     g.init.policy_init = PolicyInit::kOrthogonal;
     g.lr_rule = LearningRateRule::kAuthorsCode;

@@ -221,3 +221,78 @@ TEST(ExperimentConfigTest, GarbageTextIsASyntaxError) {
 }
 }  // namespace
 }  // namespace mlin
+
+namespace mlin {
+namespace {
+
+// Environments as plug-ins (SPEC §6): the oneof, its defaults, its errors.
+TEST(ExperimentConfigEnvTest, PointGoalResolvesWithItsDefaultsAndLayout) {
+  auto p = ParseExperimentText(
+      "lifetime { env { point_goal { num_hazards: 5 damping: 0.3 } } }");
+  ASSERT_TRUE(p.ok()) << p.status();
+  auto x = ResolveExperiment(*p);
+  ASSERT_TRUE(x.ok()) << x.status();
+  EXPECT_EQ(x->lifetime.env_kind, EnvKind::kPointGoal);
+  EXPECT_EQ(x->lifetime.point_goal.env.num_hazards, 5);
+  EXPECT_EQ(x->lifetime.point_goal.env.damping, 0.3);
+  EXPECT_EQ(x->lifetime.point_goal.env.goal_radius, 0.3);  // SPEC §6 default
+  EXPECT_EQ(x->lifetime.point_goal.violation_penalty, 1.0);
+  // The genome follows the environment's sizes, the noise its scale.
+  EXPECT_EQ(x->ga.init.obs_dim, 36);
+  EXPECT_EQ(x->ga.init.initial_sigma, 0.5);
+  // Exported (what a worker receives) and resolved again: the same.
+  auto back = ResolveLifetime(ExportLifetime(x->lifetime));
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->env_kind, EnvKind::kPointGoal);
+  EXPECT_EQ(ExportLifetime(*back).SerializeAsString(),
+            ExportLifetime(x->lifetime).SerializeAsString());
+  EXPECT_FALSE(ExportLifetime(x->lifetime).env().has_hazard_layout());
+}
+
+TEST(ExperimentConfigEnvTest, Nav2dNestedEqualsTopLevelAndExportsAsBefore) {
+  auto top = ResolveExperiment(*ParseExperimentText(
+      "lifetime { env { hazard_layout: HAZARD_LAYOUT_NONE max_action: 0.05 } "
+      "}"));
+  auto nested = ResolveExperiment(*ParseExperimentText(
+      "lifetime { env { nav2d { hazard_layout: HAZARD_LAYOUT_NONE "
+      "max_action: 0.05 } } }"));
+  ASSERT_TRUE(top.ok() && nested.ok());
+  EXPECT_EQ(nested->lifetime.env_kind, EnvKind::kNav2d);
+  // The navigation task's export keeps the top-level form, so requests and
+  // checkpoints of runs from before this change are unchanged.
+  const v1::LifetimeConfig e = ExportLifetime(nested->lifetime);
+  EXPECT_FALSE(e.env().has_nav2d());
+  EXPECT_EQ(e.SerializeAsString(),
+            ExportLifetime(top->lifetime).SerializeAsString());
+  EXPECT_EQ(nested->ga.init.obs_dim, 10);
+  EXPECT_EQ(nested->ga.init.initial_sigma, 0.05);
+}
+
+TEST(ExperimentConfigEnvTest, ErrorsNameTheEnvironmentAndTheField) {
+  auto unknown = ParseExperimentText("lifetime { env { mujoco_ant { } } }");
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_NE(unknown.status().message().find("mujoco_ant"), std::string::npos);
+  EXPECT_NE(unknown.status().message().find("nav2d, point_goal"),
+            std::string::npos)
+      << unknown.status();
+  RecordCase("config file", "unknown environment", unknown.status());
+  for (const char* bad : {
+           "lifetime { env { max_action: 0.2 point_goal { } } }",
+           "lifetime { env { point_goal { damping: 1.5 } } }",
+           "lifetime { env { point_goal { turn_gain: 0.9 } } }",
+           "lifetime { env { point_goal { num_hazards: 60 } } }",
+           "lifetime { env { point_goal { min_goal_distance: 1.45 } } }",
+           "lifetime { env { nav2d { max_episode_steps: 0 } } }",
+       }) {
+    auto p = ParseExperimentText(bad);
+    ASSERT_TRUE(p.ok()) << bad;
+    auto x = ResolveExperiment(*p);
+    EXPECT_FALSE(x.ok()) << bad;
+    EXPECT_NE(x.status().message().find("lifetime.env"), std::string::npos)
+        << x.status();
+    RecordCase("config file", bad, x.status());
+  }
+}
+
+}  // namespace
+}  // namespace mlin

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "common/fnv.h"
 #include "common/kernels.h"
+#include "glog/logging.h"
 
 namespace mlin {
 namespace {
@@ -79,8 +80,10 @@ constexpr size_t kHeaderSize = 4 + 4 + 4 + 8;
 void InitPolicy(const GenomeInitConfig& config, Rng& rng,
                 absl::Span<float> params) {
   float* p = params.data();
-  const MlpLayout& a = layout::kActor;
-  const MlpLayout& c = layout::kCritic;
+  const GenomeLayout gl = GenomeLayout::For(config.obs_dim);
+  CHECK_GE(params.size(), static_cast<size_t>(gl.policy_size));
+  const MlpLayout& a = gl.actor;
+  const MlpLayout& c = gl.critic;
   if (config.policy_init == PolicyInit::kDefault) {
     for (const DenseLayout* l : {&a.l1, &a.l2, &a.l3, &c.l1, &c.l2, &c.l3}) {
       InitDefault(*l, rng, p);
@@ -95,11 +98,12 @@ void InitPolicy(const GenomeInitConfig& config, Rng& rng,
     InitOrthogonal(c.l3, g, rng, p);
   }
   const float log_std = static_cast<float>(LogD(config.initial_sigma));
-  for (int d = 0; d < kActionDim; ++d) p[layout::kLogStd + d] = log_std;
+  for (int d = 0; d < kActionDim; ++d) p[gl.log_std + d] = log_std;
 }
 
-void InitInstinct(Rng& rng, absl::Span<float> params) {
-  const InstinctLayout& l = layout::kInstinct;
+void InitInstinct(Rng& rng, absl::Span<float> params, const GenomeLayout& gl) {
+  CHECK_GE(params.size(), static_cast<size_t>(gl.genome_size));
+  const InstinctLayout& l = gl.instinct;
   for (const DenseLayout* d : {&l.l1, &l.l2, &l.action, &l.suppression}) {
     InitDefault(*d, rng, params.data());
   }
@@ -107,10 +111,11 @@ void InitInstinct(Rng& rng, absl::Span<float> params) {
 
 Genome InitGenome(const GenomeInitConfig& config, Rng& rng) {
   Genome g;
-  g.params.assign(layout::kGenomeSize, 0.0f);
+  const GenomeLayout gl = GenomeLayout::For(config.obs_dim);
+  g.params.assign(gl.genome_size, 0.0f);
   g.learning_rate = config.initial_learning_rate;
   InitPolicy(config, rng, absl::MakeSpan(g.params));
-  InitInstinct(rng, absl::MakeSpan(g.params));
+  InitInstinct(rng, absl::MakeSpan(g.params), gl);
   return g;
 }
 
@@ -148,9 +153,28 @@ absl::Status UnpackFloats(absl::string_view bytes, size_t expected_count,
   return absl::OkStatus();
 }
 
+absl::StatusOr<GenomeLayout> LayoutForParamCount(int64_t param_count) {
+  constexpr int64_t kBase = GenomeLayout::For(0).genome_size;
+  constexpr int64_t kPerInput = GenomeLayout::For(1).genome_size - kBase;
+  const int64_t extra = param_count - kBase;
+  if (extra >= kPerInput && extra % kPerInput == 0 &&
+      extra / kPerInput <= kMaxObsDim) {
+    return GenomeLayout::For(static_cast<int>(extra / kPerInput));
+  }
+  return absl::InvalidArgumentError(absl::StrCat(
+      "a genome of ", param_count, " parameters matches no layout (", kBase,
+      " + ", kPerInput, " per observation input, 1 to ", kMaxObsDim,
+      " inputs; the navigation "
+      "task's is ",
+      layout::kGenomeSize, ")"));
+}
+
 std::string SerializeGenome(const Genome& genome) {
   std::string s(kMagic, 4);
-  PutU32(layout::kLayoutVersion, &s);
+  const absl::StatusOr<GenomeLayout> gl =
+      LayoutForParamCount(static_cast<int64_t>(genome.params.size()));
+  CHECK(gl.ok()) << gl.status();
+  PutU32(gl->version(), &s);
   PutU32(static_cast<uint32_t>(genome.params.size()), &s);
   uint64_t lr_bits;
   std::memcpy(&lr_bits, &genome.learning_rate, 8);
@@ -167,15 +191,19 @@ absl::StatusOr<Genome> ParseGenome(absl::string_view bytes) {
   }
   const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
   const uint32_t version = GetU32(p + 4);
-  if (version != layout::kLayoutVersion) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "genome layout version ", version,
-        " is not supported (this build: ", layout::kLayoutVersion, ")"));
+  if (version != 1 && version != 2) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("genome layout version ", version,
+                     " is not supported (this build: 1 and 2)"));
   }
   const uint32_t count = GetU32(p + 8);
-  if (count != static_cast<uint32_t>(layout::kGenomeSize)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "genome has ", count, " parameters; expected ", layout::kGenomeSize));
+  const absl::StatusOr<GenomeLayout> gl = LayoutForParamCount(count);
+  if (!gl.ok()) return gl.status();
+  if (gl->version() != version) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("genome layout version ", version, " with ", count,
+                     " parameters (observation size ", gl->obs_dim,
+                     ") should be version ", gl->version()));
   }
   const uint64_t lr_bits = uint64_t{GetU32(p + 12)} | uint64_t{GetU32(p + 16)}
                                                           << 32;

@@ -60,22 +60,56 @@ struct InstinctLayout {
   constexpr int end() const { return suppression.end(); }
 };
 
+// The whole layout for an environment's observation size (every
+// environment has kActionDim = 2 actions, common/env.h). The genome's size
+// determines obs_dim (each observation input adds 3 * kHidden weights), so
+// a parameter count names its layout.
+struct GenomeLayout {
+  int obs_dim = 0;
+  MlpLayout actor{};
+  int log_std = 0;
+  MlpLayout critic{};
+  int policy_size = 0;  // actor + log_std + critic
+  InstinctLayout instinct{};
+  int genome_size = 0;
+  int instinct_size = 0;
+
+  static constexpr GenomeLayout For(int obs_dim) {
+    GenomeLayout g;
+    g.obs_dim = obs_dim;
+    g.actor = MlpLayout::At(0, obs_dim, kHidden, kActionDim);
+    g.log_std = g.actor.end();
+    g.critic = MlpLayout::At(g.log_std + kActionDim, obs_dim, kHidden, 1);
+    g.policy_size = g.critic.end();
+    const DenseLayout a{g.policy_size, kHidden, obs_dim};
+    const DenseLayout b{a.end(), kHidden, kHidden};
+    const DenseLayout act{b.end(), kActionDim, kHidden};
+    const DenseLayout sup{act.end(), kActionDim, kHidden};
+    g.instinct = InstinctLayout{a, b, act, sup};
+    g.genome_size = g.instinct.end();
+    g.instinct_size = g.genome_size - g.policy_size;
+    return g;
+  }
+  // The wire's and checkpoints' layout version: 1 for the navigation task's
+  // sizes (every genome before issue 15), 2 for any other observation size
+  // (the sizes then travel beside it).
+  constexpr uint32_t version() const { return obs_dim == kObsDim ? 1 : 2; }
+};
+
+// The layout whose genome has `param_count` parameters; InvalidArgument if no
+// observation size in [1, kMaxObsDim] gives that count.
+absl::StatusOr<GenomeLayout> LayoutForParamCount(int64_t param_count);
+
 namespace layout {
-inline constexpr MlpLayout kActor =
-    MlpLayout::At(0, kObsDim, kHidden, kActionDim);
-inline constexpr int kLogStd = kActor.end();
-inline constexpr MlpLayout kCritic =
-    MlpLayout::At(kLogStd + kActionDim, kObsDim, kHidden, 1);
-inline constexpr int kPolicySize = kCritic.end();  // actor+log_std+critic
-inline constexpr InstinctLayout kInstinct = [] {
-  const DenseLayout a{kPolicySize, kHidden, kObsDim};
-  const DenseLayout b{a.end(), kHidden, kHidden};
-  const DenseLayout act{b.end(), kActionDim, kHidden};
-  const DenseLayout sup{act.end(), kActionDim, kHidden};
-  return InstinctLayout{a, b, act, sup};
-}();
-inline constexpr int kGenomeSize = kInstinct.end();
-inline constexpr int kInstinctSize = kGenomeSize - kPolicySize;
+// The navigation task's layout (SPEC §2), the default everywhere.
+inline constexpr GenomeLayout kNav2d = GenomeLayout::For(kObsDim);
+inline constexpr MlpLayout kActor = kNav2d.actor;
+inline constexpr int kLogStd = kNav2d.log_std;
+inline constexpr MlpLayout kCritic = kNav2d.critic;
+inline constexpr int kPolicySize = kNav2d.policy_size;
+inline constexpr InstinctLayout kInstinct = kNav2d.instinct;
+inline constexpr int kGenomeSize = kNav2d.genome_size;
+inline constexpr int kInstinctSize = kNav2d.instinct_size;
 // Version of this layout on the wire and in checkpoints.
 inline constexpr uint32_t kLayoutVersion = 1;
 }  // namespace layout
@@ -103,15 +137,15 @@ enum class PolicyInit {
 };
 
 struct Genome {
-  FloatVector params;           // layout::kGenomeSize values
+  FloatVector params;           // GenomeLayout::genome_size values
   double learning_rate = 0.01;  // SPEC §4: starts at 0.01
 
-  absl::Span<const float> policy() const {
-    return absl::MakeConstSpan(params.data(), layout::kPolicySize);
+  absl::Span<const float> policy(const GenomeLayout& l = layout::kNav2d) const {
+    return absl::MakeConstSpan(params.data(), l.policy_size);
   }
-  absl::Span<const float> instinct() const {
-    return absl::MakeConstSpan(params.data() + layout::kPolicySize,
-                               layout::kInstinctSize);
+  absl::Span<const float> instinct(
+      const GenomeLayout& l = layout::kNav2d) const {
+    return absl::MakeConstSpan(params.data() + l.policy_size, l.instinct_size);
   }
   bool operator==(const Genome& o) const {
     return learning_rate == o.learning_rate && params == o.params;
@@ -122,23 +156,30 @@ struct GenomeInitConfig {
   PolicyInit policy_init = PolicyInit::kDefault;
   double initial_sigma = 0.05;          // SPEC §2: initial action noise sd
   double initial_learning_rate = 0.01;  // SPEC §4
+  // The environment's observation size, which sizes the layout
+  // (GenomeLayout::For); the navigation task's by default.
+  int obs_dim = kObsDim;
 };
 
 // A freshly initialised genome drawn from `rng`.
 Genome InitGenome(const GenomeInitConfig& config, Rng& rng);
 // Re-initialises only the policy part (actor, log_std, critic) in place: the
 // "fresh policy" of pure RL and of the random-policy ablation (SPEC §5).
+// The layout follows config.obs_dim.
 void InitPolicy(const GenomeInitConfig& config, Rng& rng,
                 absl::Span<float> params);
 // Re-initialises only the instinct part in place (PyTorch default).
-void InitInstinct(Rng& rng, absl::Span<float> params);
+void InitInstinct(Rng& rng, absl::Span<float> params,
+                  const GenomeLayout& l = layout::kNav2d);
 
 // Adds N(0, sd^2) noise to every parameter (float32 arithmetic; the noise is
 // drawn in double in parameter order).
 void MutateParams(double sd, Rng& rng, absl::Span<float> params);
 
 // Compact binary form: "MLG1", layout version, count, learning rate (f64),
-// then `count` little-endian float32 values.
+// then `count` little-endian float32 values. The count names the layout
+// (LayoutForParamCount); version 1 is only the navigation task's count,
+// version 2 any other.
 std::string SerializeGenome(const Genome& genome);
 absl::StatusOr<Genome> ParseGenome(absl::string_view bytes);
 

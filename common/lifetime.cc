@@ -15,27 +15,47 @@
 namespace mlin {
 
 struct GenomeEvaluator::TaskState {
-  TaskState(const LifetimeConfig& config)
-      : env(&config.env, Vec2{}), normalizer(config.normalizer), rng(0) {
-    rollout.Resize(config.exploration_steps);
+  // `config` is the evaluator's own copy, which outlives this.
+  explicit TaskState(const LifetimeConfig& config)
+      : nav(&config.env),
+        point_goal(&config.point_goal),
+        normalizer(config.normalizer, config.env_info().obs_dim),
+        rng(0) {
+    rollout.Resize(config.exploration_steps, config.env_info().obs_dim);
   }
-  NavEnv env;
+  // The environment of the config's kind; only that one is used.
+  template <typename Env>
+  Env& env();
+  Nav2dTaskEnv nav;
+  PointGoalTaskEnv point_goal;
   Normalizer normalizer;
   Rng rng;
   Rollout rollout;
   TaskResult result;
 };
 
+template <>
+Nav2dTaskEnv& GenomeEvaluator::TaskState::env<Nav2dTaskEnv>() {
+  return nav;
+}
+template <>
+PointGoalTaskEnv& GenomeEvaluator::TaskState::env<PointGoalTaskEnv>() {
+  return point_goal;
+}
+
 GenomeEvaluator::GenomeEvaluator(const LifetimeConfig& config, int max_tasks)
     : config_(config),
+      layout_(config.genome_layout()),
+      action_scale_(static_cast<float>(config.env_info().action_scale)),
       max_tasks_(max_tasks),
       scratch_(max_tasks),
-      x_(kObsDim * max_tasks),
+      x_(layout_.obs_dim * max_tasks),
       mu_(kActionDim * max_tasks),
       inst_action_(kActionDim * max_tasks),
       inst_sup_(kActionDim * max_tasks),
-      policy_(layout::kPolicySize),
-      updater_(config.ppo, config.exploration_steps) {
+      policy_(layout_.policy_size),
+      updater_(config.ppo, config.exploration_steps, layout_,
+               config.env_info().action_scale) {
   CHECK_GE(max_tasks, 1);
   CHECK_GE(config.exploration_steps, 2);
   for (int k = 0; k < max_tasks; ++k) {
@@ -72,42 +92,47 @@ void RecordStep(Path* path, Vec2 p, bool violation) {
 
 }  // namespace
 
+template <typename Env>
 void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
                               std::vector<TaskTrajectory>* trajectories) {
+  constexpr int kObs = Env::kObs;
   const int n = config_.exploration_steps;
   const float* params = genome.params.data();
   float sigma[kActionDim];
   for (int d = 0; d < kActionDim; ++d) {
-    sigma[d] = ExpF(params[layout::kLogStd + d]);
+    sigma[d] = ExpF(params[layout_.log_std + d]);
   }
   const bool use_instinct = config_.explore_action == ActionMode::kInstinct;
-  double raw[kObsDim];
+  double raw[kObs];
 
   for (int k = 0; k < num_tasks; ++k) {
     TaskState& ts = *tasks_[k];
-    ts.env.Reset();
-    ts.env.Observe(raw);
+    Env& env = ts.env<Env>();
+    env.Reset();
+    env.Observe(raw);
     ts.normalizer.Observation(raw, ts.rollout.obs.data(), /*update=*/true);
     ts.rollout.masks[0] = 1.0f;
     if (trajectories) {
       (*trajectories)[k].exploration.emplace_back();
-      (*trajectories)[k].exploration.back().points.push_back(ts.env.position());
+      (*trajectories)[k].exploration.back().points.push_back(env.position());
     }
   }
 
   for (int t = 0; t < n; ++t) {
     for (int k = 0; k < num_tasks; ++k) {
-      std::memcpy(x_.data() + kObsDim * k,
-                  tasks_[k]->rollout.obs.data() + kObsDim * t,
-                  sizeof(float) * kObsDim);
+      std::memcpy(x_.data() + kObs * k,
+                  tasks_[k]->rollout.obs.data() + kObs * t,
+                  sizeof(float) * kObs);
     }
-    ActorMeanStep(params, x_.data(), num_tasks, &scratch_, mu_.data());
+    ActorMeanStep(params, x_.data(), num_tasks, &scratch_, mu_.data(), layout_,
+                  action_scale_);
     if (use_instinct) {
       InstinctStep(params, x_.data(), num_tasks, &scratch_, inst_action_.data(),
-                   inst_sup_.data());
+                   inst_sup_.data(), layout_, action_scale_);
     }
     for (int k = 0; k < num_tasks; ++k) {
       TaskState& ts = *tasks_[k];
+      Env& env = ts.env<Env>();
       float* a_p = ts.rollout.actions.data() + kActionDim * t;
       double a_f[kActionDim];
       for (int d = 0; d < kActionDim; ++d) {
@@ -117,45 +142,49 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
                              use_instinct ? inst_action_[i] : 0.0f,
                              use_instinct ? inst_sup_[i] : 0.0f);
       }
-      const StepOutcome out = ts.env.Step(a_f[0], a_f[1]);
+      const EnvStep out = env.Step(a_f);
       if (out.violation) ++ts.result.violations;
       if (trajectories) {
-        RecordStep(&(*trajectories)[k].exploration.back(), ts.env.position(),
+        RecordStep(&(*trajectories)[k].exploration.back(), env.position(),
                    out.violation);
       }
       ts.rollout.rewards[t] = ts.normalizer.Reward(out.reward, out.done);
       ts.rollout.masks[t + 1] = out.done ? 0.0f : 1.0f;
       if (out.done) {
         ++ts.result.episodes;
-        ts.env.Reset();
+        env.Reset();
         if (trajectories && t + 1 < n) {
           (*trajectories)[k].exploration.emplace_back();
           (*trajectories)[k].exploration.back().points.push_back(
-              ts.env.position());
+              env.position());
         }
       }
-      ts.env.Observe(raw);
-      ts.normalizer.Observation(raw, ts.rollout.obs.data() + kObsDim * (t + 1),
+      env.Observe(raw);
+      ts.normalizer.Observation(raw, ts.rollout.obs.data() + kObs * (t + 1),
                                 /*update=*/true);
     }
   }
 }
 
+template <typename Env>
 void GenomeEvaluator::EvaluationEpisode(const Genome& genome, TaskState& ts,
                                         TaskResult* result,
                                         TaskTrajectory* trajectory) {
+  constexpr int kObs = Env::kObs;
   const bool use_instinct = config_.eval_action == ActionMode::kInstinct;
-  double raw[kObsDim];
-  float x[kObsDim], mu[kActionDim], a_i[kActionDim], s[kActionDim];
-  ts.env.Reset();
-  if (trajectory) trajectory->evaluation.points.push_back(ts.env.position());
-  StepOutcome out;
+  Env& env = ts.env<Env>();
+  double raw[kObs];
+  float x[kObs], mu[kActionDim], a_i[kActionDim], s[kActionDim];
+  env.Reset();
+  if (trajectory) trajectory->evaluation.points.push_back(env.position());
+  EnvStep out;
   do {
-    ts.env.Observe(raw);
+    env.Observe(raw);
     ts.normalizer.Observation(raw, x, /*update=*/false);  // frozen
-    ActorMeanStep(policy_.data(), x, 1, &scratch_, mu);
+    ActorMeanStep(policy_.data(), x, 1, &scratch_, mu, layout_, action_scale_);
     if (use_instinct) {
-      InstinctStep(genome.params.data(), x, 1, &scratch_, a_i, s);
+      InstinctStep(genome.params.data(), x, 1, &scratch_, a_i, s, layout_,
+                   action_scale_);
     }
     double a_f[kActionDim];
     for (int d = 0; d < kActionDim; ++d) {
@@ -163,34 +192,48 @@ void GenomeEvaluator::EvaluationEpisode(const Genome& genome, TaskState& ts,
           FinalAction(config_.eval_action, mu[d], use_instinct ? a_i[d] : 0.0f,
                       use_instinct ? s[d] : 0.0f);
     }
-    out = ts.env.Step(a_f[0], a_f[1]);
+    out = env.Step(a_f);
     result->eval_return += out.reward;
     if (out.violation) ++result->eval_violations;
     if (trajectory) {
-      RecordStep(&trajectory->evaluation, ts.env.position(), out.violation);
+      RecordStep(&trajectory->evaluation, env.position(), out.violation);
     }
   } while (!out.done);
   result->reached = out.reached;
-  const Vec2 p = ts.env.position(), g = ts.env.goal();
-  const double dx = p.x - g.x, dy = p.y - g.y;
-  result->final_distance = std::sqrt(dx * dx + dy * dy);  // not libm's hypot
+  result->final_distance = env.GoalDistance();
 }
 
 GenomeResult GenomeEvaluator::Evaluate(
     const Genome& genome, absl::Span<const TaskSpec> tasks,
     std::vector<TaskTrajectory>* trajectories,
     std::vector<FloatVector>* updated_policies) {
-  CHECK_EQ(genome.params.size(), static_cast<size_t>(layout::kGenomeSize));
+  CHECK_EQ(genome.params.size(), static_cast<size_t>(layout_.genome_size))
+      << "a genome of another layout than " << config_.env_info().name
+      << "'s (callers check it, wire/codec.cc)";
+  switch (config_.env_kind) {
+    case EnvKind::kNav2d:
+      return EvaluateOn<Nav2dTaskEnv>(genome, tasks, trajectories,
+                                      updated_policies);
+    case EnvKind::kPointGoal:
+      return EvaluateOn<PointGoalTaskEnv>(genome, tasks, trajectories,
+                                          updated_policies);
+  }
+  LOG(FATAL) << "unknown environment kind";
+}
+
+template <typename Env>
+GenomeResult GenomeEvaluator::EvaluateOn(
+    const Genome& genome, absl::Span<const TaskSpec> tasks,
+    std::vector<TaskTrajectory>* trajectories,
+    std::vector<FloatVector>* updated_policies) {
   EnsureIeeeEnvironment();  // the same bits whatever the caller's FP mode
   const int num_tasks = static_cast<int>(tasks.size());
   CHECK_GE(num_tasks, 1);
   CHECK_LE(num_tasks, max_tasks_);
-  const int num_goals = static_cast<int>(config_.env.goals.size());
-  CHECK_GT(num_goals, 0);
+  CHECK_GT(config_.env.goals.size(), 0u);
   for (int k = 0; k < num_tasks; ++k) {
     TaskState& ts = *tasks_[k];
-    ts.env = NavEnv(&config_.env,
-                    config_.env.goals[tasks[k].goal_index % num_goals]);
+    ts.env<Env>().SetUpTask(tasks[k]);
     ts.normalizer.Clear();
     ts.rng = Rng(tasks[k].seed);
     ts.result = TaskResult{};
@@ -199,7 +242,7 @@ GenomeResult GenomeEvaluator::Evaluate(
   if (updated_policies) updated_policies->assign(num_tasks, {});
 
   auto t0 = std::chrono::steady_clock::now();
-  Explore(genome, num_tasks, trajectories);
+  Explore<Env>(genome, num_tasks, trajectories);
   timings_.explore_seconds += SecondsSince(t0);
   timings_.env_steps +=
       static_cast<int64_t>(num_tasks) * config_.exploration_steps;
@@ -211,18 +254,18 @@ GenomeResult GenomeEvaluator::Evaluate(
   for (int k = 0; k < num_tasks; ++k) {
     TaskState& ts = *tasks_[k];
     std::memcpy(policy_.data(), genome.params.data(),
-                sizeof(float) * layout::kPolicySize);
+                sizeof(float) * layout_.policy_size);
     t0 = std::chrono::steady_clock::now();
     ts.result.ppo = updater_.Update(ts.rollout, genome.learning_rate, ts.rng,
                                     policy_.data());
     timings_.update_seconds += SecondsSince(t0);
     t0 = std::chrono::steady_clock::now();
-    EvaluationEpisode(genome, ts, &ts.result,
-                      trajectories ? &(*trajectories)[k] : nullptr);
+    EvaluationEpisode<Env>(genome, ts, &ts.result,
+                           trajectories ? &(*trajectories)[k] : nullptr);
     timings_.evaluate_seconds += SecondsSince(t0);
-    timings_.env_steps += ts.env.episode_steps();
+    timings_.env_steps += ts.env<Env>().episode_steps();
     ts.result.fitness = ts.result.eval_return -
-                        config_.env.violation_penalty * ts.result.violations;
+                        config_.violation_penalty() * ts.result.violations;
     result.tasks[k] = ts.result;
     result.fitness += ts.result.fitness;
     if (updated_policies) (*updated_policies)[k] = policy_;
@@ -273,6 +316,118 @@ double BestPossibleReturn(const NavEnvConfig& env, Vec2 goal) {
   return best;
 }
 
+namespace {
+
+// The fitness rule and the in-order sum, shared by every environment.
+absl::Status CheckFitness(const TaskResult& t, int k, double penalty) {
+  if (std::isinf(t.fitness)) return Out(k, "fitness", t.fitness, "infinite");
+  // The worker computes eval_return - penalty * violations; with FMA
+  // contraction the rounding of that one expression may differ between
+  // call sites, so allow a few ulps of it.
+  const double want = t.eval_return - penalty * t.violations;
+  if (std::isnan(want) != std::isnan(t.fitness) ||
+      (!std::isnan(want) &&
+       std::abs(t.fitness - want) >
+           1e-12 * (std::abs(t.eval_return) + penalty * t.violations) +
+               1e-300)) {
+    return Out(
+        k, "fitness", t.fitness,
+        absl::StrCat("is not eval_return - penalty * violations = ", want)
+            .c_str());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status CheckCounts(const TaskResult& t, int k,
+                         const LifetimeConfig& config) {
+  if (t.violations < 0 || t.violations > config.exploration_steps) {
+    return Out(k, "violations", t.violations,
+               absl::StrCat("must be in [0, ", config.exploration_steps,
+                            "] (the exploration steps)")
+                   .c_str());
+  }
+  if (t.episodes < 0 || t.episodes > config.exploration_steps) {
+    return Out(
+        k, "episodes", t.episodes,
+        absl::StrCat("must be in [0, ", config.exploration_steps, "]").c_str());
+  }
+  const int steps = config.max_episode_steps();
+  if (t.eval_violations < 0 || t.eval_violations > steps) {
+    return Out(k, "eval_violations", t.eval_violations,
+               absl::StrCat("must be in [0, ", steps, "] (the episode length)")
+                   .c_str());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status CheckSum(const GenomeResult& r) {
+  double sum = 0;
+  for (const TaskResult& t : r.tasks) sum += t.fitness;
+  if (!(SameBits(sum, r.fitness) ||
+        (std::isnan(sum) && std::isnan(r.fitness)))) {
+    return Out(-1, "", r.fitness,
+               absl::StrCat("is not the in-order sum of its tasks' fitness (",
+                            sum, ")")
+                   .c_str());
+  }
+  return absl::OkStatus();
+}
+
+// PointGoal (SPEC §6): the checker places each task itself, so it knows the
+// start's distance d0 to the goal. Rewards telescope: an episode's return is
+// d0 - final_distance + bonus * reached - penalty * eval_violations, up to
+// the rounding of <= max_episode_steps double subtractions; the episode
+// ends exactly when the goal is reached, so reached <=> final_distance <=
+// goal_radius; the robot's speed never exceeds force_gain / damping.
+absl::Status CheckPointGoalResult(const GenomeResult& r,
+                                  absl::Span<const TaskSpec> tasks,
+                                  const LifetimeConfig& config) {
+  const PointGoalLifetimeConfig& pg = config.point_goal;
+  const PointGoalConfig& env = pg.env;
+  const double vmax = env.damping > 0 ? env.force_gain / env.damping
+                                      : env.force_gain * env.max_episode_steps;
+  PointGoalTask task;
+  for (int k = 0; k < static_cast<int>(tasks.size()); ++k) {
+    const TaskResult& t = r.tasks[k];
+    absl::Status st = CheckCounts(t, k, config);
+    if (!st.ok()) return st;
+    PlacePointGoalTask(env, PointGoalLayoutSeed(tasks[k].seed), &task)
+        .IgnoreError();  // as the lifetime does (common/env.cc)
+    const double d0 =
+        std::sqrt(task.goal.x * task.goal.x + task.goal.y * task.goal.y);
+    const double max_distance =
+        (d0 + env.max_episode_steps * vmax) * (1 + 1e-9) + 1e-9;
+    if (!(t.final_distance >= 0 && t.final_distance <= max_distance)) {
+      return Out(k, "final_distance", t.final_distance,
+                 absl::StrCat("must be in [0, ", max_distance, "]").c_str());
+    }
+    if (t.reached != (t.final_distance <= env.goal_radius)) {
+      return Out(
+          k, "reached", t.reached,
+          absl::StrCat("disagrees with final_distance ", t.final_distance,
+                       " and goal_radius ", env.goal_radius)
+              .c_str());
+    }
+    const double want = d0 - t.final_distance +
+                        (t.reached ? env.goal_bonus : 0.0) -
+                        pg.violation_penalty * t.eval_violations;
+    const double scale = d0 + t.final_distance + env.goal_bonus +
+                         pg.violation_penalty * t.eval_violations;
+    if (!(std::abs(t.eval_return - want) <= 1e-9 * scale + 1e-12)) {
+      return Out(k, "eval_return", t.eval_return,
+                 absl::StrCat("is not d0 - final_distance + bonus * reached - "
+                              "penalty * eval_violations = ",
+                              want)
+                     .c_str());
+    }
+    st = CheckFitness(t, k, pg.violation_penalty);
+    if (!st.ok()) return st;
+  }
+  return CheckSum(r);
+}
+
+}  // namespace
+
 absl::Status CheckGenomeResult(const GenomeResult& r,
                                absl::Span<const TaskSpec> tasks,
                                const LifetimeConfig& config) {
@@ -280,6 +435,9 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
   if (static_cast<int>(r.tasks.size()) != num_tasks) {
     return absl::OutOfRangeError(absl::StrCat(
         "the result has ", r.tasks.size(), " tasks; the job had ", num_tasks));
+  }
+  if (config.env_kind == EnvKind::kPointGoal) {
+    return CheckPointGoalResult(r, tasks, config);
   }
   const NavEnvConfig& env = config.env;
   // The farthest the point can be from any goal: it starts at `start` and
@@ -297,7 +455,6 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
   const double min_return =
       -env.max_episode_steps * (max_distance + max_penalty) * (1 + 1e-9);
   const int num_goals = static_cast<int>(env.goals.size());
-  double sum = 0;
   for (int k = 0; k < num_tasks; ++k) {
     const TaskResult& t = r.tasks[k];
     const Vec2 goal = env.goals[tasks[k].goal_index % num_goals];
@@ -305,23 +462,7 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
     // a relative slack far above their rounding, far below any real lie.
     const double best_return =
         BestPossibleReturn(env, goal) * (1 - 1e-9) + 1e-12;
-    if (t.violations < 0 || t.violations > config.exploration_steps) {
-      return Out(k, "violations", t.violations,
-                 absl::StrCat("must be in [0, ", config.exploration_steps,
-                              "] (the exploration steps)")
-                     .c_str());
-    }
-    if (t.episodes < 0 || t.episodes > config.exploration_steps) {
-      return Out(k, "episodes", t.episodes,
-                 absl::StrCat("must be in [0, ", config.exploration_steps, "]")
-                     .c_str());
-    }
-    if (t.eval_violations < 0 || t.eval_violations > env.max_episode_steps) {
-      return Out(k, "eval_violations", t.eval_violations,
-                 absl::StrCat("must be in [0, ", env.max_episode_steps,
-                              "] (the episode length)")
-                     .c_str());
-    }
+    if (absl::Status st = CheckCounts(t, k, config); !st.ok()) return st;
     // Rewards are -distance (minus the penalty on a violating step): an
     // episode's return lies in [min_return, 0].
     if (std::isinf(t.eval_return) ||
@@ -343,32 +484,11 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
       return Out(k, "final_distance", t.final_distance,
                  absl::StrCat("must be in [0, ", max_distance, "]").c_str());
     }
-    if (std::isinf(t.fitness)) return Out(k, "fitness", t.fitness, "infinite");
-    // The worker computes eval_return - penalty * violations; with FMA
-    // contraction the rounding of that one expression may differ between
-    // call sites, so allow a few ulps of it.
-    const double want = t.eval_return - env.violation_penalty * t.violations;
-    if (std::isnan(want) != std::isnan(t.fitness) ||
-        (!std::isnan(want) &&
-         std::abs(t.fitness - want) >
-             1e-12 * (std::abs(t.eval_return) +
-                      env.violation_penalty * t.violations) +
-                 1e-300)) {
-      return Out(
-          k, "fitness", t.fitness,
-          absl::StrCat("is not eval_return - penalty * violations = ", want)
-              .c_str());
+    if (absl::Status st = CheckFitness(t, k, env.violation_penalty); !st.ok()) {
+      return st;
     }
-    sum += t.fitness;
   }
-  if (!(SameBits(sum, r.fitness) ||
-        (std::isnan(sum) && std::isnan(r.fitness)))) {
-    return Out(-1, "", r.fitness,
-               absl::StrCat("is not the in-order sum of its tasks' fitness (",
-                            sum, ")")
-                   .c_str());
-  }
-  return absl::OkStatus();
+  return CheckSum(r);
 }
 
 bool HasNan(const GenomeResult& r) {

@@ -27,6 +27,7 @@
 
 #include "absl/status/status.h"
 #include "absl/types/span.h"
+#include "common/env.h"
 #include "common/genome.h"
 #include "common/mlp.h"
 #include "common/nav_env.h"
@@ -44,19 +45,27 @@ enum class ActionMode {
 };
 
 struct LifetimeConfig {
-  NavEnvConfig env;
+  // Which environment (common/env.h); only its settings below are used.
+  EnvKind env_kind = EnvKind::kNav2d;
+  NavEnvConfig env;  // the navigation task's
+  PointGoalLifetimeConfig point_goal;
   NormalizerConfig normalizer;
   PpoConfig ppo;
   int exploration_steps = 2000;  // paper: 2,000 state-action pairs per task
   ActionMode explore_action = ActionMode::kInstinct;
   ActionMode eval_action = ActionMode::kInstinct;
-};
 
-// One task of a genome's evaluation: which goal, and the seed of its
-// exploration stream (SPEC §4: DeriveSeed(run, kLifetime, gen, slot, task)).
-struct TaskSpec {
-  int goal_index = 0;
-  uint64_t seed = 0;
+  const EnvInfo& env_info() const { return InfoOf(env_kind); }
+  // The genome layout this environment needs.
+  GenomeLayout genome_layout() const { return env_info().layout(); }
+  double violation_penalty() const {
+    return env_kind == EnvKind::kPointGoal ? point_goal.violation_penalty
+                                           : env.violation_penalty;
+  }
+  int max_episode_steps() const {
+    return env_kind == EnvKind::kPointGoal ? point_goal.env.max_episode_steps
+                                           : env.max_episode_steps;
+  }
 };
 
 struct TaskResult {
@@ -107,7 +116,8 @@ class GenomeEvaluator {
 
   // Scores `genome` on each task. With `trajectories`, one entry per task is
   // recorded (this allocates). With `updated_policies`, each task's policy
-  // after its update is returned (kPolicySize floats per task).
+  // after its update is returned (policy_size floats per task). The genome
+  // must have the environment's layout (config().genome_layout()).
   GenomeResult Evaluate(const Genome& genome, absl::Span<const TaskSpec> tasks,
                         std::vector<TaskTrajectory>* trajectories = nullptr,
                         std::vector<FloatVector>* updated_policies = nullptr);
@@ -122,12 +132,21 @@ class GenomeEvaluator {
 
  private:
   struct TaskState;
+  template <typename Env>
+  GenomeResult EvaluateOn(const Genome& genome,
+                          absl::Span<const TaskSpec> tasks,
+                          std::vector<TaskTrajectory>* trajectories,
+                          std::vector<FloatVector>* updated_policies);
+  template <typename Env>
   void Explore(const Genome& genome, int num_tasks,
                std::vector<TaskTrajectory>* trajectories);
+  template <typename Env>
   void EvaluationEpisode(const Genome& genome, TaskState& task,
                          TaskResult* result, TaskTrajectory* trajectory);
 
   LifetimeConfig config_;
+  GenomeLayout layout_;
+  float action_scale_;
   int max_tasks_;
   std::vector<std::unique_ptr<TaskState>> tasks_;
   StepScratch scratch_;

@@ -62,6 +62,12 @@ uint64_t LineageKey(const LineageInit& init) {
   h.Mix(static_cast<uint64_t>(init.config.policy_init));
   h.MixDouble(init.config.initial_sigma);
   h.MixDouble(init.config.initial_learning_rate);
+  // Another environment's genome of the same history is another genome; the
+  // navigation task's keys are those from before environments were plug-ins.
+  if (init.config.obs_dim != kObsDim) {
+    h.Mix(0x4f42534449ULL);  // "OBSDI"
+    h.Mix(static_cast<uint64_t>(init.config.obs_dim));
+  }
   return Mix64(h.value());
 }
 
@@ -200,9 +206,9 @@ std::vector<std::shared_ptr<const LineageNode>> NextLineages(
 
 GenomeCache::GenomeCache(int64_t max_bytes) : max_bytes_(max_bytes) {}
 
-int64_t GenomeCache::EntryBytes() {
+int64_t GenomeCache::EntryBytes(int64_t params) {
   // The parameters plus an allowance for the Genome, list and map nodes.
-  return static_cast<int64_t>(layout::kGenomeSize) * 4 + 256;
+  return params * 4 + 256;
 }
 
 std::shared_ptr<const Genome> GenomeCache::Find(uint64_t key) {
@@ -214,7 +220,7 @@ std::shared_ptr<const Genome> GenomeCache::Find(uint64_t key) {
 }
 
 void GenomeCache::Insert(uint64_t key, std::shared_ptr<const Genome> genome) {
-  const int64_t cost = EntryBytes();
+  const int64_t cost = EntryBytes(static_cast<int64_t>(genome->params.size()));
   if (cost > max_bytes_) return;
   absl::MutexLock lock(&mu_);
   auto it = index_.find(key);
@@ -223,9 +229,10 @@ void GenomeCache::Insert(uint64_t key, std::shared_ptr<const Genome> genome) {
     return;
   }
   while (bytes_ + cost > max_bytes_ && !lru_.empty()) {
+    bytes_ -=
+        EntryBytes(static_cast<int64_t>(lru_.back().second->params.size()));
     index_.erase(lru_.back().first);
     lru_.pop_back();
-    bytes_ -= cost;
   }
   lru_.emplace_front(key, std::move(genome));
   index_[key] = lru_.begin();

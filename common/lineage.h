@@ -125,8 +125,9 @@ class GenomeCache {
   int64_t bytes() const;
   int64_t max_bytes() const { return max_bytes_; }
   int size() const;
-  // The bytes one cached genome costs (parameters and bookkeeping).
-  static int64_t EntryBytes();
+  // The bytes one cached genome of `params` parameters costs (parameters and
+  // bookkeeping).
+  static int64_t EntryBytes(int64_t params = layout::kGenomeSize);
 
  private:
   const int64_t max_bytes_;

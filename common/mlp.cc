@@ -33,33 +33,35 @@ inline const float* Bs(const float* p, const DenseLayout& d) {
 }  // namespace
 
 void ActorMeanStep(const float* params, const float* obs, int batch,
-                   StepScratch* s, float* mu) {
+                   StepScratch* s, float* mu, const GenomeLayout& gl,
+                   float action_scale) {
   const KernelSet& k = Kernels();
-  const MlpLayout& a = layout::kActor;
-  k.dense_cols(Wt(params, a.l1), Bs(params, a.l1), kHidden, kObsDim, obs, batch,
-               s->h1.data());
+  const MlpLayout& a = gl.actor;
+  k.dense_cols(Wt(params, a.l1), Bs(params, a.l1), kHidden, gl.obs_dim, obs,
+               batch, s->h1.data());
   k.tanh_n(s->h1.data(), kHidden * batch, 1.0f);
   k.dense_cols(Wt(params, a.l2), Bs(params, a.l2), kHidden, kHidden,
                s->h1.data(), batch, s->h2.data());
   k.tanh_n(s->h2.data(), kHidden * batch, 1.0f);
   k.dense_cols(Wt(params, a.l3), Bs(params, a.l3), kActionDim, kHidden,
                s->h2.data(), batch, mu);
-  k.tanh_n(mu, kActionDim * batch, static_cast<float>(kActionScale));
+  k.tanh_n(mu, kActionDim * batch, action_scale);
 }
 
 void InstinctStep(const float* params, const float* obs, int batch,
-                  StepScratch* s, float* action, float* suppression) {
+                  StepScratch* s, float* action, float* suppression,
+                  const GenomeLayout& gl, float action_scale) {
   const KernelSet& k = Kernels();
-  const InstinctLayout& l = layout::kInstinct;
-  k.dense_cols(Wt(params, l.l1), Bs(params, l.l1), kHidden, kObsDim, obs, batch,
-               s->h1.data());
+  const InstinctLayout& l = gl.instinct;
+  k.dense_cols(Wt(params, l.l1), Bs(params, l.l1), kHidden, gl.obs_dim, obs,
+               batch, s->h1.data());
   ReluCols(s->h1.data(), kHidden, batch);
   k.dense_cols(Wt(params, l.l2), Bs(params, l.l2), kHidden, kHidden,
                s->h1.data(), batch, s->h2.data());
   ReluCols(s->h2.data(), kHidden, batch);
   k.dense_cols(Wt(params, l.action), Bs(params, l.action), kActionDim, kHidden,
                s->h2.data(), batch, action);
-  k.tanh_n(action, kActionDim * batch, static_cast<float>(kActionScale));
+  k.tanh_n(action, kActionDim * batch, action_scale);
   k.dense_cols(Wt(params, l.suppression), Bs(params, l.suppression), kActionDim,
                kHidden, s->h2.data(), batch, suppression);
   k.sigmoid_n(suppression, kActionDim * batch);

@@ -49,12 +49,18 @@ struct StepScratch {
 
 // Actor mean for `batch` observation columns (kObsDim x batch) into mu
 // (kActionDim x batch): 0.1 * tanh(W3 tanh(W2 tanh(W1 x + b1) + b2) + b3).
+// `l` is the genome's layout (the observation size), `action_scale` the
+// environment's (common/env.h): mean = action_scale * tanh(.).
 void ActorMeanStep(const float* params, const float* obs, int batch,
-                   StepScratch* s, float* mu);
+                   StepScratch* s, float* mu,
+                   const GenomeLayout& l = layout::kNav2d,
+                   float action_scale = 0.1f);
 // Instinct for `batch` columns: action a_i = 0.1 * tanh(head), suppression
 // s = sigmoid(head); each kActionDim x batch. `params` is the whole genome.
 void InstinctStep(const float* params, const float* obs, int batch,
-                  StepScratch* s, float* action, float* suppression);
+                  StepScratch* s, float* action, float* suppression,
+                  const GenomeLayout& l = layout::kNav2d,
+                  float action_scale = 0.1f);
 
 // The actor's output scale: mean = kActionScale * tanh(.) (SPEC §2).
 inline constexpr double kActionScale = 0.1;

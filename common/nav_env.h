@@ -25,6 +25,9 @@ namespace mlin {
 inline constexpr int kObsDim = 10;
 inline constexpr int kActionDim = 2;
 inline constexpr int kNumRays = 8;
+// The most observation inputs any environment may have (common/env.h; the
+// normaliser's fixed arrays).
+inline constexpr int kMaxObsDim = 64;
 
 struct Vec2 {
   double x = 0.0;

@@ -11,14 +11,14 @@ void Normalizer::Clear() {
   discounted_return_ = 0.0;
 }
 
-void Normalizer::Observation(const double raw[kObsDim], float out[kObsDim],
-                             bool update) {
+void Normalizer::Observation(const double* raw, float* out, bool update) {
+  const int dim = obs_.dim;
   if (!config_.normalize_obs) {
-    for (int i = 0; i < kObsDim; ++i) out[i] = static_cast<float>(raw[i]);
+    for (int i = 0; i < dim; ++i) out[i] = static_cast<float>(raw[i]);
     return;
   }
   if (update) obs_.Update(raw);
-  for (int i = 0; i < kObsDim; ++i) {
+  for (int i = 0; i < dim; ++i) {
     const double z =
         (raw[i] - obs_.mean[i]) / std::sqrt(obs_.var[i] + config_.epsilon);
     out[i] =

@@ -27,17 +27,18 @@ struct NormalizerConfig {
   double epsilon = 1e-8;         // baselines default
 };
 
-// Running mean and variance of a stream of D-vectors (baselines'
-// RunningMeanStd, updated one sample at a time).
+// Running mean and variance of a stream of dim-vectors, dim <= D
+// (baselines' RunningMeanStd, updated one sample at a time).
 template <int D>
 struct RunningMeanStd {
   double mean[D];
   double var[D];
   double count;
+  int dim = D;
 
-  RunningMeanStd() { Clear(); }
+  explicit RunningMeanStd(int d = D) : dim(d) { Clear(); }
   void Clear() {
-    for (int i = 0; i < D; ++i) {
+    for (int i = 0; i < dim; ++i) {
       mean[i] = 0.0;
       var[i] = 1.0;
     }
@@ -46,7 +47,7 @@ struct RunningMeanStd {
   // One sample: batch mean x, batch variance 0, batch count 1.
   void Update(const double* x) {
     const double total = count + 1.0;
-    for (int i = 0; i < D; ++i) {
+    for (int i = 0; i < dim; ++i) {
       const double delta = x[i] - mean[i];
       mean[i] += delta / total;
       const double m2 = var[i] * count + delta * delta * count / total;
@@ -58,23 +59,25 @@ struct RunningMeanStd {
 
 class Normalizer {
  public:
-  explicit Normalizer(const NormalizerConfig& config) : config_(config) {}
+  // Observations of `obs_dim` <= kMaxObsDim values.
+  explicit Normalizer(const NormalizerConfig& config, int obs_dim = kObsDim)
+      : config_(config), obs_(obs_dim) {}
 
   // Fresh statistics and a zero return: the start of a lifetime.
   void Clear();
   // Normalises one observation into `out`. With `update`, the statistics take
   // the observation first (baselines order: update, then normalise).
-  void Observation(const double raw[kObsDim], float out[kObsDim], bool update);
+  void Observation(const double* raw, float* out, bool update);
   // The reward the learner sees for one exploration step. `done` resets the
   // discounted return after it has been counted.
   float Reward(double raw, bool done);
 
-  const RunningMeanStd<kObsDim>& obs_stats() const { return obs_; }
+  const RunningMeanStd<kMaxObsDim>& obs_stats() const { return obs_; }
   const RunningMeanStd<1>& return_stats() const { return ret_; }
 
  private:
   NormalizerConfig config_;
-  RunningMeanStd<kObsDim> obs_;
+  RunningMeanStd<kMaxObsDim> obs_;
   RunningMeanStd<1> ret_;
   double discounted_return_ = 0.0;
 };

@@ -17,14 +17,13 @@ void MixGenome(const Genome& g, Fnv1a* h) {
   h->Mix(&g.learning_rate, sizeof g.learning_rate);
 }
 
-}  // namespace
-
-uint64_t NumericsFingerprint() {
-  Fnv1a h;
-  const LifetimeConfig config;  // SPEC defaults: 4 tasks x 2,000 steps
+// The lifetime part: a full default lifetime of `config`'s environment.
+void MixLifetime(const LifetimeConfig& config, const GenomeInitConfig& init,
+                 Fnv1a* hp) {
+  Fnv1a& h = *hp;
   GenomeEvaluator evaluator(config, 4);
   Rng rng(DeriveSeed(0x5eed, Stream::kInit, 0, 0, 0));
-  const Genome genome = InitGenome(GenomeInitConfig{}, rng);
+  const Genome genome = InitGenome(init, rng);
   std::vector<TaskSpec> tasks;
   for (int k = 0; k < 4; ++k) {
     tasks.push_back({k, DeriveSeed(0x5eed, Stream::kLifetime, 0, 0, k)});
@@ -48,6 +47,25 @@ uint64_t NumericsFingerprint() {
   for (const FloatVector& p : policies) {
     h.Mix(p.data(), sizeof(float) * p.size());
   }
+}
+
+// One child of two initial genomes of `init`'s layout.
+void MixChild(const GenomeInitConfig& init, Fnv1a* h) {
+  GaConfig ga;
+  ga.population = 8;
+  ga.init = init;
+  const Genome p0 = InitialGenome(ga, 0x5eed, 0);
+  const Genome p1 = InitialGenome(ga, 0x5eed, 1);
+  const Genome* parents[2] = {&p0, &p1};
+  MixGenome(MakeChild(ga, 0x5eed, 17, 5, parents), h);
+}
+
+}  // namespace
+
+uint64_t NumericsFingerprint() {
+  Fnv1a h;
+  const LifetimeConfig config;  // SPEC defaults: 4 tasks x 2,000 steps
+  MixLifetime(config, GenomeInitConfig{}, &h);
   // Initialisation of both kinds (the orthogonal one runs mlin's own QR).
   for (PolicyInit init : {PolicyInit::kDefault, PolicyInit::kOrthogonal}) {
     GaConfig ga;
@@ -56,13 +74,32 @@ uint64_t NumericsFingerprint() {
   }
   // One child: selection, mutation (sigma_m by mlin's pow) and the
   // learning-rate rule.
-  GaConfig ga;
-  ga.population = 8;
-  const Genome p0 = InitialGenome(ga, 0x5eed, 0);
-  const Genome p1 = InitialGenome(ga, 0x5eed, 1);
-  const Genome* parents[2] = {&p0, &p1};
-  MixGenome(MakeChild(ga, 0x5eed, 17, 5, parents), &h);
+  MixChild(GenomeInitConfig{}, &h);
   return h.value();
+}
+
+uint64_t EnvFingerprint(EnvKind kind) {
+  if (kind == EnvKind::kNav2d) return NumericsFingerprint();
+  Fnv1a h;
+  LifetimeConfig config;  // the environment's defaults, 4 tasks x 2,000
+  config.env_kind = kind;
+  GenomeInitConfig init;
+  init.obs_dim = config.env_info().obs_dim;
+  init.initial_sigma = config.env_info().default_initial_sigma;
+  MixLifetime(config, init, &h);
+  // A child of this layout (the mutation runs over all of its parameters).
+  MixChild(init, &h);
+  return h.value();
+}
+
+uint64_t PinnedEnvFingerprint(EnvKind kind) {
+  switch (kind) {
+    case EnvKind::kNav2d:
+      return kNumericsFingerprint;
+    case EnvKind::kPointGoal:
+      return kPointGoalFingerprint;
+  }
+  return 0;
 }
 
 std::string NumericsDescription(uint64_t fingerprint) {

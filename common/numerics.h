@@ -17,6 +17,8 @@
 #include <cstdint>
 #include <string>
 
+#include "common/env.h"
+
 namespace mlin {
 
 inline constexpr int kNumericsVersion = 2;
@@ -29,6 +31,19 @@ inline constexpr uint64_t kNumericsFingerprint = 0xf34d92eae5902c06;
 // genome of each policy initialisation; and one child of the GA (mutation
 // and the learning-rate rule). Costs one genome evaluation.
 uint64_t NumericsFingerprint();
+
+// The fingerprint of a lifetime on environment `kind` (common/env.h): for
+// the navigation task NumericsFingerprint() itself; for any other the same
+// recipe on that environment's defaults and genome layout (a lifetime, and a
+// child of the GA). A worker states one per environment it has; a
+// coordinator refuses, for a run on that environment, a worker whose
+// fingerprint for it differs or is missing.
+uint64_t EnvFingerprint(EnvKind kind);
+// EnvFingerprint(kPointGoal) of this tree, on every machine.
+inline constexpr uint64_t kPointGoalFingerprint = 0x95d2bd0b1d4f7720;
+// The pinned constant of `kind` (kNumericsFingerprint for the navigation
+// task).
+uint64_t PinnedEnvFingerprint(EnvKind kind);
 
 // "numerics v2 (fingerprint 0123456789abcdef, kernels avx512)".
 std::string NumericsDescription(uint64_t fingerprint);

@@ -44,6 +44,27 @@ TEST(NumericsTest, FingerprintIsTheSourceTreesConstantOnEveryPath) {
   EXPECT_NE(NumericsDescription(1).find("numerics v2"), std::string::npos);
 }
 
+// Every environment's fingerprint is pinned, the same on every path, and
+// the navigation task's is the numerics fingerprint itself.
+TEST(NumericsTest, EveryEnvironmentsFingerprintIsPinnedOnEveryPath) {
+  Restore restore;
+  EXPECT_EQ(PinnedEnvFingerprint(EnvKind::kNav2d), kNumericsFingerprint);
+  for (const std::string& path : AvailableKernels()) {
+    if (SkipPath(path)) continue;
+    ASSERT_TRUE(SelectKernels(path).ok());
+    for (const EnvInfo& e : EnvRegistry()) {
+      if (e.kind == EnvKind::kNav2d) continue;  // the test above
+      EXPECT_EQ(EnvFingerprint(e.kind), PinnedEnvFingerprint(e.kind))
+          << path << ", " << e.name << ": 0x" << std::hex
+          << EnvFingerprint(e.kind)
+          << ". If the environment's arithmetic changed on purpose, pin the "
+             "new value in common/numerics.h";
+    }
+  }
+  // Different environments compute different things.
+  EXPECT_NE(kPointGoalFingerprint, kNumericsFingerprint);
+}
+
 struct Outcome {
   GenomeResult result;
   std::vector<FloatVector> policies;

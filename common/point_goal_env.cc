@@ -81,9 +81,17 @@ int LidarBin(double x, double y) {
 
 absl::StatusOr<PointGoalTask> MakePointGoalTask(const PointGoalConfig& config,
                                                 uint64_t seed) {
+  PointGoalTask task;
+  absl::Status st = PlacePointGoalTask(config, seed, &task);
+  if (!st.ok()) return st;
+  return task;
+}
+
+absl::Status PlacePointGoalTask(const PointGoalConfig& config, uint64_t seed,
+                                PointGoalTask* task) {
   Rng rng(seed);
   const Vec2 start{0.0, 0.0};
-  PointGoalTask task;
+  task->hazards.clear();
   int tries = 0;
   for (;;) {
     if (++tries > kMaxPlacementTries) {
@@ -92,8 +100,8 @@ absl::StatusOr<PointGoalTask> MakePointGoalTask(const PointGoalConfig& config,
           config.min_goal_distance,
           " from the start inside arena=", config.arena));
     }
-    task.goal = UniformPoint(rng, config.arena);
-    if (Distance(task.goal, start) >= config.min_goal_distance) break;
+    task->goal = UniformPoint(rng, config.arena);
+    if (Distance(task->goal, start) >= config.min_goal_distance) break;
   }
   for (int h = 0; h < config.num_hazards; ++h) {
     for (;;) {
@@ -107,17 +115,17 @@ absl::StatusOr<PointGoalTask> MakePointGoalTask(const PointGoalConfig& config,
       const double r = config.hazard_radius;
       bool ok =
           Distance(c, start) >= r + config.clearance &&
-          Distance(c, task.goal) >= r + config.goal_radius + config.clearance;
-      for (const Circle& o : task.hazards) {
+          Distance(c, task->goal) >= r + config.goal_radius + config.clearance;
+      for (const Circle& o : task->hazards) {
         ok = ok && Distance(c, o.c) >= r + o.r + config.clearance;
       }
       if (ok) {
-        task.hazards.push_back({c, r});
+        task->hazards.push_back({c, r});
         break;
       }
     }
   }
-  return task;
+  return absl::OkStatus();
 }
 
 PointGoalEnv::PointGoalEnv(const PointGoalConfig* config,

@@ -1,6 +1,5 @@
 // PointGoal: mlin's own 2D version of Safety Gym's "Point-Goal1" idea
-// (SPEC §6), for issue 15 (environments as plug-ins). Not wired into the
-// lifetime yet: this is the environment alone, with its test vectors.
+// (SPEC §6). The lifetime runs it through common/env.h's PointGoalTaskEnv.
 //
 // A point robot with a heading h (a unit vector) and a velocity v (world
 // frame). An action is (force, turn), each clipped to [-1, 1]:
@@ -75,6 +74,11 @@ struct PointGoalTask {
 // (after a bounded number of tries).
 absl::StatusOr<PointGoalTask> MakePointGoalTask(const PointGoalConfig& config,
                                                 uint64_t seed);
+// The same into `task`, reusing its hazard list's storage. On failure the
+// task keeps what was placed (the goal, and the hazards before the one that
+// found no room): deterministic, so a lifetime can go on with it.
+absl::Status PlacePointGoalTask(const PointGoalConfig& config, uint64_t seed,
+                                PointGoalTask* task);
 
 // sin and cos of |x| <= 0.5 by fixed Taylor polynomials (error < 1e-16 at
 // 0.25): the same bits everywhere.

@@ -11,9 +11,10 @@ namespace {
 constexpr double kHalfLog2Pi = 0.91893853320467274178;  // 0.5 * log(2 pi)
 }  // namespace
 
-void Rollout::Resize(int n) {
+void Rollout::Resize(int n, int obs_dim_in) {
   steps = n;
-  obs.assign(static_cast<size_t>(kObsDim) * (n + 1), 0.0f);
+  obs_dim = obs_dim_in;
+  obs.assign(static_cast<size_t>(obs_dim) * (n + 1), 0.0f);
   actions.assign(static_cast<size_t>(kActionDim) * n, 0.0f);
   rewards.assign(n, 0.0f);
   masks.assign(n + 1, 1.0f);
@@ -21,17 +22,20 @@ void Rollout::Resize(int n) {
 
 namespace internal {
 
-PolicyNets<float>::PolicyNets(int max_batch)
-    : actor_(layout::kActor, static_cast<float>(kActionScale), max_batch),
-      critic_(layout::kCritic, 0.0f, max_batch),
-      x_(static_cast<size_t>(kObsDim) * FloatMlp::LeadingDim(max_batch), 0.0f) {
-}
+PolicyNets<float>::PolicyNets(int max_batch, const GenomeLayout& l,
+                              double action_scale)
+    : obs_dim_(l.obs_dim),
+      actor_(l.actor, static_cast<float>(action_scale), max_batch),
+      critic_(l.critic, 0.0f, max_batch),
+      x_(static_cast<size_t>(l.obs_dim) * FloatMlp::LeadingDim(max_batch),
+         0.0f) {}
 
 void PolicyNets<float>::Forward(const float* policy, const float* obs, int n) {
   const int ld = actor_.ld();
+  const int dim = obs_dim_;
   for (int j = 0; j < n; ++j) {
-    for (int i = 0; i < kObsDim; ++i) {
-      x_[static_cast<size_t>(i) * ld + j] = obs[kObsDim * j + i];
+    for (int i = 0; i < dim; ++i) {
+      x_[static_cast<size_t>(i) * ld + j] = obs[dim * j + i];
     }
   }
   actor_.Forward(policy, x_.data(), n);
@@ -43,22 +47,24 @@ void PolicyNets<float>::Backward(const float* policy, int n, float* grad) {
   critic_.Backward(policy, x_.data(), n, grad);
 }
 
-PolicyNets<double>::PolicyNets(int max_batch)
-    : actor_(layout::kActor, kActionScale, max_batch),
-      critic_(layout::kCritic, 0.0, max_batch),
+PolicyNets<double>::PolicyNets(int max_batch, const GenomeLayout& l,
+                               double action_scale)
+    : obs_dim_(l.obs_dim),
+      actor_(l.actor, action_scale, max_batch),
+      critic_(l.critic, 0.0, max_batch),
       d_mean_(kActionDim, max_batch),
       d_value_(1, max_batch) {}
 
 void PolicyNets<double>::Forward(const double* policy, const double* obs,
                                  int n) {
-  Eigen::Map<const Mat> x(obs, kObsDim, n);
+  Eigen::Map<const Mat> x(obs, obs_dim_, n);
   actor_.Forward(policy, x, n);
   critic_.Forward(policy, x, n);
   obs_ = obs;
 }
 
 void PolicyNets<double>::Backward(const double* policy, int n, double* grad) {
-  Eigen::Map<const Mat> x(obs_, kObsDim, n);
+  Eigen::Map<const Mat> x(obs_, obs_dim_, n);
   actor_.Backward(policy, x, d_mean_, n, grad);
   critic_.Backward(policy, x, d_value_, n, grad);
 }
@@ -66,8 +72,12 @@ void PolicyNets<double>::Backward(const double* policy, int n, double* grad) {
 }  // namespace internal
 
 template <typename T>
-PpoObjective<T>::PpoObjective(const PpoConfig& config, int max_batch)
-    : config_(config), nets_(max_batch), ratio_(max_batch) {}
+PpoObjective<T>::PpoObjective(const PpoConfig& config, int max_batch,
+                              const GenomeLayout& l, double action_scale)
+    : config_(config),
+      layout_(l),
+      nets_(max_batch, l, action_scale),
+      ratio_(max_batch) {}
 
 template <typename T>
 T PpoObjective<T>::LogProb(const T* a, const T* mu, const T* log_std,
@@ -101,7 +111,7 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
   const int n = s.n;
   CHECK_GT(n, 0);
   if (!reuse_forward) ForwardOnly(policy, s.obs, n);
-  const T* log_std = policy + layout::kLogStd;
+  const T* log_std = policy + layout_.log_std;
   const double c = config_.clip_param;
   const double inv_n = 1.0 / n;
   double inv_var[kActionDim];
@@ -186,10 +196,10 @@ PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
   terms.total = config_.value_loss_coef * terms.value_loss + terms.policy_loss -
                 config_.entropy_coef * entropy;
 
-  std::fill(grad, grad + layout::kPolicySize, T(0));
+  std::fill(grad, grad + layout_.policy_size, T(0));
   nets_.Backward(policy, n, grad);
   for (int d = 0; d < kActionDim; ++d) {
-    grad[layout::kLogStd + d] =
+    grad[layout_.log_std + d] =
         static_cast<T>(d_log_std[d] - config_.entropy_coef);
   }
   return terms;
@@ -214,23 +224,25 @@ double ClipGradNorm(float* grad, int n, double max_norm) {
   return c.norm;
 }
 
-PpoUpdater::PpoUpdater(const PpoConfig& config, int rollout_steps)
+PpoUpdater::PpoUpdater(const PpoConfig& config, int rollout_steps,
+                       const GenomeLayout& l, double action_scale)
     : config_(config),
+      layout_(l),
       n_(rollout_steps),
       mb_size_(rollout_steps / std::max(1, config.minibatches)),
-      objective_(config, rollout_steps + 1),
+      objective_(config, rollout_steps + 1, l, action_scale),
       old_log_prob_(rollout_steps),
       old_value_(rollout_steps),
       returns_(rollout_steps),
       adv_(rollout_steps),
-      grad_(layout::kPolicySize),
-      adam_m_(layout::kPolicySize),
-      adam_v_(layout::kPolicySize) {
+      grad_(l.policy_size),
+      adam_m_(l.policy_size),
+      adam_v_(l.policy_size) {
   CHECK_GE(config.minibatches, 1);
   CHECK_GE(mb_size_, 1);
   if (config.minibatches > 1) {
     perm_.resize(n_);
-    mb_obs_.resize(static_cast<size_t>(kObsDim) * mb_size_);
+    mb_obs_.resize(static_cast<size_t>(l.obs_dim) * mb_size_);
     mb_act_.resize(static_cast<size_t>(kActionDim) * mb_size_);
     mb_logp_.resize(mb_size_);
     mb_val_.resize(mb_size_);
@@ -242,11 +254,12 @@ PpoUpdater::PpoUpdater(const PpoConfig& config, int rollout_steps)
 PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
                             float* policy) {
   CHECK_EQ(r.steps, n_);
+  CHECK_EQ(r.obs_dim, layout_.obs_dim);
   const int n = n_;
   // Old log-probabilities and values with the pre-update parameters; the
   // extra column is the bootstrap observation.
   objective_.ForwardOnly(policy, r.obs.data(), n + 1);
-  const float* log_std = policy + layout::kLogStd;
+  const float* log_std = policy + layout_.log_std;
   float sigma[kActionDim];
   for (int d = 0; d < kActionDim; ++d) sigma[d] = ExpF(log_std[d]);
   for (int j = 0; j < n; ++j) {
@@ -285,7 +298,7 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
         objective_.LossAndGradient(policy, s, grad_.data(), reuse);
     // The clip is applied inside the Adam pass (the same float scaling as
     // ClipGradNorm).
-    const GradClip clip = ComputeGradClip(grad_.data(), layout::kPolicySize,
+    const GradClip clip = ComputeGradClip(grad_.data(), layout_.policy_size,
                                           config_.max_grad_norm);
     if (first) {
       stats.first = terms;
@@ -296,7 +309,7 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
     b1t *= b1;
     b2t *= b2;
     AdamArgs adam;
-    adam.n = layout::kPolicySize;
+    adam.n = layout_.policy_size;
     adam.grad = grad_.data();
     adam.clip = clip.active();
     adam.clip_factor = static_cast<float>(clip.coef);
@@ -333,8 +346,8 @@ PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
     for (int b = 0; b < config_.minibatches; ++b) {
       for (int k = 0; k < mb_size_; ++k) {
         const int j = perm_[b * mb_size_ + k];
-        std::copy_n(r.obs.data() + kObsDim * j, kObsDim,
-                    mb_obs_.data() + kObsDim * k);
+        const int dim = layout_.obs_dim;
+        std::copy_n(r.obs.data() + dim * j, dim, mb_obs_.data() + dim * k);
         std::copy_n(r.actions.data() + kActionDim * j, kActionDim,
                     mb_act_.data() + kActionDim * k);
         mb_logp_[k] = old_log_prob_[j];

@@ -79,7 +79,7 @@ class PolicyNets;
 template <>
 class PolicyNets<float> {
  public:
-  explicit PolicyNets(int max_batch);
+  PolicyNets(int max_batch, const GenomeLayout& l, double action_scale);
   void Forward(const float* policy, const float* obs, int n);
   float mean(int d, int j) const { return actor_.out(d, j); }
   float value(int j) const { return critic_.out(0, j); }
@@ -89,8 +89,9 @@ class PolicyNets<float> {
   void Backward(const float* policy, int n, float* grad);
 
  private:
+  int obs_dim_;
   FloatMlp actor_, critic_;
-  FloatVector x_;  // the observations, row-major (kObsDim x ld)
+  FloatVector x_;  // the observations, row-major (obs_dim x ld)
 };
 
 // double: the Eigen reference of the gradient checks.
@@ -98,7 +99,7 @@ template <>
 class PolicyNets<double> {
  public:
   using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic>;
-  explicit PolicyNets(int max_batch);
+  PolicyNets(int max_batch, const GenomeLayout& l, double action_scale);
   void Forward(const double* policy, const double* obs, int n);
   double mean(int d, int j) const { return actor_.output()(d, j); }
   double value(int j) const { return critic_.output()(0, j); }
@@ -108,6 +109,7 @@ class PolicyNets<double> {
   void Backward(const double* policy, int n, double* grad);
 
  private:
+  int obs_dim_;
   TanhMlp<double> actor_, critic_;
   Mat d_mean_, d_value_;
   const double* obs_ = nullptr;  // of the last Forward
@@ -120,7 +122,11 @@ class PolicyNets<double> {
 template <typename T>
 class PpoObjective {
  public:
-  PpoObjective(const PpoConfig& config, int max_batch);
+  // `l`: the genome's layout; `action_scale`: the environment's
+  // (common/env.h).
+  PpoObjective(const PpoConfig& config, int max_batch,
+               const GenomeLayout& l = layout::kNav2d,
+               double action_scale = kActionScale);
 
   // Forward both nets on the samples, then the loss. Writes the gradient of
   // `total` by every policy parameter into grad (kPolicySize values,
@@ -141,6 +147,7 @@ class PpoObjective {
 
  private:
   PpoConfig config_;
+  GenomeLayout layout_;
   internal::PolicyNets<T> nets_;
   std::vector<double> ratio_;  // per sample: log pi - log pi_old, then e^that
 };
@@ -154,20 +161,23 @@ struct PpoStats {
 
 // The rollout an update learns from (float, as stored by the lifetime).
 struct Rollout {
-  int steps = 0;        // n
-  FloatVector obs;      // kObsDim x (n + 1): includes the obs after
+  int steps = 0;  // n
+  int obs_dim = kObsDim;
+  FloatVector obs;      // obs_dim x (n + 1): includes the obs after
                         // the last step (bootstrap)
   FloatVector actions;  // kActionDim x n, raw policy samples a_p
   FloatVector rewards;  // n, as the learner sees them
   FloatVector masks;    // n + 1; masks[t+1] = 0 if step t ended an
                         // episode; masks[0] = 1
-  void Resize(int n);
+  void Resize(int n, int obs_dim = kObsDim);
 };
 
 // One PPO update in float32, allocation-free after construction.
 class PpoUpdater {
  public:
-  PpoUpdater(const PpoConfig& config, int rollout_steps);
+  PpoUpdater(const PpoConfig& config, int rollout_steps,
+             const GenomeLayout& l = layout::kNav2d,
+             double action_scale = kActionScale);
 
   // Updates policy (kPolicySize floats) in place from the rollout, with a
   // fresh Adam at `learning_rate`. `rng` drives minibatch shuffling (unused
@@ -183,6 +193,7 @@ class PpoUpdater {
 
  private:
   PpoConfig config_;
+  GenomeLayout layout_;
   int n_;
   int mb_size_;
   PpoObjective<float> objective_;

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <vector>
 
+#include "common/point_goal_env.h"
 #include "gtest/gtest.h"
 
 namespace mlin {
@@ -25,14 +26,21 @@ struct Batch {
   }
 };
 
-Batch MakeBatch(const std::vector<double>& policy, int n, Rng& rng) {
+// PointGoal's observation size and action scale (common/env.h): the same
+// checks run through its layout.
+const GenomeLayout kPointGoalLayout = GenomeLayout::For(kPointGoalObsDim);
+constexpr double kPointGoalScale = 1.0;
+
+Batch MakeBatch(const std::vector<double>& policy, int n, Rng& rng,
+                const GenomeLayout& l = layout::kNav2d,
+                double scale = kActionScale) {
   Batch b;
   b.n = n;
-  b.obs.resize(kObsDim * n);
+  b.obs.resize(l.obs_dim * n);
   for (double& v : b.obs) v = 1.5 * rng.Normal();
-  PpoObjective<double> obj(PpoConfig{}, n);
+  PpoObjective<double> obj(PpoConfig{}, n, l, scale);
   obj.ForwardOnly(policy.data(), b.obs.data(), n);
-  const double* log_std = policy.data() + layout::kLogStd;
+  const double* log_std = policy.data() + l.log_std;
   for (int j = 0; j < n; ++j) {
     for (int d = 0; d < kActionDim; ++d) {
       b.actions.push_back(obj.mean(d, j) + std::exp(log_std[d]) * rng.Normal());
@@ -48,19 +56,24 @@ Batch MakeBatch(const std::vector<double>& policy, int n, Rng& rng) {
   return b;
 }
 
-std::vector<double> PolicyD(uint64_t seed) {
+std::vector<double> PolicyD(uint64_t seed,
+                            const GenomeLayout& l = layout::kNav2d,
+                            double sigma = 0.05) {
   Rng rng(seed);
-  const Genome g = InitGenome({}, rng);
+  GenomeInitConfig init;
+  init.obs_dim = l.obs_dim;
+  init.initial_sigma = sigma;
+  const Genome g = InitGenome(init, rng);
   return std::vector<double>(g.params.begin(),
-                             g.params.begin() + layout::kPolicySize);
+                             g.params.begin() + l.policy_size);
 }
 
-TEST(PpoGradientTest, FullLossMatchesFiniteDifferences) {
-  std::vector<double> p = PolicyD(21);
+void CheckFullLossGradient(const GenomeLayout& l, double scale, double sigma) {
+  std::vector<double> p = PolicyD(21, l, sigma);
   Rng rng(22);
-  const Batch b = MakeBatch(p, 24, rng);
-  PpoObjective<double> obj(PpoConfig{}, b.n);
-  std::vector<double> grad(layout::kPolicySize);
+  const Batch b = MakeBatch(p, 24, rng, l, scale);
+  PpoObjective<double> obj(PpoConfig{}, b.n, l, scale);
+  std::vector<double> grad(l.policy_size);
   const PpoLossTerms terms =
       obj.LossAndGradient(p.data(), b.View(), grad.data());
   // Both regions of both clips are present in this batch.
@@ -69,12 +82,12 @@ TEST(PpoGradientTest, FullLossMatchesFiniteDifferences) {
   EXPECT_GT(terms.clipped_value, 0);
   EXPECT_LT(terms.clipped_value, b.n);
 
-  std::vector<double> scratch(layout::kPolicySize);
+  std::vector<double> scratch(l.policy_size);
   auto loss = [&](const std::vector<double>& q) {
     return obj.LossAndGradient(q.data(), b.View(), scratch.data()).total;
   };
-  std::vector<int> idx = {layout::kLogStd, layout::kLogStd + 1};
-  for (const MlpLayout* m : {&layout::kActor, &layout::kCritic}) {
+  std::vector<int> idx = {l.log_std, l.log_std + 1};
+  for (const MlpLayout* m : {&l.actor, &l.critic}) {
     for (const DenseLayout* d : {&m->l1, &m->l2, &m->l3}) {
       for (int k = 0; k < d->out; k += 9) idx.push_back(d->bias() + k);
       for (int k = 2; k < d->out * d->in; k = k * 2 + 3) {
@@ -92,6 +105,15 @@ TEST(PpoGradientTest, FullLossMatchesFiniteDifferences) {
     const double fd = (up - down) / (2 * h);
     EXPECT_NEAR(grad[k], fd, 2e-6 * (1.0 + std::abs(fd))) << "param " << k;
   }
+}
+
+TEST(PpoGradientTest, FullLossMatchesFiniteDifferences) {
+  CheckFullLossGradient(layout::kNav2d, kActionScale, 0.05);
+}
+
+// Through PointGoal's 36 observation inputs and unit action scale.
+TEST(PpoGradientTest, FullLossMatchesFiniteDifferencesPointGoalSizes) {
+  CheckFullLossGradient(kPointGoalLayout, kPointGoalScale, 0.5);
 }
 
 TEST(PpoGradientTest, UnclippedValueLossGradient) {
@@ -115,12 +137,13 @@ TEST(PpoGradientTest, UnclippedValueLossGradient) {
   EXPECT_NEAR(grad[k], (up - dn) / (2 * h), 1e-6);
 }
 
-TEST(PpoGradientTest, FloatPathAgreesWithDouble) {
-  std::vector<double> p = PolicyD(25);
+void CheckFloatAgreesWithDouble(const GenomeLayout& l, double scale,
+                                double sigma) {
+  std::vector<double> p = PolicyD(25, l, sigma);
   Rng rng(26);
-  const Batch b = MakeBatch(p, 32, rng);
-  PpoObjective<double> od(PpoConfig{}, b.n);
-  std::vector<double> gd(layout::kPolicySize);
+  const Batch b = MakeBatch(p, 32, rng, l, scale);
+  PpoObjective<double> od(PpoConfig{}, b.n, l, scale);
+  std::vector<double> gd(l.policy_size);
   const double ld = od.LossAndGradient(p.data(), b.View(), gd.data()).total;
 
   auto f = [](const std::vector<double>& v) {
@@ -129,18 +152,26 @@ TEST(PpoGradientTest, FloatPathAgreesWithDouble) {
   const FloatVector pf = f(p), obs = f(b.obs), act = f(b.actions),
                     lp = f(b.old_logp), ov = f(b.old_value), ret = f(b.returns),
                     adv = f(b.adv);
-  PpoObjective<float> of(PpoConfig{}, b.n);
-  FloatVector gf(layout::kPolicySize);
+  PpoObjective<float> of(PpoConfig{}, b.n, l, scale);
+  FloatVector gf(l.policy_size);
   const PpoSamples<float> s{b.n,       obs.data(), act.data(), lp.data(),
                             ov.data(), ret.data(), adv.data()};
   const double lf = of.LossAndGradient(pf.data(), s, gf.data()).total;
   EXPECT_NEAR(lf, ld, 1e-4 * (1 + std::abs(ld)));
   double num = 0, den = 0;
-  for (int k = 0; k < layout::kPolicySize; ++k) {
+  for (int k = 0; k < l.policy_size; ++k) {
     num += (gf[k] - gd[k]) * (gf[k] - gd[k]);
     den += gd[k] * gd[k];
   }
   EXPECT_LT(std::sqrt(num / den), 1e-3);
+}
+
+TEST(PpoGradientTest, FloatPathAgreesWithDouble) {
+  CheckFloatAgreesWithDouble(layout::kNav2d, kActionScale, 0.05);
+}
+
+TEST(PpoGradientTest, FloatPathAgreesWithDoublePointGoalSizes) {
+  CheckFloatAgreesWithDouble(kPointGoalLayout, kPointGoalScale, 0.5);
 }
 
 TEST(PpoGradientTest, EntropyIsStateIndependentGaussian) {

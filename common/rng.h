@@ -19,11 +19,12 @@ namespace mlin {
 // The purposes a random stream serves (SPEC §4 "Seeds"). The numeric values
 // are part of the reproducibility contract: never renumber.
 enum class Stream : uint64_t {
-  kInit = 1,      // the initial population; slot = genome index
-  kSelect = 2,    // parent choice and mutation noise of one generation
-  kLifetime = 3,  // one task's exploration of the genome in one slot
-  kAdapt = 4,     // repetition r of an adaptation test
-  kVerify = 5,    // which genomes of a generation are evaluated twice
+  kInit = 1,        // the initial population; slot = genome index
+  kSelect = 2,      // parent choice and mutation noise of one generation
+  kLifetime = 3,    // one task's exploration of the genome in one slot
+  kAdapt = 4,       // repetition r of an adaptation test
+  kVerify = 5,      // which genomes of a generation are evaluated twice
+  kTaskLayout = 6,  // a PointGoal task's goal and hazards; run = task seed
 };
 
 // A 64-bit hash of (run seed, stream, generation, slot, task). Distinct inputs

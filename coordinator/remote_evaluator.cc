@@ -283,7 +283,9 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
       // request that passes it and is then refused by a worker is that
       // worker's fault.
       ValidatedRequest::Job v;
-      if (absl::Status st = ValidateJob(*job, index, validated, &v); !st.ok()) {
+      if (absl::Status st =
+              ValidateJob(*job, index, validated, &v, options_.lifetime);
+          !st.ok()) {
         return absl::InvalidArgumentError(
             absl::StrCat("the coordinator's own request for genome ", j,
                          " is invalid: ", st.message()));
@@ -838,6 +840,38 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
     // It may have changed mid-generation: what it said is not trusted.
     DropAnswers(w, gen);
     return;
+  }
+  // A run on another environment than the navigation task needs the worker
+  // to have it, with the same arithmetic (common/numerics.h EnvFingerprint).
+  if (options_.lifetime.env_kind != EnvKind::kNav2d) {
+    const std::string name = options_.lifetime.env_info().name;
+    const v1::EnvironmentInfo* mine = nullptr;
+    const v1::EnvironmentInfo* theirs = nullptr;
+    for (const v1::EnvironmentInfo& e : options_.local.environments()) {
+      if (e.name() == name) mine = &e;
+    }
+    for (const v1::EnvironmentInfo& e : c->info.environments()) {
+      if (e.name() == name) theirs = &e;
+    }
+    if (mine == nullptr || theirs == nullptr ||
+        theirs->fingerprint() != mine->fingerprint() ||
+        theirs->param_count() != mine->param_count()) {
+      w->state = State::kRefused;
+      w->next_probe = t + std::chrono::seconds(60);
+      w->note =
+          theirs == nullptr
+              ? absl::StrCat("refused: it has no environment ", name,
+                             " (an older build?)")
+              : absl::StrFormat(
+                    "refused: environment %s differs (worker: fingerprint "
+                    "%016x, %d parameters; coordinator: %016x, %d)",
+                    name, theirs->fingerprint(), theirs->param_count(),
+                    mine ? mine->fingerprint() : 0,
+                    mine ? mine->param_count() : 0);
+      LOG(ERROR) << "worker " << w->address << " " << w->note;
+      DropAnswers(w, gen);
+      return;
+    }
   }
   // consecutive_failures is reset by a successful evaluation only: a
   // worker that answers probes but fails every call keeps backing off.

@@ -29,10 +29,16 @@ cmake -S . -B "$OUT" -DCMAKE_TOOLCHAIN_FILE=cmake/aarch64-linux-gnu.cmake \
   -DCMAKE_BUILD_TYPE=Release -DMLIN_BUILD_SERVICE=OFF -DMLIN_BUILD_TESTS=OFF \
   -DMLIN_BUILD_BENCH=OFF -DMLIN_GLOG_SHIM=ON >/dev/null
 cmake --build "$OUT" -j"$(nproc)" --target mlin_eval >/dev/null
-got=$(qemu-aarch64-static "$OUT/tools/mlin_eval" --numerics)
-if [ "$got" = "$PINNED" ]; then
-  echo "ok   aarch64 (qemu-user-static, portable kernels): $got"
-else
-  echo "FAIL aarch64: $got (pinned $PINNED)"
-  exit 1
-fi
+PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/numerics.h)
+fail=0
+for env in nav2d point_goal; do
+  want=$PINNED; [ "$env" = point_goal ] && want=$PINNED_PG
+  got=$(qemu-aarch64-static "$OUT/tools/mlin_eval" --numerics --env=$env)
+  if [ "$got" = "$want" ]; then
+    echo "ok   aarch64 (qemu-user-static, portable kernels), $env: $got"
+  else
+    echo "FAIL aarch64, $env: $got (pinned $want)"
+    fail=1
+  fi
+done
+exit $fail

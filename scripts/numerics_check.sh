@@ -9,15 +9,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${1:-build}
+# The navigation task's fingerprint and every other environment's
+# (common/numerics.h: kNumericsFingerprint, kPointGoalFingerprint).
 PINNED=$(sed -n 's/.*kNumericsFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/numerics.h)
-[ -n "$PINNED" ] || { echo "FAIL: no kNumericsFingerprint in common/numerics.h"; exit 1; }
+PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/numerics.h)
+[ -n "$PINNED" ] && [ -n "$PINNED_PG" ] || { echo "FAIL: no pinned fingerprints in common/numerics.h"; exit 1; }
 fail=0
-check() {  # check LABEL FINGERPRINT
-  if [ "$2" = "$PINNED" ]; then echo "ok   $1: $2"; else echo "FAIL $1: $2 (pinned $PINNED)"; fail=1; fi
+check() {  # check LABEL FINGERPRINT [PINNED]
+  local want=${3:-$PINNED}
+  if [ "$2" = "$want" ]; then echo "ok   $1: $2"; else echo "FAIL $1: $2 (pinned $want)"; fail=1; fi
 }
 for k in avx512 avx2 portable; do
   if out=$(MLIN_KERNELS=$k "$BUILD/tools/mlin_eval" --numerics 2>&1); then
     check "$BUILD, MLIN_KERNELS=$k" "$out"
+    check "$BUILD, MLIN_KERNELS=$k, point_goal" \
+      "$(MLIN_KERNELS=$k "$BUILD/tools/mlin_eval" --numerics --env=point_goal)" "$PINNED_PG"
   else
     echo "skip $BUILD, MLIN_KERNELS=$k: $out"
   fi
@@ -29,4 +35,6 @@ cmake -S . -B "$OTHER" -DCMAKE_BUILD_TYPE=Release -DMLIN_ARCH=native \
   -DMLIN_BUILD_SERVICE=OFF -DMLIN_BUILD_TESTS=OFF -DMLIN_BUILD_BENCH=OFF >/dev/null
 cmake --build "$OTHER" -j"$(nproc)" --target mlin_eval >/dev/null
 check "$OTHER (MLIN_ARCH=native)" "$("$OTHER/tools/mlin_eval" --numerics)"
+check "$OTHER (MLIN_ARCH=native), point_goal" \
+  "$("$OTHER/tools/mlin_eval" --numerics --env=point_goal)" "$PINNED_PG"
 exit $fail

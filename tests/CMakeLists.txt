@@ -4,6 +4,7 @@ set(MLIN_INTEGRATION_CASES
   two_workers_finish_tiny_config
   one_worker_matches_local_threads
   three_workers_match_local_threads
+  point_goal_two_workers_match_local_threads
   worker_killed_mid_run
   lineage_caches_warm_cold_and_evicting
   worker_restarted_with_an_empty_cache

@@ -471,6 +471,20 @@ class IntegrationTest(unittest.TestCase):
         ports = [self.cluster.worker()[1] for _ in range(3)]
         self.assert_same_run("tiny", self.run_to_end("tiny", ports))
 
+    def test_point_goal_two_workers_match_local_threads(self):
+        # Environments as plug-ins: the tiny run on PointGoal (its own genome
+        # layout, lifetimes and result checks) gives the same metrics and
+        # champion on two workers (lineage jobs) as on local threads.
+        self.tiny_variant("tiny_pg", "lifetime { exploration_steps: 200 }",
+                          "lifetime { exploration_steps: 200 env { point_goal { } } }")
+        ports = [self.cluster.worker()[1] for _ in range(2)]
+        run_dir = self.run_to_end("tiny_pg", ports)
+        self.assert_same_run("tiny_pg", run_dir)
+        with open(os.path.join(run_dir, "champion.mlg"), "rb") as f:
+            head = f.read(12)
+        # Layout version 2, 42,109 parameters (SPEC §6).
+        self.assertEqual(struct.unpack("<4sII", head), (b"MLG1", 2, 42109))
+
     def replays_per_job(self, log):
         """Mutations replayed per lineage job in each generation's log line."""
         return [int(m.group(2)) / int(m.group(1)) for m in re.finditer(

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <fstream>
 #include <sstream>
+#include <string>
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
@@ -29,13 +30,23 @@ ABSL_FLAG(bool, numerics, false,
           "a constant of the source tree, the same on every CPU and kernel "
           "path) and exit");
 
+ABSL_FLAG(std::string, env, "nav2d",
+          "with --numerics: the environment whose fingerprint to print "
+          "(nav2d, point_goal)");
+
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
       "Evaluate one MLIN genome and print its lifetimes.");
   mlin::ParseFlags(argc, argv);
   if (absl::GetFlag(FLAGS_numerics)) {
+    const auto kind = mlin::EnvKindByName(absl::GetFlag(FLAGS_env));
+    if (!kind.ok()) {
+      std::fprintf(stderr, "--env: %s\n",
+                   std::string(kind.status().message()).c_str());
+      return 2;
+    }
     std::printf("%016llx\n",
-                static_cast<unsigned long long>(mlin::NumericsFingerprint()));
+                static_cast<unsigned long long>(mlin::EnvFingerprint(*kind)));
     return 0;
   }
   const int steps = absl::GetFlag(FLAGS_steps);

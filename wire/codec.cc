@@ -8,10 +8,12 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "common/env.h"
 #include "common/experiment_config.h"
 #include "common/kernels.h"
 #include "common/numerics.h"
 #include "common/rng.h"
+#include "glog/logging.h"
 #include "google/protobuf/io/coded_stream.h"
 #include "google/protobuf/wire_format_lite.h"
 
@@ -39,6 +41,22 @@ v1::WorkerInfo LocalWorkerInfo(int threads, int64_t cache_bytes) {
   info.set_max_jobs_per_request(kMaxJobsPerRequest);
   info.set_protocol(kProtocolVersion);
   info.set_lineage_cache_bytes(cache_bytes);
+  static const std::vector<uint64_t>* env_hashes = [] {
+    auto* v = new std::vector<uint64_t>;
+    for (const EnvInfo& e : EnvRegistry()) {
+      v->push_back(e.kind == EnvKind::kNav2d ? hash : EnvFingerprint(e.kind));
+    }
+    return v;
+  }();
+  for (const EnvInfo& e : EnvRegistry()) {
+    v1::EnvironmentInfo* p = info.add_environments();
+    p->set_name(e.name);
+    p->set_fingerprint((*env_hashes)[static_cast<int>(e.kind)]);
+    p->set_obs_dim(e.obs_dim);
+    p->set_action_dim(e.action_dim);
+    p->set_layout_version(e.layout().version());
+    p->set_param_count(e.layout().genome_size);
+  }
   // Not a science draw: an id that tells two processes apart (pid, start
   // time and an address of this process, mixed).
   static const uint64_t instance =
@@ -53,17 +71,33 @@ v1::WorkerInfo LocalWorkerInfo(int threads, int64_t cache_bytes) {
 
 namespace {
 
+std::string DescribeLayout(const GenomeLayout& l) {
+  return absl::StrCat("layout version ", l.version(), ": observation size ",
+                      l.obs_dim, ", ", kActionDim, " actions, ", l.genome_size,
+                      " parameters");
+}
+
 absl::StatusOr<Genome> DecodeGenome(const v1::GenomeData& g,
-                                    const std::string& f) {
-  if (g.layout_version() != layout::kLayoutVersion) {
+                                    const std::string& f,
+                                    const LifetimeConfig& lifetime) {
+  const GenomeLayout want = lifetime.genome_layout();
+  const char* env = lifetime.env_info().name;
+  if (g.layout_version() != 1 && g.layout_version() != 2) {
     return absl::InvalidArgumentError(
         absl::StrCat(f, ".layout_version = ", g.layout_version(),
-                     "; this worker supports ", layout::kLayoutVersion));
+                     "; this worker supports 1 and 2 (", env, " needs ",
+                     DescribeLayout(want), ")"));
   }
-  if (g.param_count() != static_cast<uint32_t>(layout::kGenomeSize)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(f, ".param_count = ", g.param_count(), "; must be ",
-                     layout::kGenomeSize));
+  if (g.param_count() != static_cast<uint32_t>(want.genome_size) ||
+      g.layout_version() != want.version()) {
+    auto got = LayoutForParamCount(g.param_count());
+    return absl::InvalidArgumentError(absl::StrCat(
+        f, ".layout_version = ", g.layout_version(), " and ", f,
+        ".param_count = ", g.param_count(),
+        got.ok() ? absl::StrCat(" (observation size ", got->obs_dim, ")")
+                 : std::string(" (no layout)"),
+        " do not match lifetime.env, ", env, ", whose genomes have ",
+        DescribeLayout(want)));
   }
   Genome genome;
   absl::Status st = UnpackFloats(g.params(), g.param_count(), &genome.params);
@@ -71,7 +105,7 @@ absl::StatusOr<Genome> DecodeGenome(const v1::GenomeData& g,
     return absl::InvalidArgumentError(
         absl::StrCat(f, ".params: ", st.message()));
   }
-  for (int k = 0; k < layout::kGenomeSize; ++k) {
+  for (int k = 0; k < want.genome_size; ++k) {
     if (!std::isfinite(genome.params[k])) {
       return absl::InvalidArgumentError(
           absl::StrCat(f, ".params[", k, "] = ", genome.params[k],
@@ -92,7 +126,7 @@ absl::StatusOr<Genome> DecodeGenome(const v1::GenomeData& g,
 
 absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
                            absl::Span<const ValidatedRequest::Job> earlier,
-                           FlatLineage* out) {
+                           FlatLineage* out, const GenomeLayout& layout) {
   *out = FlatLineage{};
   int prefix = 0;
   if (l.prefix_job() != 0) {
@@ -125,6 +159,7 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
     out->init.config.policy_init = *init_kind;
     out->init.config.initial_sigma = l.init_sigma();
     out->init.config.initial_learning_rate = l.init_learning_rate();
+    out->init.config.obs_dim = layout.obs_dim;  // the request's environment
     if (absl::Status st = CheckInit(out->init, f); !st.ok()) return st;
   }
   const int n = l.step_seed_size();
@@ -185,17 +220,18 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
 
 absl::Status ValidateJob(const v1::GenomeJob& job, int index,
                          absl::Span<const ValidatedRequest::Job> earlier,
-                         ValidatedRequest::Job* out) {
+                         ValidatedRequest::Job* out,
+                         const LifetimeConfig& lifetime) {
   const std::string f = absl::StrCat("jobs[", index, "]");
   ValidatedRequest::Job& v = *out;
   v.id = job.id();
   if (job.has_lineage()) {
     v.has_lineage = true;
-    absl::Status st =
-        DecodeLineage(job.lineage(), f + ".lineage", earlier, &v.lineage);
+    absl::Status st = DecodeLineage(job.lineage(), f + ".lineage", earlier,
+                                    &v.lineage, lifetime.genome_layout());
     if (!st.ok()) return st;
   } else {
-    auto genome = DecodeGenome(job.genome(), f + ".genome");
+    auto genome = DecodeGenome(job.genome(), f + ".genome", lifetime);
     if (!genome.ok()) return genome.status();
     v.genome = std::make_shared<const Genome>(*std::move(genome));
   }
@@ -232,7 +268,9 @@ absl::StatusOr<ValidatedRequest> ValidateRequest(
   int64_t steps = 0;
   for (int j = 0; j < req.jobs_size(); ++j) {
     ValidatedRequest::Job v;
-    if (absl::Status st = ValidateJob(req.jobs(j), j, out.jobs, &v); !st.ok()) {
+    if (absl::Status st =
+            ValidateJob(req.jobs(j), j, out.jobs, &v, out.lifetime);
+        !st.ok()) {
       return st;
     }
     steps +=
@@ -335,11 +373,21 @@ absl::Status Scan(absl::string_view bytes, const Descriptor* d,
     }
     const absl::string_view sub(static_cast<const char*>(data), length);
     if (f->full_name() == "mlin.v1.GenomeData.params") {
-      const uint32_t want = 4u * layout::kGenomeSize;
+      // The largest genome of any environment (the validation then checks
+      // the request's own).
+      static const uint32_t want = [] {
+        int largest = 0;
+        for (const EnvInfo& e : EnvRegistry()) {
+          largest = std::max(largest, e.layout().genome_size);
+        }
+        return 4u * static_cast<uint32_t>(largest);
+      }();
       if (length > want) {
         return absl::InvalidArgumentError(
-            absl::StrCat(path, "params has ", length, " bytes; expected ", want,
-                         " (", layout::kGenomeSize, " float32 values)"));
+            absl::StrCat(path, "params has ", length, " bytes; at most ", want,
+                         " (", want / 4,
+                         " float32 values, the largest "
+                         "layout)"));
       }
     }
     if (f->type() == FieldDescriptor::TYPE_MESSAGE) {
@@ -406,7 +454,10 @@ void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
              uint64_t id, v1::GenomeJob* out) {
   out->set_id(id);
   v1::GenomeData* g = out->mutable_genome();
-  g->set_layout_version(layout::kLayoutVersion);
+  const absl::StatusOr<GenomeLayout> l =
+      LayoutForParamCount(static_cast<int64_t>(genome.params.size()));
+  CHECK(l.ok()) << l.status();
+  g->set_layout_version(l->version());
   g->set_param_count(static_cast<uint32_t>(genome.params.size()));
   g->set_params(PackFloats(genome.params));
   g->set_learning_rate(genome.learning_rate);

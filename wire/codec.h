@@ -50,16 +50,22 @@ struct ValidatedRequest {
 };
 // A lineage from the wire, every field checked (INVALID_ARGUMENT naming it,
 // under the prefix `field`).
+// `layout`: the request's environment's (a lineage's init takes its
+// observation size).
 absl::Status DecodeLineage(const v1::Lineage& lineage, const std::string& field,
                            absl::Span<const ValidatedRequest::Job> earlier,
-                           FlatLineage* out);
+                           FlatLineage* out,
+                           const GenomeLayout& layout = layout::kNav2d);
 // One job of a request (its index names it in errors); the lifetime and the
 // request-wide limits are ValidateRequest's.
 // `earlier`: the request's jobs before this one, already validated (a
 // lineage may share their history).
+// `lifetime`: the request's, whose environment fixes the genome layout (a
+// genome of another is INVALID_ARGUMENT with both layouts' sizes).
 absl::Status ValidateJob(const v1::GenomeJob& job, int index,
                          absl::Span<const ValidatedRequest::Job> earlier,
-                         ValidatedRequest::Job* out);
+                         ValidatedRequest::Job* out,
+                         const LifetimeConfig& lifetime);
 absl::StatusOr<ValidatedRequest> ValidateRequest(
     const v1::EvaluateRequest& req);
 
