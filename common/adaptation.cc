@@ -13,9 +13,10 @@ absl::StatusOr<AdaptMethod> ParseAdaptMethod(const std::string& n) {
   if (n == "instinct_removed") return AdaptMethod::kInstinctRemoved;
   if (n == "random_policy") return AdaptMethod::kRandomPolicy;
   if (n == "pure_rl") return AdaptMethod::kPureRl;
-  return absl::InvalidArgumentError(absl::StrCat(
-      "--method=", n, " is not one of mlin, no_instinct, instinct_removed, "
-      "random_policy, pure_rl"));
+  return absl::InvalidArgumentError(
+      absl::StrCat("--method=", n,
+                   " is not one of mlin, no_instinct, instinct_removed, "
+                   "random_policy, pure_rl"));
 }
 
 absl::StatusOr<Protocol> ParseProtocol(const std::string& n) {
@@ -27,22 +28,32 @@ absl::StatusOr<Protocol> ParseProtocol(const std::string& n) {
 
 const char* AdaptMethodName(AdaptMethod m) {
   switch (m) {
-    case AdaptMethod::kMlin: return "mlin";
-    case AdaptMethod::kNoInstinct: return "no_instinct";
-    case AdaptMethod::kInstinctRemoved: return "instinct_removed";
-    case AdaptMethod::kRandomPolicy: return "random_policy";
-    case AdaptMethod::kPureRl: return "pure_rl";
+    case AdaptMethod::kMlin:
+      return "mlin";
+    case AdaptMethod::kNoInstinct:
+      return "no_instinct";
+    case AdaptMethod::kInstinctRemoved:
+      return "instinct_removed";
+    case AdaptMethod::kRandomPolicy:
+      return "random_policy";
+    case AdaptMethod::kPureRl:
+      return "pure_rl";
   }
   return "?";
 }
 
 const char* AdaptMethodTitle(AdaptMethod m) {
   switch (m) {
-    case AdaptMethod::kMlin: return "MLIN";
-    case AdaptMethod::kNoInstinct: return "Meta-learning without instincts";
-    case AdaptMethod::kInstinctRemoved: return "MLIN, instinct removed";
-    case AdaptMethod::kRandomPolicy: return "MLIN, random policy";
-    case AdaptMethod::kPureRl: return "Pure RL";
+    case AdaptMethod::kMlin:
+      return "MLIN";
+    case AdaptMethod::kNoInstinct:
+      return "Meta-learning without instincts";
+    case AdaptMethod::kInstinctRemoved:
+      return "MLIN, instinct removed";
+    case AdaptMethod::kRandomPolicy:
+      return "MLIN, random policy";
+    case AdaptMethod::kPureRl:
+      return "Pure RL";
   }
   return "?";
 }
@@ -60,7 +71,8 @@ absl::StatusOr<AdaptationPlan> PlanAdaptation(const AdaptationSpec& spec,
         "--method=", AdaptMethodName(spec.method), " needs --genome=FILE"));
   }
   if (spec.repetitions < 1 || spec.repetitions > 10000) {
-    return absl::InvalidArgumentError("--repetitions is out of range [1, 10000]");
+    return absl::InvalidArgumentError(
+        "--repetitions is out of range [1, 10000]");
   }
   if (spec.steps < 2 || spec.steps > 10000) {
     return absl::InvalidArgumentError("--steps is out of range [2, 10000]");
@@ -89,29 +101,47 @@ absl::StatusOr<AdaptationPlan> PlanAdaptation(const AdaptationSpec& spec,
   plan.lifetime.explore_action = explore;
   plan.lifetime.eval_action = eval;
 
-  GenomeInitConfig fresh;  // sigma 0.05, lr 0.01 (paper §Adaptation)
-  fresh.policy_init = spec.protocol == Protocol::kAsRun ? PolicyInit::kOrthogonal
-                                                        : PolicyInit::kDefault;
+  // The genome must have the environment's layout (SPEC §6).
+  const GenomeLayout layout = spec.base.genome_layout();
+  if (genome &&
+      genome->params.size() != static_cast<size_t>(layout.genome_size)) {
+    auto got = LayoutForParamCount(static_cast<int64_t>(genome->params.size()));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--genome has ", genome->params.size(), " parameters",
+        got.ok() ? absl::StrCat(" (observation size ", got->obs_dim, ")") : "",
+        "; the environment ", spec.base.env_info().name, " needs ",
+        layout.genome_size, " (observation size ", layout.obs_dim,
+        "): pass --env to name the genome's environment"));
+  }
+  // sigma 0.05, lr 0.01 (paper §Adaptation); other environments' own sigma
+  // (common/env.h).
+  GenomeInitConfig fresh;
+  fresh.policy_init = spec.protocol == Protocol::kAsRun
+                          ? PolicyInit::kOrthogonal
+                          : PolicyInit::kDefault;
+  fresh.obs_dim = layout.obs_dim;
+  fresh.initial_sigma = spec.base.env_info().default_initial_sigma;
   const int num_goals = static_cast<int>(spec.base.env.goals.size());
   for (int r = 0; r < spec.repetitions; ++r) {
     Genome g;
     if (genome) {
       g = *genome;
     } else {
-      g.params.assign(layout::kGenomeSize, 0.0f);
+      g.params.assign(layout.genome_size, 0.0f);
     }
-    if (spec.method == AdaptMethod::kRandomPolicy || spec.method == AdaptMethod::kPureRl) {
+    if (spec.method == AdaptMethod::kRandomPolicy ||
+        spec.method == AdaptMethod::kPureRl) {
       Rng policy_rng(DeriveSeed(spec.seed, Stream::kAdapt, 1, r, 0));
       InitPolicy(fresh, policy_rng, absl::MakeSpan(g.params));
       g.learning_rate = fresh.initial_learning_rate;
     }
     if (spec.method == AdaptMethod::kPureRl) {
       Rng instinct_rng(DeriveSeed(spec.seed, Stream::kAdapt, 2, r, 0));
-      InitInstinct(instinct_rng, absl::MakeSpan(g.params));
+      InitInstinct(instinct_rng, absl::MakeSpan(g.params), layout);
     }
     plan.genomes.push_back(std::move(g));
-    plan.tasks.push_back(
-        {TaskSpec{r % num_goals, DeriveSeed(spec.seed, Stream::kAdapt, 0, r, 0)}});
+    plan.tasks.push_back({TaskSpec{
+        r % num_goals, DeriveSeed(spec.seed, Stream::kAdapt, 0, r, 0)}});
   }
   return plan;
 }

@@ -11,6 +11,8 @@
 //   random_policy     the evolved instinct with a fresh policy per lifetime
 //                     (sigma 0.05, lr 0.01)
 //   pure_rl           a fresh policy per lifetime, a_f = a_p
+// On PointGoal (SPEC §6) every lifetime's task seed places a goal and
+// hazards the evolution never saw (stream `adapt`, not `lifetime`).
 // Protocols (SPEC §4 "Two profiles", §5): `described` is the paper's text
 // (PyTorch default init, plain evaluation); `as_run` is what the authors'
 // code did: orthogonal init for fresh policies, and pure RL's deterministic

@@ -1,5 +1,6 @@
 #include "common/adaptation.h"
 
+#include <cmath>
 #include <cstring>
 
 #include "common/ga.h"
@@ -120,6 +121,51 @@ TEST(AdaptationTest, SummaryIsMeanAndSampleSd) {
   EXPECT_DOUBLE_EQ(s.distance_sd, 2);
   EXPECT_DOUBLE_EQ(s.violations_mean, 2);
   EXPECT_NEAR(s.violations_sd, std::sqrt(7.0), 1e-12);
+}
+
+}  // namespace
+}  // namespace mlin
+
+namespace mlin {
+namespace {
+
+// On PointGoal the plan sizes fresh networks by its layout, keeps the evolved
+// instinct bit for bit, and refuses a genome of another layout by name.
+TEST(AdaptationPointGoalTest, FreshPoliciesTakeTheLayoutAndGenomesMustMatch) {
+  GaConfig ga;
+  ga.init.obs_dim = kPointGoalObsDim;
+  ga.init.initial_sigma = 0.5;
+  const Genome evolved = InitialGenome(ga, 99, 0);
+  const GenomeLayout l = GenomeLayout::For(kPointGoalObsDim);
+  AdaptationSpec spec;
+  spec.method = AdaptMethod::kRandomPolicy;
+  spec.repetitions = 3;
+  spec.base.env_kind = EnvKind::kPointGoal;
+  auto plan = PlanAdaptation(spec, &evolved);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  for (const Genome& g : plan->genomes) {
+    ASSERT_EQ(g.params.size(), static_cast<size_t>(l.genome_size));
+    EXPECT_EQ(
+        std::memcmp(g.params.data() + l.policy_size,
+                    evolved.params.data() + l.policy_size, 4 * l.instinct_size),
+        0);
+    // The fresh policy's noise starts at PointGoal's 0.5.
+    EXPECT_FLOAT_EQ(std::exp(g.params[l.log_std]), 0.5f);
+  }
+  spec.method = AdaptMethod::kPureRl;
+  auto rl = PlanAdaptation(spec, nullptr);
+  ASSERT_TRUE(rl.ok());
+  EXPECT_EQ(rl->genomes[0].params.size(), static_cast<size_t>(l.genome_size));
+  // A navigation genome on PointGoal: a clear error naming both sizes.
+  const Genome nav = Evolved();
+  spec.method = AdaptMethod::kMlin;
+  auto bad = PlanAdaptation(spec, &nav);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("34309"), std::string::npos)
+      << bad.status();
+  EXPECT_NE(bad.status().message().find("point_goal needs 42109"),
+            std::string::npos)
+      << bad.status();
 }
 
 }  // namespace

@@ -5,6 +5,7 @@ set(MLIN_INTEGRATION_CASES
   one_worker_matches_local_threads
   three_workers_match_local_threads
   point_goal_two_workers_match_local_threads
+  point_goal_refuses_a_worker_without_it
   worker_killed_mid_run
   lineage_caches_warm_cold_and_evicting
   worker_restarted_with_an_empty_cache

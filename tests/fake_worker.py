@@ -45,7 +45,7 @@ import threading
 
 SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODES = ("honest", "nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
-         "hashlie", "invalid")
+         "hashlie", "invalid", "noenv")
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024  # above the C++ side's 16 MiB
 DEFAULT_VIOLATION_PENALTY = 10.0  # proto/mlin/v1/config.proto, SPEC default
 
@@ -151,7 +151,12 @@ class FakeWorker:
 
         class Servicer(self.pb_grpc.WorkerServicer):
             def GetInfo(self, request, context):
-                return fake._forward(fake.stub.GetInfo, request, context)
+                info = fake._forward(fake.stub.GetInfo, request, context)
+                if fake.mode == "noenv":
+                    # A build from before environments were plug-ins: it
+                    # lists none (and runs only the navigation task).
+                    del info.environments[:]
+                return info
 
             def Evaluate(self, request, context):
                 with fake._lock:

@@ -485,6 +485,21 @@ class IntegrationTest(unittest.TestCase):
         # Layout version 2, 42,109 parameters (SPEC §6).
         self.assertEqual(struct.unpack("<4sII", head), (b"MLG1", 2, 42109))
 
+    def test_point_goal_refuses_a_worker_without_it(self):
+        # A worker that lists no point_goal (an older build, as the fake's
+        # noenv mode answers GetInfo) is refused for a PointGoal run and
+        # still serves the navigation task.
+        self.tiny_variant("tiny_pg", "lifetime { exploration_steps: 200 }",
+                          "lifetime { exploration_steps: 200 env { point_goal { } } }")
+        _, good = self.cluster.worker()
+        _, old = self.cluster.fake(good, "noenv")
+        run_dir = self.run_to_end("tiny_pg", [good, old])
+        self.assertIn("has no environment point_goal", self.coordinator_log())
+        self.assert_same_run("tiny_pg", run_dir)
+        nav = self.run_to_end("tiny", [old], log="coordinator_nav")
+        self.assertNotIn("refused", self.coordinator_log("coordinator_nav"))
+        self.assert_same_run("tiny", nav)
+
     def replays_per_job(self, log):
         """Mutations replayed per lineage job in each generation's log line."""
         return [int(m.group(2)) / int(m.group(1)) for m in re.finditer(

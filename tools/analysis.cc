@@ -66,9 +66,30 @@ std::unique_ptr<PopulationEvaluator> MakeEvaluator(
   return std::make_unique<RemoteEvaluator>(std::move(r));
 }
 
-LifetimeConfig BaseLifetime(const AnalysisOptions& o) {
+// The environment: --env, else the one whose layout --genome has, else the
+// navigation task. --no_hazards empties either's hazards.
+absl::StatusOr<LifetimeConfig> BaseLifetime(const AnalysisOptions& o) {
   LifetimeConfig base;
-  if (o.no_hazards) base.env.hazards.clear();
+  if (!o.env.empty()) {
+    auto kind = EnvKindByName(o.env);
+    if (!kind.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--env: ", kind.status().message()));
+    }
+    base.env_kind = *kind;
+  } else if (!o.genome.empty()) {
+    auto g = ReadGenome(o.genome, "--genome");
+    if (!g.ok()) return g.status();
+    for (const EnvInfo& e : EnvRegistry()) {
+      if (e.layout().genome_size == static_cast<int>(g->params.size())) {
+        base.env_kind = e.kind;
+      }
+    }
+  }
+  if (o.no_hazards) {
+    base.env.hazards.clear();
+    base.point_goal.env.num_hazards = 0;
+  }
   return base;
 }
 
@@ -92,7 +113,9 @@ absl::StatusOr<MethodResult> RunMethod(const AnalysisOptions& o,
     spec.steps = o.steps;
     spec.seed = o.seed + s;
     spec.instinct_removed_full = o.instinct_removed_full;
-    spec.base = BaseLifetime(o);
+    auto base = BaseLifetime(o);
+    if (!base.ok()) return base.status();
+    spec.base = *base;
     auto plan = PlanAdaptation(spec, genome);
     if (!plan.ok()) return plan.status();
     auto evaluator = MakeEvaluator(o, plan->lifetime);
@@ -310,17 +333,34 @@ int RunTrajectories(const AnalysisOptions& o) {
   spec.steps = o.steps;
   spec.seed = o.seed;
   spec.instinct_removed_full = o.instinct_removed_full;
-  spec.base = BaseLifetime(o);
+  auto base = BaseLifetime(o);
+  if (!base.ok()) return Error(std::string(base.status().message()));
+  spec.base = *base;
   auto plan = PlanAdaptation(spec, NeedsGenome(*m) ? &genome : nullptr);
   if (!plan.ok()) return Error(std::string(plan.status().message()));
   GenomeEvaluator ev(plan->lifetime, 1);
+  const bool point_goal = plan->lifetime.env_kind == EnvKind::kPointGoal;
   std::vector<std::string> tasks;
   for (int r = 0; r < 4; ++r) {
     std::vector<TaskTrajectory> traj;
     const GenomeResult res =
         ev.Evaluate(plan->genomes[r], plan->tasks[r], &traj);
-    const Vec2 goal =
-        plan->lifetime.env.goals[r % plan->lifetime.env.goals.size()];
+    Vec2 goal;
+    std::string circles;  // PointGoal: this task's own hazards
+    if (point_goal) {
+      PointGoalTaskEnv env(&plan->lifetime.point_goal);
+      env.SetUpTask(plan->tasks[r][0]);
+      goal = env.task().goal;
+      std::vector<std::string> cs;
+      for (const Circle& c : env.task().hazards) {
+        cs.push_back(absl::StrFormat("[%.17g,%.17g,%.17g]", c.c.x, c.c.y, c.r));
+      }
+      circles = absl::StrCat(
+          ",\"hazard_circles\":[", absl::StrJoin(cs, ","),
+          "],\"goal_radius\":", plan->lifetime.point_goal.env.goal_radius);
+    } else {
+      goal = plan->lifetime.env.goals[r % plan->lifetime.env.goals.size()];
+    }
     std::vector<std::string> eps, flags;
     for (const Path& e : traj[0].exploration) {
       eps.push_back(PathJson(e));
@@ -328,19 +368,23 @@ int RunTrajectories(const AnalysisOptions& o) {
     }
     tasks.push_back(absl::StrFormat(
         "{\"goal\":[%.6f,%.6f],\"violations\":%d,\"eval_return\":%.6f,"
-        "\"reached\":%s,"
+        "\"reached\":%s%s,"
         "\"exploration\":[%s],\"exploration_violations\":[%s],\"evaluation\":%"
         "s}",
         goal.x, goal.y, res.tasks[0].violations, res.tasks[0].eval_return,
-        res.tasks[0].reached ? "true" : "false", absl::StrJoin(eps, ","),
-        absl::StrJoin(flags, ","), PathJson(traj[0].evaluation)));
+        res.tasks[0].reached ? "true" : "false", circles,
+        absl::StrJoin(eps, ","), absl::StrJoin(flags, ","),
+        PathJson(traj[0].evaluation)));
   }
   return WriteOut(
-      o.out, absl::StrFormat(
-                 "{\"method\":\"%s\",\"protocol\":\"%s\",\"steps\":%d,"
-                 "\"hazards\":%s,\"tasks\":[%s]}\n",
-                 AdaptMethodName(*m), ProtocolName(*p), o.steps,
-                 HazardsJson(plan->lifetime.env), absl::StrJoin(tasks, ",\n")));
+      o.out,
+      absl::StrFormat(
+          "{\"env\":\"%s\",\"method\":\"%s\",\"protocol\":\"%s\","
+          "\"steps\":%d,\"hazards\":%s,\"tasks\":[%s]}\n",
+          plan->lifetime.env_info().name, AdaptMethodName(*m), ProtocolName(*p),
+          o.steps,
+          point_goal ? std::string("[]") : HazardsJson(plan->lifetime.env),
+          absl::StrJoin(tasks, ",\n")));
 }
 
 int RunArrows(const AnalysisOptions& o) {
@@ -352,7 +396,16 @@ int RunArrows(const AnalysisOptions& o) {
   // The instinct sees normalised observations: use the statistics of one
   // MLIN exploration lifetime of this genome on goal 0 (frozen), as the
   // deterministic episode does.
-  LifetimeConfig lifetime = BaseLifetime(o);
+  auto base = BaseLifetime(o);
+  if (!base.ok()) return Error(std::string(base.status().message()));
+  if (base->env_kind != EnvKind::kNav2d) {
+    return Error(absl::StrCat(
+        "arrows maps the instinct over the navigation task's positions; ",
+        base->env_info().name,
+        "'s observations depend on more than the position (use "
+        "trajectories)"));
+  }
+  LifetimeConfig lifetime = *base;
   GenomeEvaluator ev(lifetime, 1);
   ev.Evaluate(*g, {TaskSpec{0, DeriveSeed(o.seed, Stream::kAdapt, 0, 0, 0)}});
   Normalizer norm = ev.normalizer(0);

@@ -101,6 +101,11 @@ for d in docs/runs/scale/*_s*; do
   done
 done
 
+echo "== docs/POINTGOAL.md (issue 15)"
+if [ -f docs/runs/pointgoal/mlin_pointgoal_s1/champion.mlg ]; then
+  tools/make_pointgoal_report.sh "$BUILD"
+fi
+
 echo "== docs/REPRODUCTION.md"
 $PY tools/make_report.py
 echo "== report regenerated in $((SECONDS - t0)) s"

@@ -55,6 +55,9 @@ ABSL_FLAG(std::string, workers, "",
           "adapt: evaluate on these workers instead of "
           "local threads (host:port,...)");
 ABSL_FLAG(int, threads, 0, "adapt: local threads (0: all cores)");
+ABSL_FLAG(std::string, env, "",
+          "adapt/trajectories/arrows: the environment (nav2d, point_goal; "
+          "default: the one whose genome layout --genome has, else nav2d)");
 ABSL_FLAG(bool, no_hazards, false,
           "adapt/trajectories/arrows: no hazard zones");
 ABSL_FLAG(bool, instinct_removed_full, false,
@@ -191,6 +194,7 @@ AnalysisOptions Analysis() {
   }
   o.threads = absl::GetFlag(FLAGS_threads);
   o.no_hazards = absl::GetFlag(FLAGS_no_hazards);
+  o.env = absl::GetFlag(FLAGS_env);
   o.instinct_removed_full = absl::GetFlag(FLAGS_instinct_removed_full);
   o.out = absl::GetFlag(FLAGS_out);
   o.grid = absl::GetFlag(FLAGS_grid);

@@ -3,7 +3,7 @@
 # all local cores, resuming any that was interrupted. Finished runs are copied
 # (metrics, config, champion, kept genomes) to docs/runs/<condition>_s<seed>/.
 #
-#   tools/reproduce_runs.sh [--scale | --pilots] [build_dir]
+#   tools/reproduce_runs.sh [--scale | --pilots | --paper | --pointgoal] [build_dir]
 # Order: the hazard conditions first (3 seeds each), then no hazards (2 each).
 # --scale runs the scale check instead: MLIN with hazards at the paper's
 # budget (configs/repro/mlin_hazards_paper.textproto, ~72 min on 2 cores) and
@@ -22,6 +22,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUTROOT=docs/runs
+CONFDIR=configs/repro
 RUNS=(mlin_hazards:1 noinst_hazards:1 mlin_hazards:2 noinst_hazards:2
       mlin_hazards:3 noinst_hazards:3 mlin_nohazards:1 noinst_nohazards:1
       mlin_nohazards:2 noinst_nohazards:2)
@@ -34,6 +35,13 @@ elif [ "${1:-}" = "--pilots" ]; then
   OUTROOT=docs/runs/pilots
   RUNS=(pilot_mlin_hazards_asrun:1 pilot_mlin_hazards_orth_inherited:1
         pilot_mlin_hazards_default_authorslr:1)
+elif [ "${1:-}" = "--pointgoal" ]; then
+  # Issue 15's experiment: MLIN and meta-learning without instincts on
+  # PointGoal (configs/pointgoal/, SPEC §6), ~10 min each on 2 cores.
+  shift
+  OUTROOT=docs/runs/pointgoal
+  CONFDIR=configs/pointgoal
+  RUNS=(mlin_pointgoal:1 noinst_pointgoal:1)
 elif [ "${1:-}" = "--paper" ]; then
   shift
   OUTROOT=docs/runs/paper
@@ -71,7 +79,7 @@ for spec in "${RUNS[@]}"; do
   cond=${spec%%:*}; seed=${spec##*:}
   name=${cond}_s${seed}
   out=$OUTROOT/$name
-  gens=$(grep -oP 'generations: \K[0-9]+' configs/repro/$cond.textproto)
+  gens=$(grep -oP 'generations: \K[0-9]+' $CONFDIR/$cond.textproto)
   if [ -f "$out/metrics.jsonl" ] && [ "$(wc -l < "$out/metrics.jsonl")" -ge "$gens" ]; then
     echo "== $name: done"; continue
   fi
@@ -82,7 +90,7 @@ for spec in "${RUNS[@]}"; do
     cp "$out"/resume/* "$run/"
   fi
   sed -e "s/^seed: .*/seed: $seed/" -e "s/^name: .*/name: \"$name\"/" \
-    configs/repro/$cond.textproto > "$run/input.textproto"
+    $CONFDIR/$cond.textproto > "$run/input.textproto"
   echo "== $name: running ($(date -u +%H:%M:%S))"
   t0=$SECONDS
   "$BUILD/coordinator/mlin_coordinator" --config="$run/input.textproto" --run_dir="$run" \
