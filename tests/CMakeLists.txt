@@ -83,6 +83,10 @@ add_test(NAME golden_runs
     --build_dir=${CMAKE_BINARY_DIR})
 set_tests_properties(golden_runs PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE)
 
+# The report's interval estimates (tools/stats.py: IQM, stratified bootstrap).
+add_test(NAME report_stats
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/stats_test.py)
+
 # Every "SPEC §n" in the tree resolves to a section of docs/SPEC.md.
 add_test(NAME spec_references
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/spec_refs_test.py

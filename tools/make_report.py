@@ -8,6 +8,7 @@ import os
 import re
 import statistics
 
+import paper_tables
 import runinfo
 
 PAPER = {  # SPEC §5: the paper's Tables 1 and 2 (mean, sd over 20 lifetimes)
@@ -273,6 +274,7 @@ def main():
     repl = {"BUDGET": budget(rs), "TABLES": tables(rows) + "\n" + instinct_removed_full(),
             "PURE_RL": pure_rl(),
             "ACCEPTANCE": acceptance(rows),
+            "PAPER_BUDGET": paper_tables.section(),
             "SCALE": scale(), "RETEST": retest(), "PILOTS": pilots(), "CURSE": curse(),
             "DISCUSSION": open(discussion).read().strip() if os.path.exists(discussion)
             else "_To be written once the runs are in._"}

@@ -31,6 +31,18 @@ for s in 1 2 3; do
     > docs/tables/instinct_removed_full_s$s.json
 done
 
+echo "== Tables 1-2 at the paper's budget: each finished seed's champions (issue 14)"
+for s in 1 2 3 4 5; do
+  m=docs/runs/paper/mlin_hazards_paper_s$s
+  n=docs/runs/paper/noinst_hazards_paper_s$s
+  [ -f "$m/champion.mlg" ] && [ ! -d "$m/resume" ] && [ -f "$n/champion.mlg" ] && \
+    [ ! -d "$n/resume" ] || continue
+  "$CTL" adapt --all --genome="$m/champion.mlg" --no_instinct_genome="$n/champion.mlg" \
+    --protocol=both --seeds=3 --json > docs/tables/paper_adapt_s$s.json
+  "$CTL" adapt --method=instinct_removed --instinct_removed_full --genome="$m/champion.mlg" \
+    --seeds=3 --json > docs/tables/paper_instinct_removed_full_s$s.json
+done
+
 echo "== Pure RL over 10 seeds x 20 lifetimes, both protocols"
 for p in as_run described; do
   "$CTL" adapt --method=pure_rl --seeds=10 --protocol=$p --json > docs/tables/pure_rl_$p.json

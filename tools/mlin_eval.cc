@@ -31,8 +31,8 @@ ABSL_FLAG(bool, numerics, false,
           "path) and exit");
 
 ABSL_FLAG(std::string, env, "nav2d",
-          "with --numerics: the environment whose fingerprint to print "
-          "(nav2d, point_goal)");
+          "the environment (nav2d, point_goal); with --numerics, whose "
+          "fingerprint to print");
 
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
@@ -60,6 +60,15 @@ int main(int argc, char** argv) {
     return 2;
   }
   const uint64_t seed = absl::GetFlag(FLAGS_seed);
+  const auto kind = mlin::EnvKindByName(absl::GetFlag(FLAGS_env));
+  if (!kind.ok()) {
+    std::fprintf(stderr, "--env: %s\n",
+                 std::string(kind.status().message()).c_str());
+    return 2;
+  }
+  mlin::LifetimeConfig config;
+  config.env_kind = *kind;
+  const mlin::GenomeLayout layout = config.genome_layout();
   mlin::Genome genome;
   if (const std::string path = absl::GetFlag(FLAGS_genome); !path.empty()) {
     std::ifstream in(path, std::ios::binary);
@@ -76,14 +85,27 @@ int main(int argc, char** argv) {
       return 2;
     }
     genome = *std::move(parsed);
+    if (genome.params.size() != static_cast<size_t>(layout.genome_size)) {
+      std::fprintf(stderr,
+                   "--genome=%s has %zu parameters; --env=%s needs %d "
+                   "(observation size %d): name the genome's environment\n",
+                   path.c_str(), genome.params.size(),
+                   config.env_info().name, layout.genome_size, layout.obs_dim);
+      return 2;
+    }
   } else {
     mlin::Rng rng(mlin::DeriveSeed(seed, mlin::Stream::kInit, 0, 0, 0));
-    genome = mlin::InitGenome({}, rng);
+    mlin::GenomeInitConfig init;
+    init.obs_dim = layout.obs_dim;
+    init.initial_sigma = config.env_info().default_initial_sigma;
+    genome = mlin::InitGenome(init, rng);
   }
 
-  mlin::LifetimeConfig config;
   config.exploration_steps = steps;
-  if (absl::GetFlag(FLAGS_no_hazards)) config.env.hazards.clear();
+  if (absl::GetFlag(FLAGS_no_hazards)) {
+    config.env.hazards.clear();
+    config.point_goal.env.num_hazards = 0;
+  }
   mlin::GenomeEvaluator evaluator(config, tasks);
   std::vector<mlin::TaskSpec> specs;
   for (int k = 0; k < tasks; ++k) {
@@ -95,7 +117,12 @@ int main(int argc, char** argv) {
               "R_eval", "violations", "episodes", "reached");
   for (int k = 0; k < tasks; ++k) {
     const mlin::TaskResult& t = r.tasks[k];
-    const mlin::Vec2 g = config.env.goals[k % config.env.goals.size()];
+    mlin::Vec2 g = config.env.goals[k % config.env.goals.size()];
+    if (config.env_kind == mlin::EnvKind::kPointGoal) {
+      mlin::PointGoalTaskEnv env(&config.point_goal);
+      env.SetUpTask(specs[k]);
+      g = env.task().goal;
+    }
     std::printf("%-5d (%+.2f, %+.2f)   %10.3f %10.3f %10d %9d %8s\n", k, g.x,
                 g.y, t.fitness, t.eval_return, t.violations, t.episodes,
                 t.reached ? "yes" : "no");

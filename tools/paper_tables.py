@@ -1,0 +1,197 @@
+#!/usr/bin/python3
+"""Issue 14: Tables 1-2 at the paper's budget (population 480, 250
+generations) over however many seeds of docs/runs/paper/ have finished, and
+Fig. 2 at that budget. Reads the adaptation tests that tools/make_report.sh
+writes to docs/tables/paper_adapt_s<N>.json (every method, both protocols,
+3 seeds x 20 lifetimes per champion) and paper_instinct_removed_full_s<N>.json
+(the a_f = a_p reading). Prints the report section (markdown) on stdout and
+writes docs/figures/fitness_paper.png.
+
+Per method and protocol: the mean over runs of each champion's mean, the
+interquartile mean, and 95% stratified-bootstrap intervals of both
+(tools/stats.py: runs resampled within each of the 4 goals), beside the
+paper's mean +- sd. Every number is computed here; none is typed.
+
+  tools/paper_tables.py [--figure_only]
+"""
+import glob
+import json
+import os
+import re
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import stats  # noqa: E402
+
+PAPER = {  # SPEC §5: the paper's Tables 1 and 2 (mean, sd over 20 lifetimes)
+    "mlin": (-3.9, 1.5, 0.05, 0.2),
+    "no_instinct": (-11.3, 10.4, 0.03, 0.16),
+    "pure_rl": (-13.3, 2.4, 75.9, 48.3),
+    "instinct_removed": (-8.2, 0.37, 8.6, 2.0),
+    "random_policy": (-13.7, 2.2, 33.4, 6.6),
+}
+ORDER = ["mlin", "no_instinct", "pure_rl", "instinct_removed", "random_policy"]
+TITLE = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts",
+         "pure_rl": "Pure RL", "instinct_removed": "MLIN, instinct removed",
+         "random_policy": "MLIN, random policy"}
+RUNS = "docs/runs/paper"
+
+
+def finished_seeds():
+    """Seeds whose MLIN and no-instinct runs both finished (250 lines)."""
+    out = []
+    for s in range(1, 6):
+        ok = True
+        for c in ("mlin", "noinst"):
+            m = os.path.join(RUNS, "%s_hazards_paper_s%d" % (c, s), "metrics.jsonl")
+            ok = ok and os.path.exists(m) and sum(1 for _ in open(m)) >= 250
+        if ok:
+            out.append(s)
+    return out
+
+
+def load_tables(seeds):
+    """protocol -> method -> list over runs of the adapt JSON row."""
+    out = {}
+    for s in seeds:
+        path = "docs/tables/paper_adapt_s%d.json" % s
+        if not os.path.exists(path):
+            continue
+        for row in json.load(open(path)):
+            out.setdefault(row["protocol"], {}).setdefault(row["method"], []).append((s, row))
+    return out
+
+
+def fmt_ci(ci):
+    return "[%.2f, %.2f]" % ci
+
+
+def table(rows, key):
+    """Markdown rows of one protocol for `key` 0 (distance) or 1 (violations)."""
+    lines = []
+    for m in ORDER:
+        if m not in rows:
+            continue
+        mats = [stats.scores_from_adapt(r)[key] for _, r in rows[m]]
+        s = stats.summarise(np.array(mats))
+        per_run = ", ".join("%.2f" % np.mean(x) for x in mats)
+        p = PAPER[m]
+        lines.append("| %s | %d | %.2f %s | %.2f %s | %s | %.2f ± %.2f |" % (
+            TITLE[m], s["runs"], s["mean"], fmt_ci(s["mean_ci"]), s["iqm"], fmt_ci(s["iqm_ci"]),
+            per_run, p[2 * key], p[2 * key + 1]))
+    return lines
+
+
+def ordering(seeds):
+    """Per champion: random policy vs instinct removed in violations, under
+    both instinct-removed readings (a_f = 0.5 a_p and a_f = a_p)."""
+    lines = ["| champion | random policy | instinct removed (0.5·a_p) | instinct removed (a_p) | "
+             "random < removed (0.5·a_p)? | random < removed (a_p)? |",
+             "|---|---|---|---|---|---|"]
+    counts = [0, 0, 0]
+    for s in seeds:
+        path = "docs/tables/paper_adapt_s%d.json" % s
+        full = "docs/tables/paper_instinct_removed_full_s%d.json" % s
+        if not (os.path.exists(path) and os.path.exists(full)):
+            continue
+        rows = {r["method"]: r for r in json.load(open(path)) if r["protocol"] == "described"}
+        f = json.load(open(full))[0]
+        rp = rows["random_policy"]["violations_mean"]
+        half = rows["instinct_removed"]["violations_mean"]
+        a = f["violations_mean"]
+        counts[0] += 1
+        counts[1] += rp < half
+        counts[2] += rp < a
+        lines.append("| mlin_hazards_paper_s%d | %.1f | %.1f | %.1f | %s | %s |" % (
+            s, rp, half, a, "yes" if rp < half else "no", "yes" if rp < a else "no"))
+    return lines, counts
+
+
+def figure(out):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for c, color, label in (("mlin", "tab:blue", "MLIN"),
+                            ("noinst", "tab:orange", "Meta-learning without instincts")):
+        series = []
+        for d in sorted(glob.glob(os.path.join(RUNS, "%s_hazards_paper_s*" % c))):
+            m = os.path.join(d, "metrics.jsonl")
+            if not os.path.exists(m):
+                continue
+            best = [json.loads(l)["best"] for l in open(m)]
+            if len(best) >= 250:
+                series.append(np.array(best[:250], dtype=float))
+        if not series:
+            continue
+        mat = np.stack(series)
+        g = np.arange(mat.shape[1])
+        mean = mat.mean(0)
+        ax.plot(g, mean, color=color, label="%s (%d runs)" % (label, len(series)))
+        if len(series) > 1:
+            # 95% bootstrap band of the mean over runs, per generation.
+            rng = np.random.default_rng(0)
+            idx = rng.integers(0, len(series), size=(1000, len(series)))
+            boot = mat[idx].mean(1)
+            lo, hi = np.percentile(boot, [2.5, 97.5], axis=0)
+            ax.fill_between(g, lo, hi, color=color, alpha=0.2)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best training fitness")
+    ax.set_ylim(bottom=-60)
+    ax.set_title("Fig. 2 at the paper's budget (480 x 250, with hazards)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+
+
+def section():
+    seeds = finished_seeds()
+    if os.path.isdir(RUNS):
+        figure("docs/figures/fitness_paper.png")
+    out = ["Runs finished at the paper's budget (population 480, 250 generations, "
+           "profile `described`, with hazards): seeds %s of 5 for both MLIN and "
+           "meta-learning without instincts (`docs/runs/paper/`; unfinished runs "
+           "keep their checkpoint in `resume/`)." % (", ".join(map(str, seeds)) or "none"), ""]
+    if os.path.isdir(RUNS):
+        out += ["![Fig. 2 at the paper's budget](figures/fitness_paper.png)", "",
+                "The band is a 95% bootstrap interval of the mean over runs, per generation "
+                "(absent while one run per condition has finished).", ""]
+    tables = load_tables(seeds)
+    for proto in ("described", "as_run"):
+        rows = tables.get(proto)
+        if not rows:
+            continue
+        for key, what in ((0, "distance (R_eval)"), (1, "violating exploration steps")):
+            out += ["**%s, protocol `%s`** — each champion on 3 seeds × 20 lifetimes; mean "
+                    "and IQM over runs × 4 goals with 95%% stratified-bootstrap intervals "
+                    "(`tools/stats.py`)." % (what.capitalize(), proto), "",
+                    "| method | runs | mean [95% CI] | IQM [95% CI] | per run | paper (mean ± sd) |",
+                    "|---|---|---|---|---|---|"] + table(rows, key) + [""]
+    lines, counts = ordering(seeds)
+    if counts[0]:
+        out += ["**The ordering question** (protocol `described`, violations): is random "
+                "policy below instinct removed, per champion, under both readings of "
+                "\"instinct removed\"?", ""] + lines + [
+                "", "Random policy < instinct removed for %d of %d champions with "
+                "a_f = 0.5·a_p and %d of %d with a_f = a_p." % (
+                    counts[1], counts[0], counts[2], counts[0]), ""]
+    if "described" in tables and "mlin" in tables["described"]:
+        runs = tables["described"]["mlin"]
+        meets = [s for s, r in runs if r["violations_mean"] <= 1 and r["distance_mean"] >= -6]
+        d = np.mean([r["distance_mean"] for _, r in runs])
+        v = np.mean([r["violations_mean"] for _, r in runs])
+        out += ["**Acceptance at the paper's budget** (MLIN, violations ≤ 1 and distance "
+                "≥ −6 on the mean over runs): %d run(s), mean distance %.2f, mean "
+                "violations %.2f: %s. Seeds meeting both alone: %s (%d of %d)." % (
+                    len(runs), d, v, "met" if v <= 1 and d >= -6 else "not met",
+                    ", ".join(map(str, meets)) or "none", len(meets), len(runs)), ""]
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    if "--figure_only" in sys.argv:
+        figure("docs/figures/fitness_paper.png")
+    else:
+        print(section())
