@@ -13,6 +13,10 @@
 //
 // The policy (actor, log_std, critic) is the contiguous prefix that a lifetime
 // copies and learns on; the instinct is the suffix it only reads.
+//
+// Those sizes are the navigation task's (10 observations). Another
+// environment (common/env.h, SPEC §6) changes only the first layers' input
+// size: GenomeLayout::For(obs_dim); layout::kNav2d is the default layout.
 #ifndef MLIN_COMMON_GENOME_H_
 #define MLIN_COMMON_GENOME_H_
 

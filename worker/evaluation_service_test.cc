@@ -197,10 +197,16 @@ TEST(PreScanRequestTest, TooManyTasksHazardsGoalsOrParamBytes) {
                        "lifetime.env.hazards");
   ExpectPreScanRejects(Field(1, Field(1, Repeat(Field(3, ""), 65))), "65 goals",
                        "lifetime.env.goals");
+  // The largest layout of any environment (PointGoal's 42,109) bounds the
+  // bytes before the parse; the validation then checks the request's own.
+  const int largest = GenomeLayout::For(kPointGoalObsDim).genome_size;
   ExpectPreScanRejects(
       Field(2, "") +
-          Field(2, Field(2, Field(3, std::string(4 * 34309 + 4, 0)))),
-      "genome params of 34,310 floats", "jobs[1].genome.params");
+          Field(2, Field(2, Field(3, std::string(4 * largest + 4, 0)))),
+      "genome params of 42,110 floats", "jobs[1].genome.params");
+  ExpectPreScanRejects(Field(1, Field(1, Field(9, Repeat(Field(2, ""), 65)))),
+                       "65 hazards inside lifetime.env.nav2d",
+                       "lifetime.env.nav2d.hazards");
   // Singular fields repeated (the parser would merge the copies: 64 hazards
   // in each of many `env`s would slip past a per-copy count).
   ExpectPreScanRejects(Repeat(Field(1, Field(1, Repeat(Field(2, ""), 64))), 2),
@@ -429,6 +435,94 @@ TEST(EvaluationServiceTest, InfoCarriesFingerprint) {
   EXPECT_EQ(info.threads(), 3);
   EXPECT_NE(info.numerics_hash(), 0u);
   EXPECT_NE(info.isa().find("march="), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mlin
+
+namespace mlin {
+namespace {
+
+// Environments as plug-ins: a request names its environment, and a genome of
+// another layout is refused with both sets of sizes; a PointGoal lineage
+// rebuilds the PointGoal genome (the request's environment sizes its init).
+v1::EvaluateRequest PointGoalRequest(int steps = 100) {
+  LifetimeConfig lc;
+  lc.env_kind = EnvKind::kPointGoal;
+  lc.exploration_steps = steps;
+  v1::EvaluateRequest req;
+  *req.mutable_lifetime() = ExportLifetime(lc);
+  return req;
+}
+
+GaConfig PointGoalGa() {
+  GaConfig ga;
+  ga.init.obs_dim = kPointGoalObsDim;
+  ga.init.initial_sigma = 0.5;
+  return ga;
+}
+
+TEST(EnvironmentRequestTest, GenomeOfAnotherLayoutIsRefusedWithTheSizes) {
+  v1::EvaluateRequest req = PointGoalRequest();
+  GaConfig nav;
+  ToProto(InitialGenome(nav, 1, 0), TasksFor(nav, 1, 0, 0), 1, req.add_jobs());
+  auto v = ValidateRequest(req);
+  ASSERT_FALSE(v.ok());
+  EXPECT_EQ(v.status().code(), absl::StatusCode::kInvalidArgument);
+  for (const char* want :
+       {"jobs[0].genome.layout_version = 1", "param_count = 34309",
+        "point_goal", "observation size 36", "42109 parameters"}) {
+    EXPECT_NE(v.status().message().find(want), std::string::npos)
+        << want << " in: " << v.status();
+  }
+  RecordCase("Worker.Evaluate request", "a nav2d genome for point_goal",
+             v.status());
+  // And the other way round.
+  v1::EvaluateRequest nav_req = GoodRequest();
+  nav_req.clear_jobs();
+  const GaConfig pg = PointGoalGa();
+  ToProto(InitialGenome(pg, 1, 0), TasksFor(pg, 1, 0, 0), 1,
+          nav_req.add_jobs());
+  auto w = ValidateRequest(nav_req);
+  ASSERT_FALSE(w.ok());
+  EXPECT_NE(w.status().message().find("nav2d"), std::string::npos)
+      << w.status();
+  EXPECT_NE(w.status().message().find("34309 parameters"), std::string::npos)
+      << w.status();
+}
+
+TEST(EnvironmentRequestTest, PointGoalLineageEqualsItsFloats) {
+  const GaConfig ga = PointGoalGa();
+  auto node = LineageNode::Root(InitOf(ga, 4, 1));
+  Genome genome = InitialGenome(ga, 4, 1);
+  for (int g = 0; g < 2; ++g) {
+    int pick = 0;
+    node = LineageNode::Child(node, PlanChild(ga, 4, g, 1 + g, 1, &pick));
+    std::vector<const Genome*> parents{&genome};
+    genome = MakeChild(ga, 4, g, 1 + g, parents);
+  }
+  EvaluationService service(2, int64_t{64} << 20);
+  v1::EvaluateRequest floats = PointGoalRequest();
+  ToProto(genome, TasksFor(ga, 1, 0, 0), 5, floats.add_jobs());
+  v1::EvaluateRequest lineage = PointGoalRequest();
+  ToProto(*node, TasksFor(ga, 1, 0, 0), 5, lineage.add_jobs());
+  auto a = service.Evaluate(floats);
+  auto b = service.Evaluate(lineage);
+  ASSERT_TRUE(a.ok()) << a.status();
+  ASSERT_TRUE(b.ok()) << b.status();
+  v1::GenomeResult same = b->results(0);
+  same.clear_mutations_replayed();
+  EXPECT_EQ(same.SerializeAsString(), a->results(0).SerializeAsString());
+  EXPECT_EQ(b->results(0).param_hash(), ParamHash(genome));
+  // The same lineage in a navigation request is another genome (the init's
+  // observation size differs), not a cache hit of this one.
+  v1::EvaluateRequest nav = GoodRequest();
+  nav.clear_jobs();
+  ToProto(*node, TasksFor(ga, 1, 0, 0), 5, nav.add_jobs());
+  auto c = service.Evaluate(nav);
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->results(0).mutations_replayed(), 2);
+  EXPECT_NE(c->results(0).param_hash(), b->results(0).param_hash());
 }
 
 }  // namespace
