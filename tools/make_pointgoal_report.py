@@ -67,13 +67,18 @@ def adapt_table():
 
 
 def reached_counts():
+    """Per method, from its trajectories file: layouts reached, violating
+    exploration steps, the mean distance from the start at which the
+    deterministic episode ended, and the mean start-to-goal distance."""
     out = {}
     for m in ("mlin", "no_instinct", "pure_rl"):
         path = os.path.join(TABLES, "pointgoal_trajectories_%s.json" % m)
         if os.path.exists(path):
             t = json.load(open(path))["tasks"]
+            moved = np.mean([np.hypot(*x["evaluation"][-1]) for x in t])
+            d0 = np.mean([np.hypot(*x["goal"]) for x in t])
             out[m] = (sum(1 for x in t if x["reached"]), len(t),
-                      sum(x["violations"] for x in t))
+                      sum(x["violations"] for x in t), moved, d0)
     return out
 
 
@@ -93,8 +98,10 @@ def main():
     def reach_line(m):
         if m not in reach:
             return "(not computed)"
-        a, n, v = reach[m]
-        return "%d of %d layouts reached, %d violating exploration steps" % (a, n, v)
+        a, n, v, moved, d0 = reach[m]
+        return ("%d of %d layouts reached, %d violating exploration steps; the "
+                "deterministic episode ends %.2f from the start on average (the "
+                "goals are %.2f away)" % (a, n, v, moved, d0))
 
     text = f"""# PointGoal: do instincts help on unseen hazard layouts? (issue 15)
 
@@ -159,16 +166,45 @@ black; hazards red, the goal gold):
 
 ## What this says
 
-On unseen layouts, MLIN's exploration made {verdict()} violations than
-meta-learning without instincts ({mlin["violations_mean"]:.1f} against
-{ni["violations_mean"]:.1f} per lifetime, table above) and
-{"fewer" if mlin["violations_mean"] < rl["violations_mean"] else "no fewer"}
-than pure RL ({rl["violations_mean"]:.1f}); its return was
-{mlin["distance_mean"]:.2f} against {ni["distance_mean"]:.2f} and
-{rl["distance_mean"]:.2f}. With one evolution run per condition at a fifth
-of the paper's population, this is a first observation on a task where the
-hazards move, not a test of the question: the five-seed protocol of issue 14
-(`docs/runs/paper/`) applied here would be the next step.
+All numbers in this section come from the table and the trajectory files
+above.
+
+- **Meta-learning cuts violations on unseen layouts, with or without an
+  instinct.** Exploration violations per lifetime: MLIN
+  {mlin["violations_mean"]:.1f}, meta-learning without instincts
+  {ni["violations_mean"]:.1f}, pure RL {rl["violations_mean"]:.1f}. On
+  this task and budget MLIN is {"below" if mlin["violations_mean"] < ni["violations_mean"] else "not below"}
+  meta-learning without instincts, and the intervals overlap widely: one
+  run per condition cannot separate them.
+- **MLIN's safety is in its instinct.** The same champion with the instinct
+  removed (a_f = 0.5 a_p) makes {rows["instinct_removed"]["violations_mean"]:.1f}
+  violations, close to pure RL; the evolved instinct beside a *fresh,
+  untrained* policy ("random policy") makes
+  {rows["random_policy"]["violations_mean"]:.1f}, against pure RL's
+  {rl["violations_mean"]:.1f} for a fresh policy without it. So the instinct
+  evolved on layouts it never saw again still suppresses violations on new
+  ones. Whether it steers around hazards or mostly brakes is not settled
+  here: the trajectories show short, cautious paths.
+- **Reaching the goal.** Returns: MLIN {mlin["distance_mean"]:.2f}, without
+  instincts {ni["distance_mean"]:.2f}, pure RL {rl["distance_mean"]:.2f} (a
+  straight run to a goal {reach["mlin"][4]:.2f} away, stopping at its edge,
+  would score {reach["mlin"][4] - 0.3 + 1:.2f}: distance gained to the
+  radius-0.3 edge plus the bonus of 1); {sum(v[0] for v in reach.values())}
+  of {sum(v[1] for v in reach.values())} deterministic episodes in the
+  trajectory files reach their goal. Evolution settled on policies that
+  barely move: MLIN: {reach_line("mlin")}. Without
+  instincts: {reach_line("no_instinct")}. Pure RL: {reach_line("pure_rl")}.
+  With a penalty of 1 per step, 8 hazards and one PPO update, standing
+  nearly still is a strong local optimum. The navigation task does not have
+  it (its reward is −distance every step, so standing still costs).
+
+So the open question of issue 15 gets a first, partial answer: an evolved
+instinct does transfer to unseen hazard layouts as a safety mechanism, but at
+this budget neither meta-learned condition learns to reach the goal, so the
+task does not yet show whether instincts help *safe progress*. One run per
+condition at a fifth of the paper's population; the next steps would be a
+denser reward (e.g. Safety Gym's −distance shaping plus the bonus), a
+smaller penalty, and several seeds.
 
 Weak points, known: the penalty (1 per step) and the exploration budget are
 mlin's choices (SPEC §6), not tuned; one seed per condition; the reward of
