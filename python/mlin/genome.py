@@ -1,15 +1,19 @@
 """mlin's binary genome format (common/genome.h, docs/SPEC.md §2).
 
-A file is b"MLG1", the layout version (uint32, 1), the parameter count
-(uint32, 34,309), the learning rate (float64), then the parameters as
-little-endian float32. The parameters are, in order:
+A file is b"MLG1", the layout version (uint32), the parameter count
+(uint32), the learning rate (float64), then the parameters as
+little-endian float32. For the navigation task (layout version 1, 34,309
+parameters) the parameters are, in order:
 
     actor      10 -> 100 -> 100 -> 2      (layers l1, l2, l3)
     log_std    2
     critic     10 -> 100 -> 100 -> 1      (layers l1, l2, l3)
     instinct   10 -> 100 -> 100, heads action (2) and suppression (2)
 
-Each layer is its weight matrix, out x in, stored column-major (element
+Another environment (docs/SPEC.md §6; PointGoal: 36 observations, 42,109
+parameters) changes only the first layers' input size and has layout
+version 2; the count names the observation size (3 x 100 parameters per
+input). Each layer is its weight matrix, out x in, stored column-major (element
 (o, i) at o + out * i), then its bias of `out` values. `load_genome` gives
 each weight as a numpy array of shape (out, in) (PyTorch's nn.Linear.weight
 convention; a view of the flat parameters) and each bias of shape (out,).
@@ -26,8 +30,9 @@ OBS_DIM, HIDDEN, ACTION_DIM = 10, 100, 2
 HEADER = struct.Struct("<4sIId")  # magic, layout version, count, learning rate
 
 
-def _layers():
+def _layers(obs_dim=OBS_DIM):
     """(network, layer, offset, out, in) in genome order."""
+    OBS_DIM = obs_dim  # noqa: N806 (the layout's observation size)
     out = []
     offset = 0
 
@@ -55,6 +60,16 @@ def _layers():
 
 LAYERS, LOG_STD_OFFSET, POLICY_SIZE, GENOME_SIZE = _layers()
 assert (LOG_STD_OFFSET, POLICY_SIZE, GENOME_SIZE) == (11402, 22705, 34309)
+_PER_INPUT = _layers(1)[3] - _layers(0)[3]
+MAX_OBS_DIM = 64  # common/nav_env.h kMaxObsDim
+
+
+def obs_dim_for(count):
+    """The observation size whose layout has `count` parameters."""
+    extra = count - _layers(0)[3]
+    if extra < _PER_INPUT or extra % _PER_INPUT or extra // _PER_INPUT > MAX_OBS_DIM:
+        raise ValueError("a genome of %d parameters matches no layout" % count)
+    return extra // _PER_INPUT
 # {"actor.l1": (offset, out, in), ...} and the log_std's offset.
 LAYOUT = {"%s.%s" % (n, l): (o, a, b) for n, l, o, a, b in LAYERS}
 
@@ -68,22 +83,24 @@ class Layer:
 @dataclass
 class Genome:
     learning_rate: float
-    params: np.ndarray  # float32, GENOME_SIZE values, in the file's order
+    params: np.ndarray  # float32, the layout's values, in the file's order
     layers: Dict[str, Layer] = field(default_factory=dict)  # "actor.l1", ...
+    obs_dim: int = OBS_DIM  # the environment's observation size
 
     @property
     def log_std(self):
-        return self.params[LOG_STD_OFFSET:LOG_STD_OFFSET + ACTION_DIM]
+        off = _layers(self.obs_dim)[1]
+        return self.params[off:off + ACTION_DIM]
 
     @property
     def policy(self):
         """The prefix a lifetime trains (actor, log_std, critic)."""
-        return self.params[:POLICY_SIZE]
+        return self.params[:_layers(self.obs_dim)[2]]
 
     @property
     def instinct(self):
         """The suffix a lifetime only reads."""
-        return self.params[POLICY_SIZE:]
+        return self.params[_layers(self.obs_dim)[2]:]
 
     def network(self, name):
         """{"l1": Layer, ...} of one network: actor, critic or instinct."""
@@ -93,10 +110,11 @@ class Genome:
     def to_bytes(self):
         """The genome in the binary format (the inverse of parse_genome)."""
         p = np.asarray(self.params, dtype="<f4")
-        if p.shape != (GENOME_SIZE,):
-            raise ValueError("params: %s values; the layout has %d" % (p.shape, GENOME_SIZE))
-        return HEADER.pack(MAGIC, LAYOUT_VERSION, GENOME_SIZE, float(self.learning_rate)) + \
-            p.tobytes()
+        size = _layers(self.obs_dim)[3]
+        if p.shape != (size,):
+            raise ValueError("params: %s values; the layout has %d" % (p.shape, size))
+        version = 1 if self.obs_dim == OBS_DIM else 2
+        return HEADER.pack(MAGIC, version, size, float(self.learning_rate)) + p.tobytes()
 
 
 def parse_genome(data):
@@ -105,18 +123,20 @@ def parse_genome(data):
     if len(data) < HEADER.size or data[:4] != MAGIC:
         raise ValueError("not an mlin genome (missing the 'MLG1' header)")
     _, version, count, lr = HEADER.unpack_from(data)
-    if version != LAYOUT_VERSION:
-        raise ValueError("genome layout version %d is not supported (this client: %d)"
-                         % (version, LAYOUT_VERSION))
-    if count != GENOME_SIZE:
-        raise ValueError("genome has %d parameters; expected %d" % (count, GENOME_SIZE))
+    if version not in (1, 2):
+        raise ValueError("genome layout version %d is not supported (this client: 1 and 2)"
+                         % version)
+    obs_dim = obs_dim_for(count)
+    if (version == 1) != (obs_dim == OBS_DIM):
+        raise ValueError("genome layout version %d does not fit %d parameters (observation "
+                         "size %d)" % (version, count, obs_dim))
     if len(data) != HEADER.size + 4 * count:
         raise ValueError("genome is %d bytes; a %d-parameter genome is %d"
                          % (len(data), count, HEADER.size + 4 * count))
     params = np.frombuffer(data, dtype="<f4", count=count, offset=HEADER.size).astype(
         np.float32)
-    g = Genome(learning_rate=lr, params=params)
-    for net, name, off, n_out, n_in in LAYERS:
+    g = Genome(learning_rate=lr, params=params, obs_dim=obs_dim)
+    for net, name, off, n_out, n_in in _layers(obs_dim)[0]:
         w = params[off:off + n_out * n_in].reshape(n_in, n_out).T  # column-major
         b = params[off + n_out * n_in:off + n_out * n_in + n_out]
         g.layers["%s.%s" % (net, name)] = Layer(weight=w, bias=b)

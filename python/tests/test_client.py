@@ -133,6 +133,22 @@ def test_load_genome_round_trips_the_layout(run):
         mlin.parse_genome(raw[:-4])
 
 
+def test_point_goal_genomes_have_their_own_layout():
+    # docs/SPEC.md §6: a PointGoal champion (committed) has 36 observation
+    # inputs, layout version 2 and 42,109 parameters.
+    path = os.path.join(ROOT, "docs", "runs", "pointgoal", "mlin_pointgoal_s1", "champion.mlg")
+    raw = open(path, "rb").read()
+    g = mlin.load_genome(path)
+    assert g.obs_dim == 36 and g.params.shape == (42109,)
+    assert g.to_bytes() == raw
+    assert g.layers["actor.l1"].weight.shape == (100, 36)
+    assert g.layers["instinct.l1"].weight.shape == (100, 36)
+    assert g.policy.size + g.instinct.size == 42109
+    assert g.instinct.size == 11604 + 26 * 100
+    with pytest.raises(ValueError, match="version 1"):
+        mlin.parse_genome(raw[:4] + (1).to_bytes(4, "little") + raw[8:])
+
+
 def test_installs_offline_into_a_venv(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)],
