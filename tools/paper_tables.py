@@ -64,8 +64,9 @@ def load_tables(seeds):
     return out
 
 
-def fmt_ci(ci):
-    return "[%.2f, %.2f]" % ci
+def fmt_ci(ci, runs):
+    # One run resamples to itself: no interval yet.
+    return "[%.2f, %.2f]" % ci if runs > 1 else "(1 run: no interval)"
 
 
 def table(rows, key):
@@ -79,7 +80,8 @@ def table(rows, key):
         per_run = ", ".join("%.2f" % np.mean(x) for x in mats)
         p = PAPER[m]
         lines.append("| %s | %d | %.2f %s | %.2f %s | %s | %.2f ± %.2f |" % (
-            TITLE[m], s["runs"], s["mean"], fmt_ci(s["mean_ci"]), s["iqm"], fmt_ci(s["iqm_ci"]),
+            TITLE[m], s["runs"], s["mean"], fmt_ci(s["mean_ci"], s["runs"]), s["iqm"],
+            fmt_ci(s["iqm_ci"], s["runs"]),
             per_run, p[2 * key], p[2 * key + 1]))
     return lines
 
@@ -129,7 +131,7 @@ def figure(out):
         mat = np.stack(series)
         g = np.arange(mat.shape[1])
         mean = mat.mean(0)
-        ax.plot(g, mean, color=color, label="%s (%d runs)" % (label, len(series)))
+        ax.plot(g, mean, color=color, label="%s (%d run%s)" % (label, len(series), "" if len(series) == 1 else "s"))
         if len(series) > 1:
             # 95% bootstrap band of the mean over runs, per generation.
             rng = np.random.default_rng(0)
@@ -166,7 +168,7 @@ def section():
         for key, what in ((0, "distance (R_eval)"), (1, "violating exploration steps")):
             out += ["**%s, protocol `%s`** — each champion on 3 seeds × 20 lifetimes; mean "
                     "and IQM over runs × 4 goals with 95%% stratified-bootstrap intervals "
-                    "(`tools/stats.py`)." % (what.capitalize(), proto), "",
+                    "(`tools/stats.py`)." % (what[0].upper() + what[1:], proto), "",
                     "| method | runs | mean [95% CI] | IQM [95% CI] | per run | paper (mean ± sd) |",
                     "|---|---|---|---|---|---|"] + table(rows, key) + [""]
     lines, counts = ordering(seeds)
