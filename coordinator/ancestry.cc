@@ -63,7 +63,7 @@ absl::Status CheckCheckpointFormat(const v1::Checkpoint& c) {
 }
 
 absl::StatusOr<std::vector<std::shared_ptr<const LineageNode>>> DecodeAncestry(
-    const v1::Checkpoint& c) {
+    const v1::Checkpoint& c, int obs_dim) {
   auto bad = [](const std::string& what) {
     return absl::DataLossError(absl::StrCat("checkpoint: ", what));
   };
@@ -82,6 +82,7 @@ absl::StatusOr<std::vector<std::shared_ptr<const LineageNode>>> DecodeAncestry(
       init.config.policy_init = *kind;
       init.config.initial_sigma = e.init_sigma();
       init.config.initial_learning_rate = e.init_learning_rate();
+      init.config.obs_dim = obs_dim;  // the run's environment (SPEC §6)
       if (absl::Status st = CheckInit(init, f); !st.ok()) {
         return bad(std::string(st.message()));
       }

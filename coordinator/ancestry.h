@@ -26,9 +26,11 @@ void EncodeAncestry(absl::Span<const std::shared_ptr<const LineageNode>> nodes,
 absl::Status CheckCheckpointFormat(const v1::Checkpoint& c);
 
 // The parents' lineages of `c`, every entry checked (DataLoss naming the
-// field), after CheckCheckpointFormat.
+// field), after CheckCheckpointFormat. `obs_dim`: the run's environment's
+// observation size, which the inits take (the checkpoint's config names the
+// environment; the ancestry table does not repeat it).
 absl::StatusOr<std::vector<std::shared_ptr<const LineageNode>>> DecodeAncestry(
-    const v1::Checkpoint& c);
+    const v1::Checkpoint& c, int obs_dim = kObsDim);
 
 }  // namespace mlin
 

@@ -150,7 +150,9 @@ absl::Status ValidateCheckpoint(const v1::Checkpoint& c, const GaConfig& ga) {
   }
   // The lineages: the elite is copied bit for bit into every later
   // generation, so a value no worker would accept is refused here, by name.
-  if (auto nodes = DecodeAncestry(c); !nodes.ok()) return nodes.status();
+  if (auto nodes = DecodeAncestry(c, ga.init.obs_dim); !nodes.ok()) {
+    return nodes.status();
+  }
   const int64_t want = static_cast<int64_t>(c.generation() + 1) * ga.population;
   if (c.evaluations_done() != want) {
     return bad(absl::StrCat("evaluations_done = ", c.evaluations_done(),
@@ -215,7 +217,7 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
   if (resume_from) {
     const v1::Checkpoint& c = *resume_from;
     if (absl::Status st = ValidateCheckpoint(c, ga); !st.ok()) return st;
-    auto parent_nodes = DecodeAncestry(c);
+    auto parent_nodes = DecodeAncestry(c, ga.init.obs_dim);
     if (!parent_nodes.ok()) return parent_nodes.status();
     std::vector<Genome> parents;
     if (materialize) {

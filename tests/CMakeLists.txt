@@ -6,6 +6,7 @@ set(MLIN_INTEGRATION_CASES
   three_workers_match_local_threads
   point_goal_two_workers_match_local_threads
   point_goal_refuses_a_worker_without_it
+  point_goal_killed_and_resumed_on_workers
   worker_killed_mid_run
   lineage_caches_warm_cold_and_evicting
   worker_restarted_with_an_empty_cache

@@ -591,6 +591,23 @@ class IntegrationTest(unittest.TestCase):
         self.assertIn("resuming after generation", self.coordinator_log())
         self.assert_same_run("slow", run_dir)
 
+    def test_point_goal_killed_and_resumed_on_workers(self):
+        # A PointGoal run on two workers, killed after generation 2 and
+        # resumed from its checkpoint (lineages of the 42,109-parameter
+        # layout): the same metrics and champion as local threads.
+        ports = [self.cluster.worker()[1] for _ in range(2)]
+        run_dir = os.path.join(self.tmp, "run_resume_pg")
+        p, _ = self.cluster.coordinator(self.config("slow_point_goal"), run_dir, ports)
+        wait_for(lambda: generations_done(run_dir) >= 3, "generation 2's metrics")
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=TIMEOUT)
+        self.assertLess(generations_done(run_dir), 8, "run ended before the kill")
+        p2, _ = self.cluster.coordinator(self.config("slow_point_goal"), run_dir, ports,
+                                         extra=["--resume"], name="coordinator_resumed")
+        self.assertEqual(p2.wait(timeout=TIMEOUT), 0, self.coordinator_log("coordinator_resumed"))
+        self.assertIn("resuming after generation", self.coordinator_log("coordinator_resumed"))
+        self.assert_same_run("slow_point_goal", run_dir)
+
     def test_hung_worker_times_out_and_work_moves(self):
         procs = [self.cluster.worker() for _ in range(2)]
         run_dir = os.path.join(self.tmp, "run_hung")
