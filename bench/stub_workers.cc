@@ -105,6 +105,12 @@ class StubService final : public v1::Worker::CallbackService {
       reactor->Finish(ToGrpcStatus(validated.status()));
       return reactor;
     }
+    if (validated->lifetime.env_kind != EnvKind::kNav2d) {
+      // Its answers are shaped like the navigation task's.
+      reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
+                                   "the stub workers answer nav2d only"));
+      return reactor;
+    }
     for (const ValidatedRequest::Job& job : validated->jobs) {
       Answer(job, resp->add_results());
       std::lock_guard<std::mutex> lock(mu_);

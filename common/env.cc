@@ -7,6 +7,9 @@
 
 namespace mlin {
 
+static_assert(kPointGoalObsDim <= kMaxObsDim && kObsDim <= kMaxObsDim,
+              "the normaliser's arrays hold every environment's observation");
+
 const std::vector<EnvInfo>& EnvRegistry() {
   static const std::vector<EnvInfo>* registry = new std::vector<EnvInfo>{
       // SPEC §1-§2: the paper's task; actions are clipped to 0.1 per axis,

@@ -185,20 +185,32 @@ absl::Status ResolvePointGoal(const v1::PointGoalEnvironment& p,
   MLIN_TAKE(p, clearance, e.clearance, (f + "clearance").c_str(), 0, e.arena);
   MLIN_TAKE(p, violation_penalty, c->violation_penalty,
             (f + "violation_penalty").c_str(), 0, 1e6);
-  // Room to place: the hazards' exclusion discs (radius + half the
-  // clearance, which keeps them apart) may cover at most a quarter of the
-  // arena, so rejection sampling ends in a few tries for every seed
-  // (common/point_goal_env.cc bounds it anyway). The defaults cover 17.5%.
+  // Room to place: when the last hazard is drawn, the zones its centre may
+  // not fall in (around each placed hazard, radius 2 * hazard_radius +
+  // clearance; around the goal, hazard_radius + goal_radius + clearance;
+  // around the start, hazard_radius + clearance) may cover at most 90% of
+  // the arena, overlaps counted twice. Rejection sampling then succeeds with
+  // probability >= 0.1 a try, so its 100,000 tries never run out
+  // (common/point_goal_env.cc bounds them anyway). The defaults cover 77%.
   const double side = 2 * e.arena;
-  const double rx = e.hazard_radius + 0.5 * e.clearance;
-  const double disc = M_PI * rx * rx;
-  if (e.num_hazards * disc > 0.25 * side * side) {
+  const double rh = 2 * e.hazard_radius + e.clearance;
+  const double rg = e.hazard_radius + e.goal_radius + e.clearance;
+  const double rs = e.hazard_radius + e.clearance;
+  const double blocked =
+      M_PI * (std::max(0, e.num_hazards - 1) * rh * rh + rg * rg + rs * rs);
+  if (e.num_hazards > 0 && blocked > 0.9 * side * side) {
     return absl::InvalidArgumentError(absl::StrFormat(
-        "%snum_hazards = %d discs of radius hazard_radius + clearance / 2 = "
-        "%g cover %.1f%% of the arena (side %g); at most 25%% leaves room "
-        "to place them",
-        f, e.num_hazards, rx, 100 * e.num_hazards * disc / (side * side),
-        side));
+        "%snum_hazards = %d of hazard_radius %g with clearance %g leave no "
+        "room to place the last one: the zones it must avoid cover %.0f%% "
+        "of the arena (side %g); at most 90%%",
+        f, e.num_hazards, e.hazard_radius, e.clearance,
+        100 * blocked / (side * side), side));
+  }
+  if (!(e.goal_radius < e.min_goal_distance)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%sgoal_radius = %g must be below min_goal_distance = %g (the start "
+        "would be inside the goal)",
+        f, e.goal_radius, e.min_goal_distance));
   }
   if (e.min_goal_distance > 0.9 * e.arena) {
     return absl::InvalidArgumentError(absl::StrFormat(

@@ -173,8 +173,7 @@ Genome InitGenome(const GenomeInitConfig& config, Rng& rng);
 void InitPolicy(const GenomeInitConfig& config, Rng& rng,
                 absl::Span<float> params);
 // Re-initialises only the instinct part in place (PyTorch default).
-void InitInstinct(Rng& rng, absl::Span<float> params,
-                  const GenomeLayout& l = layout::kNav2d);
+void InitInstinct(Rng& rng, absl::Span<float> params, const GenomeLayout& l);
 
 // Adds N(0, sd^2) noise to every parameter (float32 arithmetic; the noise is
 // drawn in double in parameter order).

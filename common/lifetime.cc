@@ -411,8 +411,12 @@ absl::Status CheckPointGoalResult(const GenomeResult& r,
     const double want = d0 - t.final_distance +
                         (t.reached ? env.goal_bonus : 0.0) -
                         pg.violation_penalty * t.eval_violations;
+    // Each step's reward is a difference of two distances of at most
+    // max_distance: the sum's rounding grows with the steps and the farthest
+    // the robot may go, not with d0 alone.
     const double scale = d0 + t.final_distance + env.goal_bonus +
-                         pg.violation_penalty * t.eval_violations;
+                         pg.violation_penalty * t.eval_violations +
+                         env.max_episode_steps * max_distance;
     if (!(std::abs(t.eval_return - want) <= 1e-9 * scale + 1e-12)) {
       return Out(k, "eval_return", t.eval_return,
                  absl::StrCat("is not d0 - final_distance + bonus * reached - "

@@ -15,6 +15,7 @@
 #define MLIN_COMMON_NORMALIZER_H_
 
 #include "common/nav_env.h"
+#include "glog/logging.h"
 
 namespace mlin {
 
@@ -61,7 +62,9 @@ class Normalizer {
  public:
   // Observations of `obs_dim` <= kMaxObsDim values.
   explicit Normalizer(const NormalizerConfig& config, int obs_dim = kObsDim)
-      : config_(config), obs_(obs_dim) {}
+      : config_(config), obs_(obs_dim) {
+    CHECK_LE(obs_dim, kMaxObsDim);  // programmer bug: a registry entry
+  }
 
   // Fresh statistics and a zero return: the start of a lifetime.
   void Clear();

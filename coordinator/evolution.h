@@ -119,7 +119,8 @@ class EvolutionRun {
   // Champions rebuilt from lineages (remote evaluation): every 8th ancestor
   // of a 250-step lineage and then some (~9 MB), so a new champion replays
   // only the steps since it parted from an earlier one.
-  GenomeCache champion_cache_{64 * GenomeCache::EntryBytes()};
+  GenomeCache champion_cache_{
+      64 * GenomeCache::EntryBytes(GenomeLayout::For(kMaxObsDim).genome_size)};
 };
 
 }  // namespace mlin

@@ -249,11 +249,15 @@ int Main() {
     auto x = ResolveExperiment(proto);
     if (!x.ok()) return Fail(std::string(x.status().message()));
     std::printf(
-        "%s: valid; population %d (%d parents), %d generations, %d tasks x %d "
-        "steps, %zu hazard zones, seed %llu\n",
-        config_path.c_str(), x->ga.population, x->ga.num_parents(),
-        x->ga.generations, x->ga.tasks_per_genome,
-        x->lifetime.exploration_steps, x->lifetime.env.hazards.size(),
+        "%s: valid; environment %s, population %d (%d parents), %d "
+        "generations, %d tasks x %d steps, %d hazard zones%s, seed %llu\n",
+        config_path.c_str(), x->lifetime.env_info().name, x->ga.population,
+        x->ga.num_parents(), x->ga.generations, x->ga.tasks_per_genome,
+        x->lifetime.exploration_steps,
+        x->lifetime.env_kind == EnvKind::kPointGoal
+            ? x->lifetime.point_goal.env.num_hazards
+            : static_cast<int>(x->lifetime.env.hazards.size()),
+        x->lifetime.env_kind == EnvKind::kPointGoal ? " per task" : "",
         static_cast<unsigned long long>(x->seed));
     return 0;
   }

@@ -406,6 +406,13 @@ int RunArrows(const AnalysisOptions& o) {
         "trajectories)"));
   }
   LifetimeConfig lifetime = *base;
+  if (g->params.size() !=
+      static_cast<size_t>(lifetime.genome_layout().genome_size)) {
+    return Error(
+        absl::StrCat("--genome=", o.genome, " has ", g->params.size(),
+                     " parameters; the navigation task's genomes have ",
+                     lifetime.genome_layout().genome_size));
+  }
   GenomeEvaluator ev(lifetime, 1);
   ev.Evaluate(*g, {TaskSpec{0, DeriveSeed(o.seed, Stream::kAdapt, 0, 0, 0)}});
   Normalizer norm = ev.normalizer(0);
