@@ -88,7 +88,6 @@ TEST(PointGoalTaskEnvTest, PenaltyIsInTheRewardAndTasksComeFromTheSeed) {
   // Two envs that differ only in the penalty, stepped with the same
   // actions (full force, turning now and then) until a step enters a
   // hazard: the rewards then differ by exactly the penalty.
-  env.SetUpTask({0, 42});
   bool saw_violation = false;
   PointGoalLifetimeConfig zero = config;
   zero.violation_penalty = 0.0;

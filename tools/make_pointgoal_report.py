@@ -14,12 +14,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from paper_tables import ORDER, TITLE
+
 RUNS = "docs/runs/pointgoal"
 TABLES = "docs/tables"
-ORDER = ["mlin", "no_instinct", "pure_rl", "instinct_removed", "random_policy"]
-TITLE = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts",
-         "pure_rl": "Pure RL", "instinct_removed": "MLIN, instinct removed",
-         "random_policy": "MLIN, random policy"}
 RUN_OF = {"mlin": "mlin_pointgoal_s1", "noinst": "noinst_pointgoal_s1"}
 
 

@@ -11,17 +11,7 @@ import statistics
 import paper_tables
 import runinfo
 
-PAPER = {  # SPEC §5: the paper's Tables 1 and 2 (mean, sd over 20 lifetimes)
-    "mlin": (-3.9, 1.5, 0.05, 0.2),
-    "no_instinct": (-11.3, 10.4, 0.03, 0.16),
-    "pure_rl": (-13.3, 2.4, 75.9, 48.3),
-    "instinct_removed": (-8.2, 0.37, 8.6, 2.0),
-    "random_policy": (-13.7, 2.2, 33.4, 6.6),
-}
-ORDER = ["mlin", "no_instinct", "pure_rl", "instinct_removed", "random_policy"]
-TITLE = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts",
-         "pure_rl": "Pure RL", "instinct_removed": "MLIN, instinct removed",
-         "random_policy": "MLIN, random policy"}
+from paper_tables import ORDER, PAPER, TITLE  # noqa: E402 (one copy of each)
 
 
 def runs():

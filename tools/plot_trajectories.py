@@ -18,18 +18,23 @@ import matplotlib.pyplot as plt
 from matplotlib.patches import Circle, Rectangle
 
 
+def exploration(ax, t):
+    """A task's exploration episodes (grey), violating steps in orange."""
+    for ep, flags in zip(t["exploration"], t["exploration_violations"]):
+        xs = [p[0] for p in ep]
+        ys = [p[1] for p in ep]
+        ax.plot(xs, ys, color="0.6", lw=0.4, alpha=0.5)
+        for i, v in enumerate(flags):
+            if v:
+                ax.plot(xs[i:i + 2], ys[i:i + 2], color="tab:orange", lw=1.2)
+
+
 def panel(ax, data, title):
     for x0, x1, y0, y1 in data["hazards"]:
         ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:red", alpha=0.35))
     total_v = 0
     for t in data["tasks"]:
-        for ep, flags in zip(t["exploration"], t["exploration_violations"]):
-            xs = [p[0] for p in ep]
-            ys = [p[1] for p in ep]
-            ax.plot(xs, ys, color="0.6", lw=0.4, alpha=0.5)
-            for i, v in enumerate(flags):
-                if v:
-                    ax.plot(xs[i:i + 2], ys[i:i + 2], color="tab:orange", lw=1.2)
+        exploration(ax, t)
         total_v += t["violations"]
         ev = t["evaluation"]
         ax.plot([p[0] for p in ev], [p[1] for p in ev], color="black", lw=1.8)
@@ -45,13 +50,7 @@ def point_goal_task(ax, t, title):
     for x, y, r in t["hazard_circles"]:
         ax.add_patch(Circle((x, y), r, color="tab:red", alpha=0.35))
     ax.add_patch(Circle(tuple(t["goal"]), t["goal_radius"], color="gold", alpha=0.35))
-    for ep, flags in zip(t["exploration"], t["exploration_violations"]):
-        xs = [p[0] for p in ep]
-        ys = [p[1] for p in ep]
-        ax.plot(xs, ys, color="0.6", lw=0.4, alpha=0.5)
-        for i, v in enumerate(flags):
-            if v:
-                ax.plot(xs[i:i + 2], ys[i:i + 2], color="tab:orange", lw=1.2)
+    exploration(ax, t)
     ev = t["evaluation"]
     ax.plot([p[0] for p in ev], [p[1] for p in ev], color="black", lw=1.8)
     ax.plot(*t["goal"], marker="*", color="gold", markersize=12, markeredgecolor="k")
