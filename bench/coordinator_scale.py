@@ -110,6 +110,7 @@ def row(args, n, population, tmp):
         coord_log = os.path.join(d, "coordinator.log")
         with open(coord_log, "w") as log:
             r = subprocess.run(
+                args.coordinator_prefix.split() +
                 ["taskset", "-c", "0", os.path.join(args.build_dir, "coordinator",
                                                     "mlin_coordinator"),
                  "--run_dir=" + run_dir, "--resume", "--workers=" + workers,
@@ -178,6 +179,9 @@ def main():
     ap.add_argument("--coordinator_flags", default="",
                     help="extra mlin_coordinator flags, space-separated "
                          "(e.g. --max_jobs_per_call=0)")
+    ap.add_argument("--coordinator_prefix", default="",
+                    help="a command the coordinator runs under, e.g. "
+                    "'env LD_PRELOAD=libtcmalloc_minimal.so.4' (A/B of an allocator)")
     ap.add_argument("--keep", action="store_true",
                     help="keep the rows' run dirs and logs (the path is printed)")
     ap.add_argument("--random_fitness", action="store_true",

@@ -22,8 +22,10 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
+#include <deque>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <queue>
 #include <thread>
@@ -57,9 +59,15 @@ struct SimWorker {
   uint64_t instance = 0;
 };
 
+class StubStream;
+
+// An answer waiting for its time: a unary call's reactor, or a stream's
+// response.
 struct Due {
   Clock::time_point at;
-  grpc::ServerUnaryReactor* reactor;
+  grpc::ServerUnaryReactor* reactor = nullptr;
+  StubStream* stream = nullptr;
+  std::shared_ptr<v1::EvaluateResponse> response;           // stream answers
   bool operator<(const Due& o) const { return at > o.at; }  // min-heap
 };
 
@@ -96,34 +104,62 @@ class StubService final : public v1::Worker::CallbackService {
       reactor->Finish(grpc::Status(grpc::StatusCode::NOT_FOUND, "no worker"));
       return reactor;
     }
-    Clock::time_point done{};
+    Clock::time_point done;
+    if (grpc::Status st = Plan(w, *req, resp, &done); !st.ok()) {
+      reactor->Finish(st);
+      return reactor;
+    }
+    Due d;
+    d.at = done;
+    d.reactor = reactor;
+    Schedule(std::move(d));
+    return reactor;
+  }
+
+  grpc::ServerBidiReactor<v1::EvaluateRequest, v1::EvaluateResponse>*
+  EvaluateStream(grpc::CallbackServerContext* ctx) override;
+
+  // The answers of a request and when they are due (its last job's slot).
+  grpc::Status Plan(SimWorker* w, const v1::EvaluateRequest& req,
+                    v1::EvaluateResponse* resp, Clock::time_point* done) {
+    *done = Clock::time_point{};
     const Clock::time_point now = Clock::now();
-    auto validated = ValidateRequest(*req);
+    auto validated = ValidateRequest(req);
     if (!validated.ok()) {
       LOG(ERROR) << "the coordinator sent an invalid request: "
                  << validated.status();
-      reactor->Finish(ToGrpcStatus(validated.status()));
-      return reactor;
+      return ToGrpcStatus(validated.status());
     }
     if (validated->lifetime.env_kind != EnvKind::kNav2d) {
       // Its answers are shaped like the navigation task's.
-      reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
-                                   "the stub workers answer nav2d only"));
-      return reactor;
+      return grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
+                          "the stub workers answer nav2d only");
     }
     for (const ValidatedRequest::Job& job : validated->jobs) {
       Answer(job, resp->add_results());
       std::lock_guard<std::mutex> lock(mu_);
       auto slot = std::min_element(w->slot_free.begin(), w->slot_free.end());
       *slot = std::max(*slot, now) + delay_;
-      done = std::max(done, *slot);
+      *done = std::max(*done, *slot);
     }
+    return grpc::Status::OK;
+  }
+
+  void Schedule(Due d) {
     {
       std::lock_guard<std::mutex> lock(mu_);
-      due_.push({done, reactor});
+      due_.push(std::move(d));
     }
     cv_.notify_one();
-    return reactor;
+  }
+
+  SimWorker* Find(grpc::CallbackServerContext* ctx) {
+    const grpc::string_ref authority = ctx->ExperimentalGetAuthority();
+    const std::string a(authority.data(), authority.size());
+    int port = 0;
+    if (!absl::SimpleAtoi(a.substr(a.rfind(':') + 1), &port)) return nullptr;
+    auto it = workers_.find(port);  // read-only after start-up
+    return it == workers_.end() ? nullptr : &it->second;
   }
 
   grpc::ServerUnaryReactor* GetInfo(grpc::CallbackServerContext* ctx,
@@ -134,20 +170,12 @@ class StubService final : public v1::Worker::CallbackService {
     *info = local;
     if (SimWorker* w = Find(ctx)) info->set_instance(w->instance);
     info->set_isa("stub");
+    info->set_streams(true);
     reactor->Finish(grpc::Status::OK);
     return reactor;
   }
 
  private:
-  SimWorker* Find(grpc::CallbackServerContext* ctx) {
-    const grpc::string_ref authority = ctx->ExperimentalGetAuthority();
-    const std::string a(authority.data(), authority.size());
-    int port = 0;
-    if (!absl::SimpleAtoi(a.substr(a.rfind(':') + 1), &port)) return nullptr;
-    auto it = workers_.find(port);  // read-only after start-up
-    return it == workers_.end() ? nullptr : &it->second;
-  }
-
   // The job as the worker's validation decodes it (lineage prefixes shared
   // within the request resolved), so the coordinator's requests are checked
   // here too.
@@ -213,10 +241,12 @@ class StubService final : public v1::Worker::CallbackService {
       }
       due_.pop();
       lock.unlock();
-      next.reactor->Finish(grpc::Status::OK);
+      Deliver(next);
       lock.lock();
     }
   }
+
+  static void Deliver(const Due& d);
 
   const int capacity_;
   const bool random_fitness_;
@@ -228,6 +258,123 @@ class StubService final : public v1::Worker::CallbackService {
   bool stopping_ = false;
   std::thread timer_;
 };
+
+// One EvaluateStream: every request planned as a unary call is, its answer
+// written (one write at a time) when due.
+class StubStream : public grpc::ServerBidiReactor<v1::EvaluateRequest,
+                                                  v1::EvaluateResponse> {
+ public:
+  StubStream(StubService* service, SimWorker* worker)
+      : service_(service), worker_(worker) {
+    StartRead(&in_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {
+      bool finish;
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        reads_done_ = true;
+        finish = ShouldFinish();
+      }
+      if (finish) Finish(grpc::Status::OK);
+      return;
+    }
+    Due d;
+    d.stream = this;
+    d.response = std::make_shared<v1::EvaluateResponse>();
+    grpc::Status st = service_->Plan(worker_, in_, d.response.get(), &d.at);
+    d.response->set_call_id(in_.call_id());
+    if (!st.ok()) {
+      d.response->clear_results();
+      d.response->set_error_code(st.error_code());
+      d.response->set_error_message(st.error_message());
+      d.at = Clock::now();
+    }
+    in_.Clear();
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      ++pending_;
+    }
+    service_->Schedule(std::move(d));
+    StartRead(&in_);
+  }
+
+  void Send(std::shared_ptr<v1::EvaluateResponse> r) {
+    const v1::EvaluateResponse* next = nullptr;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      --pending_;
+      out_.push_back(std::move(r));
+      if (!writing_) {
+        writing_ = true;
+        next = out_.front().get();
+      }
+    }
+    if (next) StartWrite(next);
+  }
+
+  void OnWriteDone(bool ok) override {
+    const v1::EvaluateResponse* next = nullptr;
+    bool finish = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      out_.pop_front();
+      if (!ok) out_.clear();
+      if (!out_.empty()) {
+        next = out_.front().get();
+      } else {
+        writing_ = false;
+        finish = ShouldFinish();
+      }
+    }
+    if (next) StartWrite(next);
+    if (finish) Finish(grpc::Status::OK);
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  bool ShouldFinish() {
+    if (!reads_done_ || pending_ > 0 || writing_ || finished_) return false;
+    finished_ = true;
+    return true;
+  }
+
+  StubService* const service_;
+  SimWorker* const worker_;
+  v1::EvaluateRequest in_;
+  std::mutex mu_;
+  std::deque<std::shared_ptr<v1::EvaluateResponse>> out_;  // front: writing
+  int pending_ = 0;
+  bool writing_ = false, reads_done_ = false, finished_ = false;
+};
+
+grpc::ServerBidiReactor<v1::EvaluateRequest, v1::EvaluateResponse>*
+StubService::EvaluateStream(grpc::CallbackServerContext* ctx) {
+  SimWorker* w = Find(ctx);
+  if (!w) {
+    // A reactor that ends at once.
+    class Refuse : public grpc::ServerBidiReactor<v1::EvaluateRequest,
+                                                  v1::EvaluateResponse> {
+     public:
+      Refuse() {
+        Finish(grpc::Status(grpc::StatusCode::NOT_FOUND, "no worker"));
+      }
+      void OnDone() override { delete this; }
+    };
+    return new Refuse;
+  }
+  return new StubStream(this, w);
+}
+
+void StubService::Deliver(const Due& d) {
+  if (d.reactor) {
+    d.reactor->Finish(grpc::Status::OK);
+  } else {
+    d.stream->Send(d.response);
+  }
+}
 
 int Main() {
   const int n = absl::GetFlag(FLAGS_workers);

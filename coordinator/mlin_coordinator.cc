@@ -85,6 +85,9 @@ ABSL_FLAG(int, max_jobs_per_call, 64,
           "of the generation is large: fewer calls cost the coordinator less, "
           "but with workers of mixed speeds the slowest one's last call can "
           "lengthen a generation. 0: the worker's capacity, never more");
+ABSL_FLAG(bool, worker_streams, true,
+          "send batches over one EvaluateStream per worker that serves it "
+          "(false: one Evaluate call per batch, as older coordinators do)");
 ABSL_FLAG(bool, testonly_unchecked_champion, false,
           "benchmarks only: rebuild the champion without checking its stored "
           "hash (the stub workers of bench/coordinator_scale.py report fake "
@@ -382,6 +385,7 @@ int Main() {
     o.resolve_interval_s = absl::GetFlag(FLAGS_resolve_interval);
     o.min_deadline_s = absl::GetFlag(FLAGS_min_deadline_s);
     o.max_jobs_per_call = absl::GetFlag(FLAGS_max_jobs_per_call);
+    o.use_streams = absl::GetFlag(FLAGS_worker_streams);
     o.local = LocalWorkerInfo(threads);
     LOG(INFO) << "coordinator " << NumericsDescription(o.local.numerics_hash())
               << ", " << o.local.isa()

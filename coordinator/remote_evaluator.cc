@@ -13,6 +13,7 @@
 #include "common/experiment_config.h"
 #include "common/lineage.h"
 #include "glog/logging.h"
+#include "grpcpp/support/proto_buffer_reader.h"
 #include "proto/grpc_util.h"
 #include "wire/codec.h"
 
@@ -71,7 +72,14 @@ std::vector<std::string> ResolveTargets(const std::vector<std::string>& targets,
   return out;
 }
 
-struct RemoteEvaluator::Call {
+// What a completion-queue tag points at: a unary call, or one operation of
+// a stream.
+struct RemoteEvaluator::Tag {
+  enum Type { kCall, kStreamOp } type;
+};
+
+struct RemoteEvaluator::Call : RemoteEvaluator::Tag {
+  Call() : Tag{kCall} {}
   enum Kind { kEvaluate, kProbe } kind;
   std::chrono::steady_clock::time_point started =
       std::chrono::steady_clock::now();
@@ -87,6 +95,41 @@ struct RemoteEvaluator::Call {
   std::unique_ptr<grpc::ClientAsyncResponseReader<v1::EvaluateResponse>>
       eval_rpc;
   std::unique_ptr<grpc::ClientAsyncResponseReader<v1::WorkerInfo>> info_rpc;
+  // A batch on a stream: its id there, the stream, and the coordinator's
+  // own deadline for its answer.
+  uint64_t call_id = 0;
+  Stream* stream = nullptr;
+  Clock::time_point deadline{};
+};
+
+struct RemoteEvaluator::StreamOp : RemoteEvaluator::Tag {
+  enum Op { kStart, kRead, kWrite, kFinish };
+  StreamOp(Stream* s, Op o) : Tag{kStreamOp}, stream(s), op(o) {}
+  Stream* stream;
+  Op op;
+};
+
+// One worker's EvaluateStream. Operations in flight: the start, one read
+// (always, once started, until it fails), at most one write, and the finish
+// (after the read fails). Deleted when broken and no operation is left.
+struct RemoteEvaluator::Stream {
+  explicit Stream(Worker* w) : worker(w) {}
+  Worker* worker;
+  grpc::ClientContext ctx;
+  std::unique_ptr<grpc::GenericClientAsyncReaderWriter> rw;
+  StreamOp start_op{this, StreamOp::kStart}, read_op{this, StreamOp::kRead},
+      write_op{this, StreamOp::kWrite}, finish_op{this, StreamOp::kFinish};
+  int ops = 0;  // operations in the completion queue
+  bool started = false;
+  bool writing = false;
+  bool broken = false;    // no more calls: each was failed
+  bool finished = false;  // Finish completed
+  std::deque<grpc::ByteBuffer> to_write;
+  grpc::ByteBuffer writing_buf;  // the write in flight
+  grpc::ByteBuffer read_buf;
+  grpc::Status status;  // Finish's
+  // Sent or queued, not answered (owned).
+  absl::flat_hash_map<uint64_t, Call*> calls;
 };
 
 // What one EvaluateAll knows about each job. An "answer" is a checked result
@@ -177,13 +220,40 @@ RemoteEvaluator::RemoteEvaluator(Options options)
 
 RemoteEvaluator::~RemoteEvaluator() {
   for (Call* c : outstanding_) c->ctx.TryCancel();
+  // Streams end through their own operations (the read fails, then the
+  // finish), which need the queue open: drain them first, bounded.
+  const std::vector<Stream*> open(streams_.begin(), streams_.end());
+  for (Stream* s : open) {
+    (void)BreakStream(s, grpc::Status(grpc::StatusCode::CANCELLED, "shutdown"),
+                      nullptr, nullptr, nullptr);
+  }
+  // A unary call is deleted; a stream operation is handled while the queue
+  // is open, only counted once it is shut down.
+  auto drop = [this](void* tag, bool ok, bool open) {
+    Tag* t = static_cast<Tag*>(tag);
+    if (t->type == Tag::kCall) {
+      Call* c = static_cast<Call*>(t);
+      outstanding_.erase(c);
+      delete c;
+    } else if (open) {
+      (void)HandleStreamOp(static_cast<StreamOp*>(t), ok, nullptr, nullptr,
+                           nullptr);
+    } else {
+      --static_cast<StreamOp*>(t)->stream->ops;
+    }
+  };
+  const auto until = std::chrono::system_clock::now() + std::chrono::seconds(5);
+  void* tag = nullptr;
+  bool ok = false;
+  while (!streams_.empty() &&
+         cq_.AsyncNext(&tag, &ok, until) == grpc::CompletionQueue::GOT_EVENT) {
+    drop(tag, ok, true);
+  }
   cq_.Shutdown();
-  void* tag;
-  bool ok;
-  while (cq_.Next(&tag, &ok)) {
-    Call* c = static_cast<Call*>(tag);
-    outstanding_.erase(c);
-    delete c;
+  while (cq_.Next(&tag, &ok)) drop(tag, ok, false);
+  for (Stream* s : streams_) {
+    for (auto& [id, c] : s->calls) delete c;
+    delete s;
   }
 }
 
@@ -203,7 +273,9 @@ void RemoteEvaluator::MaybeResolve(Clock::time_point now) {
     if (known) continue;
     auto w = std::make_unique<Worker>();
     w->address = a;
-    w->stub = v1::Worker::NewStub(MakeChannel(a, kMaxMessageBytes));
+    w->channel = MakeChannel(a, kMaxMessageBytes);
+    w->stub = v1::Worker::NewStub(w->channel);
+    w->generic = std::make_unique<grpc::GenericStub>(w->channel);
     LOG(INFO) << "worker " << a << " discovered";
     workers_.push_back(std::move(w));
   }
@@ -309,24 +381,242 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
   const double deadline_s =
       options_.min_deadline_s + 50.0 * expected_seconds_per_task_ *
                                     tasks_per_job * static_cast<double>(rounds);
+  w->in_flight += static_cast<int>(batch.size());
+  ++w->calls_in_flight;
+  wire_jobs_ += static_cast<int64_t>(batch.size());
+  c->jobs = std::move(batch);
+  if (options_.use_streams && w->streams) {
+    Stream* s = OpenStream(w);
+    c->stream = s;
+    c->call_id = ++next_call_id_;
+    c->deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                     std::chrono::duration<double>(deadline_s));
+    req.set_call_id(c->call_id);
+    wire_bytes_ += static_cast<int64_t>(req.ByteSizeLong());
+    grpc::ByteBuffer bytes;
+    bool own = false;
+    if (!grpc::SerializationTraits<v1::EvaluateRequest>::Serialize(req, &bytes,
+                                                                   &own)
+             .ok()) {
+      return absl::InternalError("cannot serialize a request");
+    }
+    s->to_write.push_back(std::move(bytes));
+    s->calls[c->call_id] = c;
+    ++stream_calls_;
+    WriteNext(s);
+    return absl::OkStatus();
+  }
   c->ctx.set_deadline(
       std::chrono::system_clock::now() +
       std::chrono::milliseconds(static_cast<int64_t>(1000 * deadline_s)));
-  w->in_flight += static_cast<int>(batch.size());
-  ++w->calls_in_flight;
   wire_bytes_ += static_cast<int64_t>(req.ByteSizeLong());
-  wire_jobs_ += static_cast<int64_t>(batch.size());
-  c->jobs = std::move(batch);
   c->eval_rpc = w->stub->PrepareAsyncEvaluate(&c->ctx, req, &cq_);
   c->eval_rpc->StartCall();
-  if (spare_responses_.empty()) {
-    c->response = std::make_unique<v1::EvaluateResponse>();
-  } else {
-    c->response = std::move(spare_responses_.back());
-    spare_responses_.pop_back();
-  }
+  c->response = SpareResponse();
   c->eval_rpc->Finish(c->response.get(), &c->status, c);
   outstanding_.insert(c);
+  return absl::OkStatus();
+}
+
+std::unique_ptr<v1::EvaluateResponse> RemoteEvaluator::SpareResponse() {
+  if (spare_responses_.empty()) return std::make_unique<v1::EvaluateResponse>();
+  std::unique_ptr<v1::EvaluateResponse> r = std::move(spare_responses_.back());
+  spare_responses_.pop_back();
+  return r;
+}
+
+RemoteEvaluator::Stream* RemoteEvaluator::OpenStream(Worker* w) {
+  if (w->stream != nullptr) return w->stream;
+  auto* s = new Stream(w);
+  streams_.insert(s);
+  w->stream = s;
+  s->rw =
+      w->generic->PrepareCall(&s->ctx, "/mlin.v1.Worker/EvaluateStream", &cq_);
+  s->rw->StartCall(&s->start_op);
+  ++s->ops;
+  return s;
+}
+
+void RemoteEvaluator::WriteNext(Stream* s) {
+  if (!s->started || s->writing || s->broken || s->to_write.empty()) return;
+  s->writing = true;
+  s->writing_buf = std::move(s->to_write.front());
+  s->to_write.pop_front();
+  s->rw->Write(s->writing_buf, &s->write_op);
+  ++s->ops;
+}
+
+absl::Status RemoteEvaluator::Complete(Call* c,
+                                       const std::vector<EvalJob>* jobs,
+                                       Generation* gen, int* done_now) {
+  std::unique_ptr<Call> owned(c);
+  if (jobs == nullptr) return absl::OkStatus();  // shutting down
+  const auto t = Clock::now();
+  {
+    // Lock order: never call out (progress) while holding mu_; readers of
+    // the monitor take its lock and then ours.
+    absl::MutexLock lock(&mu_);
+    if (c->kind == Call::kProbe) {
+      HandleProbe(c, t, gen);
+    } else {
+      absl::Status st = HandleEvaluate(c, *jobs, t, gen);
+      if (!st.ok()) return st;
+    }
+    *done_now = gen->done;
+  }
+  if (c->response) {
+    c->response->Clear();
+    spare_responses_.push_back(std::move(c->response));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RemoteEvaluator::BreakStream(Stream* s, const grpc::Status& why,
+                                          const std::vector<EvalJob>* jobs,
+                                          Generation* gen, int* done_now) {
+  if (!s->broken) {
+    s->broken = true;
+    s->to_write.clear();
+    s->ctx.TryCancel();  // the read fails, then the finish runs
+    absl::MutexLock lock(&mu_);
+    if (s->worker->stream == s) s->worker->stream = nullptr;
+  }
+  const grpc::Status status =
+      why.ok() ? grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                              "the worker's stream ended with calls unanswered")
+               : why;
+  // Every call, even after an error: the rest are deleted either way.
+  absl::Status first;
+  std::vector<Call*> calls;
+  calls.reserve(s->calls.size());
+  for (auto& [id, c] : s->calls) calls.push_back(c);
+  s->calls.clear();
+  for (Call* c : calls) {
+    c->status = status;
+    absl::Status st = Complete(c, jobs, gen, done_now);
+    if (first.ok()) first = st;
+  }
+  return first;
+}
+
+absl::Status RemoteEvaluator::HandleStreamOp(StreamOp* op, bool ok,
+                                             const std::vector<EvalJob>* jobs,
+                                             Generation* gen, int* done_now) {
+  Stream* s = op->stream;
+  --s->ops;
+  absl::Status result;
+  switch (op->op) {
+    case StreamOp::kStart:
+      if (ok) {
+        s->started = true;
+        s->rw->Read(&s->read_buf, &s->read_op);
+        ++s->ops;
+        WriteNext(s);
+      } else {
+        // No read was started: finish here to learn why.
+        s->rw->Finish(&s->status, &s->finish_op);
+        ++s->ops;
+      }
+      break;
+    case StreamOp::kWrite:
+      s->writing = false;
+      s->writing_buf.Clear();
+      if (ok) {
+        WriteNext(s);
+      } else {
+        // The stream is gone: the read fails too and the finish says why.
+        s->to_write.clear();
+      }
+      break;
+    case StreamOp::kRead: {
+      if (!ok) {
+        s->rw->Finish(&s->status, &s->finish_op);
+        ++s->ops;
+        break;
+      }
+      std::unique_ptr<v1::EvaluateResponse> response = SpareResponse();
+      bool parsed = false;
+      {
+        grpc::ProtoBufferReader reader(&s->read_buf);
+        parsed = response->ParseFromZeroCopyStream(&reader);
+      }
+      s->read_buf.Clear();
+      auto it = parsed ? s->calls.find(response->call_id()) : s->calls.end();
+      if (it == s->calls.end()) {
+        response->Clear();
+        spare_responses_.push_back(std::move(response));
+        // Read on until the read fails (then the finish runs): after a
+        // break, answers already on their way may still arrive.
+        s->rw->Read(&s->read_buf, &s->read_op);
+        ++s->ops;
+        if (!s->broken) {
+          result = BreakStream(
+              s,
+              grpc::Status(grpc::StatusCode::INTERNAL,
+                           parsed ? "the worker answered a call it was not "
+                                    "sent on its stream"
+                                  : "an unparseable answer on the stream"),
+              jobs, gen, done_now);
+        }
+        break;
+      }
+      Call* c = it->second;
+      s->calls.erase(it);
+      s->rw->Read(&s->read_buf, &s->read_op);  // the next answer
+      ++s->ops;
+      if (response->error_code() != 0) {
+        c->status =
+            grpc::Status(static_cast<grpc::StatusCode>(response->error_code()),
+                         response->error_message());
+        response->Clear();
+        spare_responses_.push_back(std::move(response));
+      } else {
+        c->status = grpc::Status::OK;
+        c->response = std::move(response);
+      }
+      result = Complete(c, jobs, gen, done_now);
+      break;
+    }
+    case StreamOp::kFinish:
+      s->finished = true;
+      result = BreakStream(s, s->status, jobs, gen, done_now);
+      break;
+  }
+  if (s->finished && s->ops == 0) {
+    if (!s->broken) {
+      absl::MutexLock lock(&mu_);
+      if (s->worker->stream == s) s->worker->stream = nullptr;
+    }
+    for (auto& [id, c] : s->calls) delete c;  // none: BreakStream took them
+    streams_.erase(s);
+    delete s;
+  }
+  return result;
+}
+
+absl::Status RemoteEvaluator::CheckStreamDeadlines(
+    Clock::time_point now, const std::vector<EvalJob>& jobs, Generation* gen,
+    int* done_now) {
+  if (now < next_deadline_scan_) return absl::OkStatus();
+  next_deadline_scan_ = now + std::chrono::milliseconds(100);
+  std::vector<Stream*> late;
+  for (Stream* s : streams_) {
+    if (s->broken) continue;
+    for (const auto& [id, c] : s->calls) {
+      if (c->deadline <= now) {
+        late.push_back(s);
+        break;
+      }
+    }
+  }
+  for (Stream* s : late) {
+    absl::Status st = BreakStream(
+        s,
+        grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED,
+                     "no answer on the stream within the call's deadline"),
+        &jobs, gen, done_now);
+    if (!st.ok()) return st;
+  }
   return absl::OkStatus();
 }
 
@@ -881,6 +1171,7 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
     absl::erase_if(holders_, [w](const auto& kv) { return kv.second == w; });
   }
   w->instance = c->info.instance();
+  w->streams = c->info.streams();
   w->next_check =
       t + std::chrono::duration_cast<Clock::duration>(
               std::chrono::duration<double>(options_.recheck_interval_s));
@@ -1109,29 +1400,28 @@ absl::Status RemoteEvaluator::EvaluateAll(
       }
       if (status == grpc::CompletionQueue::TIMEOUT) break;
       deadline = std::chrono::system_clock::now();
-      Call* c = static_cast<Call*>(tag);
-      outstanding_.erase(c);
-      std::unique_ptr<Call> owned(c);
-      const auto t = Clock::now();
-      // Lock order: never call out (progress) while holding mu_; readers of
-      // the monitor take its lock and then ours.
-      int done_now;
-      {
-        absl::MutexLock lock(&mu_);
-        if (c->kind == Call::kProbe) {
-          HandleProbe(c, t, &gen);
-        } else {
-          absl::Status st = HandleEvaluate(c, jobs, t, &gen);
-          if (!st.ok()) return st;
+      Tag* t = static_cast<Tag*>(tag);
+      int done_now = -1;
+      if (t->type == Tag::kCall) {
+        Call* c = static_cast<Call*>(t);
+        outstanding_.erase(c);
+        if (absl::Status st = Complete(c, &jobs, &gen, &done_now); !st.ok()) {
+          return st;
         }
-        done_now = gen.done;
+      } else {
+        absl::Status st = HandleStreamOp(static_cast<StreamOp*>(t), ok, &jobs,
+                                         &gen, &done_now);
+        if (!st.ok()) return st;
       }
-      if (c->response) {
-        c->response->Clear();
-        spare_responses_.push_back(std::move(c->response));
-      }
-      report(done_now);
+      if (done_now >= 0) report(done_now);
     }
+    int done_now = -1;
+    if (absl::Status st =
+            CheckStreamDeadlines(Clock::now(), jobs, &gen, &done_now);
+        !st.ok()) {
+      return st;
+    }
+    if (done_now >= 0) report(done_now);
   }
   if (!latencies_ms_.empty()) {
     std::sort(latencies_ms_.begin(), latencies_ms_.end());
@@ -1141,8 +1431,10 @@ absl::Status RemoteEvaluator::EvaluateAll(
           static_cast<size_t>(q * latencies_ms_.size()))];
     };
     VLOG(0) << absl::StrFormat(
-        "dispatch latency over %d calls: p50 %.2f ms, p99 %.2f ms",
-        static_cast<int>(latencies_ms_.size()), pct(0.5), pct(0.99));
+        "dispatch latency over %d calls: p50 %.2f ms, p99 %.2f ms (calls "
+        "on streams: %d, in all)",
+        static_cast<int>(latencies_ms_.size()), pct(0.5), pct(0.99),
+        static_cast<int>(stream_calls_));
   }
   {
     absl::MutexLock lock(&mu_);

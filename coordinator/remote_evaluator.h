@@ -54,6 +54,7 @@
 #include "absl/synchronization/mutex.h"
 #include "common/lineage.h"
 #include "coordinator/population_evaluator.h"
+#include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"
 #include "mlin/v1/service.grpc.pb.h"
 
@@ -79,6 +80,13 @@ class RemoteEvaluator : public PopulationEvaluator {
     // Most jobs per call (<= kMaxJobsPerRequest); 0: exactly the worker's
     // capacity.
     int max_jobs_per_call = 64;
+    // Batches go over one EvaluateStream per worker that serves it
+    // (WorkerInfo.streams) rather than one Evaluate call each: the same
+    // requests and answers, without gRPC's per-call cost. A stream call's
+    // deadline is the coordinator's own timer; a call past it breaks the
+    // worker's stream (its other calls fail as a unary call's would, and the
+    // worker is probed again).
+    bool use_streams = true;
     v1::WorkerInfo local;  // the coordinator's own fingerprint
     LifetimeConfig lifetime;
   };
@@ -100,6 +108,7 @@ class RemoteEvaluator : public PopulationEvaluator {
  private:
   using Clock = std::chrono::steady_clock;
   enum class State { kNew, kProbing, kUp, kDown, kRefused, kQuarantined };
+  struct Stream;
   static const char* StateName(State s);
   struct Worker {
     std::string address;
@@ -117,9 +126,15 @@ class RemoteEvaluator : public PopulationEvaluator {
     uint64_t instance = 0;           // its process's id (WorkerInfo.instance)
     int64_t evaluations_before = 0;  // its answers before this EvaluateAll
     std::string note;
+    std::shared_ptr<grpc::Channel> channel;
+    std::unique_ptr<grpc::GenericStub> generic;  // for EvaluateStream
+    bool streams = false;                        // WorkerInfo.streams
+    Stream* stream = nullptr;  // open, not broken; in streams_
   };
+  struct Tag;
   struct Call;
   friend struct Call;
+  struct StreamOp;
   struct Generation;  // the dispatch state of one EvaluateAll
 
   void MaybeResolve(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
@@ -174,6 +189,29 @@ class RemoteEvaluator : public PopulationEvaluator {
   // evaluation when no other worker can take it).
   // DataLoss when a stored hash disagrees with the coordinator's rebuild.
   absl::StatusOr<GenomeResult> EvaluateHere(const EvalJob& job);
+  // A finished call (answered, failed or timed out): handled, its response
+  // kept for reuse, deleted. `jobs` and `gen` null: the evaluator is being
+  // destroyed, nothing is handled. `done_now`: the generation's settled jobs.
+  absl::Status Complete(Call* c, const std::vector<EvalJob>* jobs,
+                        Generation* gen, int* done_now)
+      ABSL_LOCKS_EXCLUDED(mu_);
+  // Streams: the worker's open stream (started now if it has none); one
+  // queued write sent when the stream is free; a completed stream operation;
+  // every unanswered call of a stream failed with `why` and the stream
+  // cancelled; streams whose calls are past their deadline broken.
+  Stream* OpenStream(Worker* w) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void WriteNext(Stream* s);
+  absl::Status HandleStreamOp(StreamOp* op, bool ok,
+                              const std::vector<EvalJob>* jobs, Generation* gen,
+                              int* done_now) ABSL_LOCKS_EXCLUDED(mu_);
+  absl::Status BreakStream(Stream* s, const grpc::Status& why,
+                           const std::vector<EvalJob>* jobs, Generation* gen,
+                           int* done_now) ABSL_LOCKS_EXCLUDED(mu_);
+  absl::Status CheckStreamDeadlines(Clock::time_point now,
+                                    const std::vector<EvalJob>& jobs,
+                                    Generation* gen, int* done_now)
+      ABSL_LOCKS_EXCLUDED(mu_);
+  std::unique_ptr<v1::EvaluateResponse> SpareResponse();
   absl::StatusOr<std::shared_ptr<const Genome>> RebuildHere(const EvalJob& job);
 
   Options options_;
@@ -184,6 +222,12 @@ class RemoteEvaluator : public PopulationEvaluator {
   double expected_seconds_per_task_;
   grpc::CompletionQueue cq_;
   absl::flat_hash_set<Call*> outstanding_;  // owned; the dispatch thread's
+  // Every stream not yet deleted (owned; the dispatch thread's), open or
+  // draining its operations after a break.
+  absl::flat_hash_set<Stream*> streams_;
+  uint64_t next_call_id_ = 0;
+  Clock::time_point next_deadline_scan_{};
+  int64_t stream_calls_ = 0;  // calls sent on streams (dispatch thread)
   // Parsed-into responses kept for reuse (the dispatch thread's).
   std::vector<std::unique_ptr<v1::EvaluateResponse>> spare_responses_;
   Clock::time_point last_resolve_{};

@@ -4,6 +4,7 @@ set(MLIN_INTEGRATION_CASES
   two_workers_finish_tiny_config
   one_worker_matches_local_threads
   three_workers_match_local_threads
+  streams_and_unary_calls_match
   point_goal_two_workers_match_local_threads
   point_goal_refuses_a_worker_without_it
   point_goal_killed_and_resumed_on_workers

@@ -5,7 +5,8 @@
       --listen=127.0.0.1:0 --port_file=F [--stub_dir=D]
 
 GetInfo is forwarded unchanged (the coordinator's numerics fingerprint check
-passes). Evaluate is forwarded, then changed according to --mode:
+passes), except that it says it has no EvaluateStream (this proxy serves the
+unary Evaluate only, so the coordinator sends it one call per batch). Evaluate is forwarded, then changed according to --mode:
 
   honest    unchanged
   nan       task 0's eval_return and fitness = NaN, genome fitness = NaN
@@ -152,6 +153,7 @@ class FakeWorker:
         class Servicer(self.pb_grpc.WorkerServicer):
             def GetInfo(self, request, context):
                 info = fake._forward(fake.stub.GetInfo, request, context)
+                info.streams = False  # unary Evaluate only
                 if fake.mode == "noenv":
                     # A build from before environments were plug-ins: it
                     # lists none (and runs only the navigation task).

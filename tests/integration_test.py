@@ -471,6 +471,19 @@ class IntegrationTest(unittest.TestCase):
         ports = [self.cluster.worker()[1] for _ in range(3)]
         self.assert_same_run("tiny", self.run_to_end("tiny", ports))
 
+    def test_streams_and_unary_calls_match(self):
+        # Batches over one EvaluateStream per worker (the default) and over
+        # one Evaluate call each (--worker_streams=false, as with an older
+        # worker) give the run of local threads, bit for bit; the log says
+        # which was used.
+        ports = [self.cluster.worker()[1] for _ in range(2)]
+        streamed = self.run_to_end("tiny", ports, log="streamed")
+        self.assert_same_run("tiny", streamed)
+        self.assertRegex(self.coordinator_log("streamed"), r"on streams: [1-9]")
+        unary = self.run_to_end("tiny", ports, ["--worker_streams=false"], log="unary")
+        self.assert_same_run("tiny", unary)
+        self.assertRegex(self.coordinator_log("unary"), r"on streams: 0\b")
+
     def test_point_goal_two_workers_match_local_threads(self):
         # Environments as plug-ins: the tiny run on PointGoal (its own genome
         # layout, lifetimes and result checks) gives the same metrics and

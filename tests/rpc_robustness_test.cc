@@ -2,13 +2,18 @@
 // a real Worker server on 127.0.0.1 (and the coordinator's champion call
 // before any generation). Each gets a gRPC error, and the server keeps
 // serving valid requests afterwards.
+#include <map>
 #include <memory>
+#include <set>
 
+#include "common/ga.h"
+#include "common/genome.h"
 #include "coordinator/coordinator_service.h"
 #include "grpcpp/generic/generic_stub.h"
 #include "gtest/gtest.h"
 #include "proto/grpc_util.h"
 #include "tests/robustness_log.h"
+#include "wire/codec.h"
 #include "worker/worker_service.h"
 
 namespace mlin {
@@ -16,9 +21,17 @@ namespace {
 
 class WorkerRpcTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    service_ = std::make_unique<EvaluationService>(1);
-    impl_ = std::make_unique<WorkerServiceImpl>(service_.get());
+  void SetUp() override { Start(1, -1); }
+  void TearDown() override { handle_.server->Shutdown(); }
+
+  // A fresh worker of `threads` slots and `max_queue` waiting calls.
+  void Restart(int threads, int max_queue) {
+    handle_.server->Shutdown();
+    Start(threads, max_queue);
+  }
+  void Start(int threads, int max_queue) {
+    service_ = std::make_unique<EvaluationService>(threads);
+    impl_ = std::make_unique<WorkerServiceImpl>(service_.get(), max_queue);
     auto h = StartServer("127.0.0.1:0", {impl_.get()}, kMaxMessageBytes);
     ASSERT_TRUE(h.ok());
     handle_ = std::move(*h);
@@ -26,7 +39,6 @@ class WorkerRpcTest : public ::testing::Test {
         MakeChannel("127.0.0.1:" + std::to_string(handle_.port), 64 << 20);
     stub_ = v1::Worker::NewStub(channel_);
   }
-  void TearDown() override { handle_.server->Shutdown(); }
 
   grpc::Status Raw(const std::string& bytes) {
     grpc::GenericStub generic(channel_);
@@ -107,6 +119,98 @@ TEST_F(WorkerRpcTest, OversizedMessageIsResourceExhausted) {
   RecordCase("Worker.Evaluate wire", "message over the 16 MiB limit",
              FromGrpcStatus(st));
   EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  ExpectStillServing();
+}
+
+v1::EvaluateRequest SmallRequest(uint64_t call_id, uint64_t genome,
+                                 int steps = 100) {
+  LifetimeConfig lc;
+  lc.exploration_steps = steps;
+  v1::EvaluateRequest req;
+  *req.mutable_lifetime() = ExportLifetime(lc);
+  GaConfig ga;
+  ToProto(InitialGenome(ga, 1, genome), TasksFor(ga, 1, 0, 0), 77,
+          req.add_jobs());
+  req.set_call_id(call_id);
+  return req;
+}
+
+// EvaluateStream: every batch is answered once, with its call_id, exactly as
+// the unary Evaluate answers it; a bad batch gets its error (the field named)
+// and the stream goes on; a busy worker refuses a batch, not the stream.
+TEST_F(WorkerRpcTest, StreamAnswersEachBatchAsEvaluateWould) {
+  Restart(1, 4);  // room for every batch: none is refused busy
+  v1::EvaluateResponse unary_a, unary_b;
+  {
+    grpc::ClientContext ctx;
+    ASSERT_TRUE(stub_->Evaluate(&ctx, SmallRequest(0, 0), &unary_a).ok());
+  }
+  {
+    grpc::ClientContext ctx;
+    ASSERT_TRUE(stub_->Evaluate(&ctx, SmallRequest(0, 1), &unary_b).ok());
+  }
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  auto stream = stub_->EvaluateStream(&ctx);
+  v1::EvaluateRequest bad = SmallRequest(8, 0);
+  bad.mutable_jobs(0)->clear_tasks();
+  ASSERT_TRUE(stream->Write(SmallRequest(7, 0)));
+  ASSERT_TRUE(stream->Write(bad));
+  ASSERT_TRUE(stream->Write(SmallRequest(9, 1)));
+  std::map<uint64_t, v1::EvaluateResponse> got;
+  v1::EvaluateResponse r;
+  for (int i = 0; i < 3 && stream->Read(&r); ++i) got[r.call_id()] = r;
+  ASSERT_TRUE(stream->WritesDone());
+  EXPECT_FALSE(stream->Read(&r));  // nothing more
+  EXPECT_TRUE(stream->Finish().ok());
+  ASSERT_EQ(got.size(), 3u);
+  EXPECT_EQ(got[8].error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(got[8].error_message().find("tasks"), std::string::npos)
+      << got[8].error_message();
+  EXPECT_EQ(got[8].results_size(), 0);
+  RecordCase("Worker.EvaluateStream batch", "a job without tasks",
+             absl::Status(static_cast<absl::StatusCode>(got[8].error_code()),
+                          got[8].error_message()));
+  for (const auto& [id, want] :
+       {std::pair<uint64_t, v1::EvaluateResponse*>{7, &unary_a},
+        std::pair<uint64_t, v1::EvaluateResponse*>{9, &unary_b}}) {
+    const v1::EvaluateResponse& a = got[id];
+    EXPECT_EQ(a.error_code(), 0) << a.error_message();
+    ASSERT_EQ(a.results_size(), 1);
+    // Bit for bit: the same genome, tasks and arithmetic.
+    EXPECT_EQ(a.results(0).SerializeAsString(),
+              want->results(0).SerializeAsString());
+  }
+  EXPECT_NE(got[7].results(0).fitness(), got[9].results(0).fitness());
+  ExpectStillServing();
+}
+
+TEST_F(WorkerRpcTest, StreamBatchesAreAdmittedAsCallsAre) {
+  // One slot and no queue: of three batches sent at once, at least one is
+  // refused busy (RESOURCE_EXHAUSTED, per batch) and every batch is answered.
+  // (Each batch is a whole SPEC lifetime, tens of milliseconds: the next two
+  // requests are read long before the first is done.)
+  Restart(1, 0);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  auto stream = stub_->EvaluateStream(&ctx);
+  for (uint64_t id : {1, 2, 3}) {
+    ASSERT_TRUE(stream->Write(SmallRequest(id, 0, 2000)));
+  }
+  int ok = 0, busy = 0;
+  std::set<uint64_t> ids;
+  v1::EvaluateResponse r;
+  for (int i = 0; i < 3 && stream->Read(&r); ++i) {
+    ids.insert(r.call_id());
+    if (r.error_code() == 0) ++ok;
+    if (r.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED) ++busy;
+  }
+  ASSERT_TRUE(stream->WritesDone());
+  EXPECT_TRUE(stream->Finish().ok());
+  EXPECT_EQ(ids, (std::set<uint64_t>{1, 2, 3}));
+  EXPECT_GE(ok, 1);
+  EXPECT_GE(busy, 1);
+  EXPECT_EQ(ok + busy, 3);
   ExpectStillServing();
 }
 

@@ -8,6 +8,9 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "glog/logging.h"
+#include "google/protobuf/io/coded_stream.h"
+#include "google/protobuf/wire_format_lite.h"
+#include "grpcpp/support/proto_buffer_reader.h"
 #include "http/prometheus.h"
 #include "proto/grpc_util.h"
 
@@ -72,43 +75,73 @@ void WorkerServiceImpl::Leave() {
   --admitted_;
 }
 
-grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
-    grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* request,
-    grpc::ByteBuffer* response) {
-  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+namespace {
+
+// EvaluateRequest.call_id (field 3, a varint) from a request's bytes, read
+// slice by slice (no copy of the request) without parsing the rest; 0 when
+// absent or unreadable.
+uint64_t PeekCallId(const grpc::ByteBuffer& request) {
+  grpc::ByteBuffer shared(request);  // the same slices, referenced
+  grpc::ProtoBufferReader reader(&shared);
+  google::protobuf::io::CodedInputStream in(&reader);
+  uint64_t id = 0;
+  for (uint32_t tag = in.ReadTag(); tag != 0; tag = in.ReadTag()) {
+    if (tag == ((3u << 3) | 0u)) {  // field 3, wire type varint
+      if (!in.ReadVarint64(&id)) return 0;
+    } else if (!google::protobuf::internal::WireFormatLite::SkipField(&in,
+                                                                      tag)) {
+      return 0;
+    }
+  }
+  return id;
+}
+
+}  // namespace
+
+void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
+                                 const std::string& peer,
+                                 std::function<bool()> cancelled,
+                                 bool needs_call_id, BatchDone done) {
+  std::string busy;
   {
     absl::MutexLock lock(&mu_);
     if (admitted_ >= max_admitted_) {
       ++counters_.rejected_busy;
-      const std::string msg = absl::StrCat(
-          "worker busy: ", admitted_, " calls admitted (", service_->threads(),
-          " computing + ", max_admitted_ - service_->threads(),
-          " queued); retry later or on another worker");
-      reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, msg));
-      return reactor;
+      busy = absl::StrCat("worker busy: ", admitted_, " calls admitted (",
+                          service_->threads(), " computing + ",
+                          max_admitted_ - service_->threads(),
+                          " queued); retry later or on another worker");
+    } else {
+      ++admitted_;
     }
-    ++admitted_;
   }
-  auto reject = [&](const absl::Status& st, int64_t Counters::*reason) {
-    LOG(WARNING) << "rejected request from " << ctx->peer() << ": " << st;
+  if (!busy.empty()) {
+    // A stream's answer must name its batch: the call_id, read off the raw
+    // bytes (nothing else is parsed).
+    done(absl::ResourceExhaustedError(busy), std::string(),
+         needs_call_id ? PeekCallId(request) : 0);
+    return;
+  }
+  auto reject = [&](const absl::Status& st, int64_t Counters::*reason,
+                    uint64_t call_id) {
+    LOG(WARNING) << "rejected request from " << peer << ": " << st;
     {
       absl::MutexLock lock(&mu_);
       ++(counters_.*reason);
     }
     Leave();
-    reactor->Finish(ToGrpcStatus(st));
-    return reactor;
+    done(st, std::string(), call_id);
   };
   std::string bytes;
   {
     std::vector<grpc::Slice> slices;
-    if (!request->Dump(&slices).ok()) {
+    if (!request.Dump(&slices).ok()) {
       // Our failure, not the client's: never INVALID_ARGUMENT (a coordinator
       // quarantines a worker that refuses a valid request).
       return reject(absl::InternalError("cannot read the request's bytes"),
-                    &Counters::rejected_unreadable);
+                    &Counters::rejected_unreadable, 0);
     }
-    bytes.reserve(request->Length());
+    bytes.reserve(request.Length());
     for (const grpc::Slice& s : slices) {
       bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
     }
@@ -116,19 +149,20 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
   // Counts first, on the raw bytes: a request of millions of empty entries
   // is refused before it becomes millions of messages.
   if (absl::Status st = PreScanRequest(bytes); !st.ok()) {
-    return reject(st, &Counters::rejected_too_large);
+    return reject(st, &Counters::rejected_too_large, 0);
   }
   v1::EvaluateRequest req;
   if (!req.ParseFromString(bytes)) {
     return reject(absl::InvalidArgumentError(absl::StrCat(
                       "request (", bytes.size(),
                       " bytes) is not a valid mlin.v1.EvaluateRequest")),
-                  &Counters::rejected_unparseable);
+                  &Counters::rejected_unparseable, 0);
   }
   std::string().swap(bytes);
+  const uint64_t call_id = req.call_id();
   auto validated = ValidateRequest(req);
   if (!validated.ok()) {
-    return reject(validated.status(), &Counters::rejected_invalid);
+    return reject(validated.status(), &Counters::rejected_invalid, call_id);
   }
   req.Clear();
   // The call's jobs spread over the pool (one task each, so a batch uses
@@ -137,6 +171,10 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
     ValidatedRequest req;
     std::vector<v1::GenomeResult> results;
     std::chrono::steady_clock::time_point start;
+    std::function<bool()> cancelled;
+    BatchDone done;
+    std::string peer;
+    uint64_t call_id = 0;
     absl::Mutex mu;
     int remaining ABSL_GUARDED_BY(mu) = 0;
     absl::Status error ABSL_GUARDED_BY(mu);
@@ -145,13 +183,17 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
   call->req = *std::move(validated);
   call->results.resize(call->req.jobs.size());
   call->start = std::chrono::steady_clock::now();
+  call->cancelled = std::move(cancelled);
+  call->done = std::move(done);
+  call->peer = peer;
+  call->call_id = call_id;
   const int n = static_cast<int>(call->req.jobs.size());
   {
     absl::MutexLock lock(&call->mu);
     call->remaining = n;
   }
   for (int i = 0; i < n; ++i) {
-    pool_.Submit([this, ctx, reactor, response, call, i]() {
+    pool_.Submit([this, call, i]() {
       bool failed;
       {
         absl::MutexLock lock(&call->mu);
@@ -164,7 +206,7 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
           ++counters_.busy_slots;
         }
         st = service_->EvaluateJob(call->req, i, &call->results[i],
-                                   [ctx] { return ctx->IsCancelled(); });
+                                   call->cancelled);
         absl::MutexLock lock(&mu_);
         --counters_.busy_slots;
         if (st.ok()) ++counters_.evaluations;
@@ -183,9 +225,9 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
       Leave();
       if (!error.ok()) {
         if (error.code() != absl::StatusCode::kCancelled) {
-          LOG(WARNING) << "call from " << ctx->peer() << " failed: " << error;
+          LOG(WARNING) << "call from " << call->peer << " failed: " << error;
         }
-        reactor->Finish(ToGrpcStatus(error));
+        call->done(error, std::string(), call->call_id);
         return;
       }
       v1::EvaluateResponse out;
@@ -193,19 +235,158 @@ grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
       out.set_seconds(std::chrono::duration<double>(
                           std::chrono::steady_clock::now() - call->start)
                           .count());
-      const std::string serialized = out.SerializeAsString();
-      grpc::Slice slice(serialized);
-      *response = grpc::ByteBuffer(&slice, 1);
-      reactor->Finish(grpc::Status::OK);
+      call->done(absl::OkStatus(), out.SerializeAsString(), call->call_id);
     });
   }
+}
+
+grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
+    grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* request,
+    grpc::ByteBuffer* response) {
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  RunBatch(
+      *request, ctx->peer(), [ctx] { return ctx->IsCancelled(); },
+      /*needs_call_id=*/false,
+      [reactor, response](const absl::Status& st, std::string bytes, uint64_t) {
+        if (!st.ok()) {
+          reactor->Finish(ToGrpcStatus(st));
+          return;
+        }
+        grpc::Slice slice(bytes);
+        *response = grpc::ByteBuffer(&slice, 1);
+        reactor->Finish(grpc::Status::OK);
+      });
   return reactor;
+}
+
+namespace {
+
+// One EvaluateStream: each request read is a batch run as an Evaluate call
+// would be (RunBatch); each batch's answer (or error) is written back with its
+// call_id, one write at a time, in the order they finish. The stream ends
+// when the client is done writing (or cancels) and every batch it sent is
+// answered.
+class EvaluateStreamReactor
+    : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer> {
+ public:
+  EvaluateStreamReactor(WorkerServiceImpl* service,
+                        grpc::CallbackServerContext* ctx)
+      : service_(service), ctx_(ctx), peer_(ctx->peer()) {
+    StartRead(&in_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {
+      bool finish;
+      {
+        absl::MutexLock lock(&mu_);
+        reads_done_ = true;
+        finish = ShouldFinish();
+      }
+      if (finish) Finish(grpc::Status::OK);
+      return;
+    }
+    grpc::ByteBuffer request;
+    request.Swap(&in_);
+    {
+      absl::MutexLock lock(&mu_);
+      ++batches_;
+    }
+    StartRead(&in_);
+    grpc::CallbackServerContext* ctx = ctx_;
+    service_->RunBatch(
+        request, peer_, [ctx] { return ctx->IsCancelled(); },
+        /*needs_call_id=*/true,
+        [this](const absl::Status& st, std::string bytes, uint64_t call_id) {
+          Answer(st, std::move(bytes), call_id);
+        });
+  }
+
+  void OnWriteDone(bool ok) override {
+    grpc::ByteBuffer* next = nullptr;
+    bool finish = false;
+    {
+      absl::MutexLock lock(&mu_);
+      out_.pop_front();
+      if (!ok) {
+        broken_ = true;  // the client went away: nobody reads the rest
+        out_.clear();
+      }
+      if (!out_.empty()) {
+        next = &out_.front();  // stays put: a deque grows at its ends
+      } else {
+        writing_ = false;
+        finish = ShouldFinish();
+      }
+    }
+    if (next) StartWrite(next);
+    if (finish) Finish(grpc::Status::OK);
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  void Answer(const absl::Status& st, std::string bytes, uint64_t call_id) {
+    v1::EvaluateResponse tail;  // appended: protobuf merges the fields
+    tail.set_call_id(call_id);
+    if (!st.ok()) {
+      tail.set_error_code(static_cast<int>(ToGrpcStatus(st).error_code()));
+      tail.set_error_message(std::string(st.message()));
+    }
+    bytes.append(tail.SerializeAsString());
+    grpc::ByteBuffer* next = nullptr;
+    bool finish = false;
+    {
+      absl::MutexLock lock(&mu_);
+      --batches_;
+      if (broken_) {
+        finish = ShouldFinish();
+      } else {
+        grpc::Slice slice(bytes);
+        out_.emplace_back(&slice, 1);
+        if (!writing_) {
+          writing_ = true;
+          next = &out_.front();
+        }
+      }
+    }
+    if (next) StartWrite(next);
+    if (finish) Finish(grpc::Status::OK);
+  }
+
+  // Whether to end the stream now: the client stopped and every batch it
+  // sent is answered (true once).
+  bool ShouldFinish() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (!reads_done_ || batches_ > 0 || writing_ || finished_) return false;
+    finished_ = true;
+    return true;
+  }
+
+  WorkerServiceImpl* const service_;
+  grpc::CallbackServerContext* const ctx_;
+  const std::string peer_;
+  grpc::ByteBuffer in_;  // the read in flight
+  absl::Mutex mu_;
+  std::deque<grpc::ByteBuffer> out_ ABSL_GUARDED_BY(mu_);  // front: writing
+  int batches_ ABSL_GUARDED_BY(mu_) = 0;  // read, not yet answered
+  bool writing_ ABSL_GUARDED_BY(mu_) = false;
+  bool reads_done_ ABSL_GUARDED_BY(mu_) = false;
+  bool broken_ ABSL_GUARDED_BY(mu_) = false;
+  bool finished_ ABSL_GUARDED_BY(mu_) = false;
+};
+
+}  // namespace
+
+grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>*
+WorkerServiceImpl::EvaluateStream(grpc::CallbackServerContext* ctx) {
+  return new EvaluateStreamReactor(this, ctx);
 }
 
 grpc::Status WorkerServiceImpl::GetInfo(grpc::ServerContext*,
                                         const v1::WorkerInfoRequest*,
                                         v1::WorkerInfo* info) {
   *info = LocalWorkerInfo(service_->threads(), service_->cache_bytes());
+  info->set_streams(true);
   if (hash_override_ != 0) info->set_numerics_hash(hash_override_);
   return grpc::Status::OK;
 }

@@ -41,7 +41,9 @@ class TaskPool {
 };
 
 class WorkerServiceImpl final
-    : public v1::Worker::WithRawCallbackMethod_Evaluate<v1::Worker::Service> {
+    : public v1::Worker::WithRawCallbackMethod_Evaluate<
+          v1::Worker::WithRawCallbackMethod_EvaluateStream<
+              v1::Worker::Service>> {
  public:
   // `numerics_hash_override` != 0 replaces the reported hash (tests only).
   // `max_queue` < 0: as many waiting calls as threads.
@@ -51,10 +53,25 @@ class WorkerServiceImpl final
   grpc::ServerUnaryReactor* Evaluate(grpc::CallbackServerContext* ctx,
                                      const grpc::ByteBuffer* request,
                                      grpc::ByteBuffer* response) override;
+  grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* EvaluateStream(
+      grpc::CallbackServerContext* ctx) override;
   grpc::Status GetInfo(grpc::ServerContext*, const v1::WorkerInfoRequest*,
                        v1::WorkerInfo* info) override;
 
   int admitted() const;
+
+  // One batch (an Evaluate call, or one request of an EvaluateStream):
+  // admitted, pre-scanned, parsed, validated, then its jobs spread over the
+  // slots. `done` runs once, on some thread, with the batch's status and,
+  // when it is ok, the serialized EvaluateResponse; `call_id` is the
+  // request's (0 when it could not be parsed, or when !needs_call_id and the
+  // batch was refused busy: a unary call needs none). `cancelled` is polled
+  // while the jobs run.
+  using BatchDone =
+      std::function<void(const absl::Status&, std::string, uint64_t call_id)>;
+  void RunBatch(const grpc::ByteBuffer& request, const std::string& peer,
+                std::function<bool()> cancelled, bool needs_call_id,
+                BatchDone done);
 
   // What /metrics reports (a snapshot).
   struct Counters {
