@@ -19,7 +19,9 @@ warms the routing; 251-252 are measured:
 
   cpu/genome   the coordinator's own CPU per genome (its per-generation
                getrusage delta in the log: breeding, dispatch, checks,
-               metrics, champion, checkpoint)
+               metrics, champion, checkpoint), and of it the dispatch
+               thread's (the rest is gRPC's own threads: polling, socket
+               reads and sends)
   bytes/job    request bytes per genome sent (the coordinator's counter)
   jobs/call    genomes per Evaluate call (the population over the calls
                the log counts)
@@ -132,6 +134,11 @@ def row(args, n, population, tmp):
         raise RuntimeError("coordinator failed (%d): %s" % (r.returncode, text[-2000:]))
     gens = {int(m.group(1)): (float(m.group(2)), float(m.group(3))) for m in re.finditer(
         r"generation (\d+): .*, ([0-9.]+) s, coordinator cpu ([0-9.]+) s", text)}
+    # The dispatch thread's share (breed + evaluate + other); the rest of the
+    # process CPU is gRPC's own threads (polling, reads, sends).
+    thread = {int(m.group(1)): sum(float(m.group(k)) for k in (2, 3, 4)) for m in re.finditer(
+        r"generation (\d+): .*dispatch thread: breed ([0-9.]+), evaluate ([0-9.]+), "
+        r"other ([0-9.]+)\)", text)}
     # Wall seconds at full precision from metrics.jsonl (the log rounds).
     seconds = {}
     with open(os.path.join(run_dir, "metrics.jsonl")) as f:
@@ -151,6 +158,8 @@ def row(args, n, population, tmp):
     out = {
         "workers": n, "capacity": c, "population": population, "delay_s": delay,
         "rounds": rounds, "cpu_us_per_genome": 1e6 * cpu / (2 * population),
+        "dispatch_thread_us_per_genome":
+            1e6 * sum(thread.get(g, 0) for g in (251, 252)) / (2 * population),
         "bytes_per_job": wire[-1] if wire else None,
         "achieved_per_s": population / gen_seconds,
         "ideal_per_s": population / ideal_gen,
@@ -191,9 +200,9 @@ def main():
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
     resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))  # thousands of channels
     print("CPU: %s, %d cores; RLIMIT_NOFILE %d" % (cpu_model(), os.cpu_count(), hard))
-    print("| workers × slots | population | delay | cpu µs/genome | bytes/job | "
-          "jobs/call | achieved/s | ideal/s | ratio | overhead s/gen | stub core |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| workers × slots | population | delay | cpu µs/genome | of it, dispatch thread "
+          "| bytes/job | jobs/call | achieved/s | ideal/s | ratio | overhead s/gen | stub core |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     tmp = tempfile.mkdtemp(prefix="mlin_scale_")
     rows = []
     try:
@@ -202,9 +211,11 @@ def main():
                 r = row(args, n, p, tmp)
                 rows.append(r)
                 note = " (stub saturated: dropped)" if r["saturated"] else ""
-                print("| %d × %d | %d | %.3f s | %s | %.0f | %.1f | %.0f | %.0f | %s | %.3f | %.0f%%%s |" % (
+                print("| %d × %d | %d | %.3f s | %s | %s | %.0f | %.1f | %.0f | %.0f | %s | %.3f | "
+                      "%.0f%%%s |" % (
                     n, r["capacity"], p, r["delay_s"],
                     "—" if r["saturated"] else "%.1f" % r["cpu_us_per_genome"],
+                    "—" if r["saturated"] else "%.1f" % r["dispatch_thread_us_per_genome"],
                     r["bytes_per_job"] or 0, r["jobs_per_call"] or 0,
                     r["achieved_per_s"], r["ideal_per_s"],
                     "—" if r["saturated"] else "%.1f%%" % (100 * r["ratio"]),

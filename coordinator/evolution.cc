@@ -1,6 +1,7 @@
 #include "coordinator/evolution.h"
 
 #include <sys/resource.h>
+#include <time.h>
 
 #include <chrono>
 #include <cmath>
@@ -92,6 +93,13 @@ v1::WorkerList RunMonitor::Workers() const {
 }
 
 namespace {
+
+// The calling thread's CPU (the dispatch thread's share of the above).
+double ThreadCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
 
 double ProcessCpuSeconds() {
   rusage ru{};
@@ -272,6 +280,8 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
   int gens_timed = 0;
   std::vector<GenomeResult> results;
   double cpu_before = ProcessCpuSeconds();
+  double thread_before = ThreadCpuSeconds();
+  double breed_cpu = 0;  // the last Breed's thread CPU
   for (int g = first_generation; g < ga.generations; ++g) {
     const auto t0 = Clock::now();
     std::vector<EvalJob> jobs(P);
@@ -290,6 +300,7 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
       s->set_generation_done(0);
     });
     const int64_t evals_at_start = evaluations;
+    const double eval_start = ThreadCpuSeconds();
     absl::Status st = evaluator_->EvaluateAll(jobs, &results, [&](int done) {
       CrashPointAtCount(g, done);
       monitor_->Update([&](v1::RunStatus* s) {
@@ -308,6 +319,7 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
       });
     });
     if (!st.ok()) return st;
+    const double eval_cpu = ThreadCpuSeconds() - eval_start;
     evaluations += P;
 
     std::vector<double> fitness(P);
@@ -435,16 +447,25 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     });
     // The coordinator's own CPU over the last loop (breeding, dispatch,
     // checking, checkpoint): what bounds how many workers one can feed.
+    // The dispatch thread's part of it: breeding (the previous loop's),
+    // EvaluateAll, and the rest (ranking, metrics, champion, checkpoint);
+    // the remainder is gRPC's own threads (polling, sends).
     const double cpu_now = ProcessCpuSeconds();
+    const double thread_now = ThreadCpuSeconds();
     LOG(INFO) << absl::StrFormat(
         "generation %d: best %.3f (distance %.3f, violations %d) mean %.3f "
-        "sigma_m %.5f, %.1f s, coordinator cpu %.3f s",
+        "sigma_m %.5f, %.1f s, coordinator cpu %.3f s (dispatch thread: "
+        "breed %.3f, evaluate %.3f, other %.3f)",
         g, m.fitness.best, m.best_eval_return, m.best_violations,
-        m.fitness.mean, m.sigma_m, m.seconds, cpu_now - cpu_before);
+        m.fitness.mean, m.sigma_m, m.seconds, cpu_now - cpu_before, breed_cpu,
+        eval_cpu, thread_now - thread_before - breed_cpu - eval_cpu);
     cpu_before = cpu_now;
+    thread_before = thread_now;
 
+    breed_cpu = 0;
     if (g + 1 < ga.generations) {
       Breed(g, parent_nodes, parents, &nodes, &population);
+      breed_cpu = ThreadCpuSeconds() - thread_now;
     }
   }
   monitor_->Update([&](v1::RunStatus* s) {
