@@ -1108,6 +1108,51 @@ class IntegrationTest(unittest.TestCase):
         self.assertGreaterEqual(exhausted, 1, summary)
         self.assertLess(hwm_mib, FLOOD_MAX_RSS_MIB, summary)
         self.assertLess(peak_threads[0], FLOOD_MAX_THREADS, summary)
+        # The same flood as batches on streams (ten streams, five batches
+        # each, all sent at once): every batch is answered once, with its
+        # call_id, computed or refused busy; memory and threads stay bounded.
+        streams = [c.stream_stream("/mlin.v1.Worker/EvaluateStream") for c in channels]
+        per_stream = FLOOD_CALLS // len(streams)
+        def batches(k):
+            for b in range(per_stream):
+                req = pb.EvaluateRequest.FromString(big)
+                req.call_id = 1000 * (k + 1) + b
+                yield req.SerializeToString()
+        answers = {}
+        done.clear()
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        def drain(k):
+            ids = []
+            for raw in streams[k](batches(k), timeout=TIMEOUT):
+                r = pb.EvaluateResponse.FromString(raw)
+                ids.append((r.call_id, r.error_code))
+            answers[k] = ids
+        try:
+            threads = [threading.Thread(target=drain, args=(k,)) for k in range(len(streams))]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join(timeout=TIMEOUT + 10)
+        finally:
+            done.set()
+            sampler.join(timeout=10)
+        st = proc_status()
+        hwm_mib = int(st["VmHWM"].split()[0]) / 1024.0
+        codes = [c for k in answers for _, c in answers[k]]
+        summary = "streams: %s; peak RSS %.0f MiB, %d threads" % (
+            sorted(set(codes)), hwm_mib, peak_threads[0])
+        print("flood on streams:", summary, file=sys.stderr)
+        self.assertEqual(len(answers), len(streams), summary)
+        for k, ids in answers.items():
+            self.assertEqual(sorted(i for i, _ in ids),
+                             [1000 * (k + 1) + b for b in range(per_stream)], summary)
+        ok_code, busy_code = 0, grpc.StatusCode.RESOURCE_EXHAUSTED.value[0]
+        self.assertTrue(set(codes) <= {ok_code, busy_code}, summary)
+        self.assertIn(ok_code, codes, summary)
+        self.assertIn(busy_code, codes, summary)
+        self.assertLess(hwm_mib, FLOOD_MAX_RSS_MIB, summary)
+        self.assertLess(peak_threads[0], FLOOD_MAX_THREADS, summary)
         # It keeps serving.
         self.assertIsNone(wp.poll())
         resp = pb.EvaluateResponse.FromString(calls[0](request(1), timeout=TIMEOUT))
