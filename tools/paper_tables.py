@@ -171,6 +171,11 @@ def section():
                     "(`tools/stats.py`)." % (what[0].upper() + what[1:], proto), "",
                     "| method | runs | mean [95% CI] | IQM [95% CI] | per run | paper (mean ± sd) |",
                     "|---|---|---|---|---|---|"] + table(rows, key) + [""]
+    if tables:
+        out += ["Pure RL uses no champion (a fresh network in every lifetime, on the same "
+                "adaptation seeds), so its value is the same for every run and its interval "
+                "over runs has zero width; its spread over 10 seeds is in \"Pure RL over 10 seeds × "
+                "20 lifetimes\" above (`docs/tables/pure_rl_*.json`).", ""]
     lines, counts = ordering(seeds)
     if counts[0]:
         out += ["**The ordering question** (protocol `described`, violations): is random "
