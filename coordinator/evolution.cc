@@ -453,12 +453,16 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
     const double cpu_now = ProcessCpuSeconds();
     const double thread_now = ThreadCpuSeconds();
     LOG(INFO) << absl::StrFormat(
-        "generation %d: best %.3f (distance %.3f, violations %d) mean %.3f "
+        "generation %d: best %.3f (%s %.3f, violations %d) mean %.3f "
         "sigma_m %.5f, %.1f s, coordinator cpu %.3f s (dispatch thread: "
         "breed %.3f, evaluate %.3f, other %.3f)",
-        g, m.fitness.best, m.best_eval_return, m.best_violations,
-        m.fitness.mean, m.sigma_m, m.seconds, cpu_now - cpu_before, breed_cpu,
-        eval_cpu, thread_now - thread_before - breed_cpu - eval_cpu);
+        g, m.fitness.best,
+        // The navigation task's evaluation return is minus the distance
+        // walked from the goal; another environment's is its own return.
+        x_.lifetime.env_kind == EnvKind::kNav2d ? "distance" : "return",
+        m.best_eval_return, m.best_violations, m.fitness.mean, m.sigma_m,
+        m.seconds, cpu_now - cpu_before, breed_cpu, eval_cpu,
+        thread_now - thread_before - breed_cpu - eval_cpu);
     cpu_before = cpu_now;
     thread_before = thread_now;
 

@@ -12,7 +12,7 @@
 The gRPC stubs come from proto/ (python/generate_stubs.sh, or the CMake
 build); everything else needs only numpy.
 """
-from mlin.genome import Genome, Layer, load_genome, parse_genome, LAYOUT  # noqa: F401
+from mlin.genome import Genome, Layer, load_genome, parse_genome, LAYOUT, layout  # noqa: F401
 from mlin.run import read_run  # noqa: F401
 
 
@@ -25,5 +25,5 @@ def __getattr__(name):
     raise AttributeError(name)
 
 
-__all__ = ["Client", "Champion", "Genome", "Layer", "LAYOUT", "load_genome",
+__all__ = ["Client", "Champion", "Genome", "Layer", "LAYOUT", "layout", "load_genome",
            "parse_genome", "read_run"]

@@ -70,8 +70,16 @@ def obs_dim_for(count):
     if extra < _PER_INPUT or extra % _PER_INPUT or extra // _PER_INPUT > MAX_OBS_DIM:
         raise ValueError("a genome of %d parameters matches no layout" % count)
     return extra // _PER_INPUT
-# {"actor.l1": (offset, out, in), ...} and the log_std's offset.
-LAYOUT = {"%s.%s" % (n, l): (o, a, b) for n, l, o, a, b in LAYERS}
+
+
+def layout(obs_dim=OBS_DIM):
+    """{"actor.l1": (offset, out, in), ...} of the layout for `obs_dim`
+    inputs (10: the navigation task; 36: PointGoal)."""
+    return {"%s.%s" % (n, l): (o, a, b) for n, l, o, a, b in _layers(obs_dim)[0]}
+
+
+# The navigation task's layout; layout(obs_dim), or Genome.layout, for others.
+LAYOUT = layout()
 
 
 @dataclass
@@ -86,6 +94,11 @@ class Genome:
     params: np.ndarray  # float32, the layout's values, in the file's order
     layers: Dict[str, Layer] = field(default_factory=dict)  # "actor.l1", ...
     obs_dim: int = OBS_DIM  # the environment's observation size
+
+    @property
+    def layout(self):
+        """{"actor.l1": (offset, out, in), ...} of this genome's layout."""
+        return layout(self.obs_dim)
 
     @property
     def log_std(self):

@@ -145,6 +145,14 @@ def test_point_goal_genomes_have_their_own_layout():
     assert g.layers["instinct.l1"].weight.shape == (100, 36)
     assert g.policy.size + g.instinct.size == 42109
     assert g.instinct.size == 11604 + 26 * 100
+    # Its layout's offsets place the file's floats (column-major weights).
+    assert g.layout == mlin.layout(36) and g.layout != mlin.LAYOUT
+    flat = np.frombuffer(raw[20:], dtype="<f4")
+    for name, (off, n_out, n_in) in g.layout.items():
+        assert g.layers[name].weight.shape == (n_out, n_in), name
+        assert g.layers[name].weight[n_out - 1, n_in - 1] == \
+            flat[off + n_out * n_in - 1], name
+        assert g.layers[name].bias[-1] == flat[off + n_out * n_in + n_out - 1], name
     with pytest.raises(ValueError, match="version 1"):
         mlin.parse_genome(raw[:4] + (1).to_bytes(4, "little") + raw[8:])
 
