@@ -194,6 +194,12 @@ std::string CoordinatorMetrics(const v1::RunStatus& s,
   for (const v1::WorkerStatus& w : workers.workers())
     p.Sample("mlin_dispatch_worker_up", {{"worker", w.address()}},
              w.up() ? 1 : 0);
+  p.Family("mlin_dispatch_worker_streaming", "gauge",
+           "1 if batches go to the worker on an EvaluateStream, 0 if one "
+           "Evaluate call each.");
+  for (const v1::WorkerStatus& w : workers.workers())
+    p.Sample("mlin_dispatch_worker_streaming", {{"worker", w.address()}},
+             w.streaming() ? 1 : 0);
   p.Family("mlin_dispatch_worker_slots", "gauge",
            "Evaluations the worker runs at once.");
   for (const v1::WorkerStatus& w : workers.workers())

@@ -1467,6 +1467,7 @@ v1::WorkerList RemoteEvaluator::Workers() const {
     s->set_evaluations(w->evaluations);
     s->set_failures(w->failures);
     s->set_note(w->note);
+    s->set_streaming(options_.use_streams && w->streams);
   }
   return list;
 }

@@ -818,6 +818,10 @@ class IntegrationTest(unittest.TestCase):
                            timeout=TIMEOUT)
         self.assertEqual(w.returncode, 0, w.stderr)
         self.assertIn("127.0.0.1:%d" % port, w.stdout)
+        # A current worker gets its batches on an EvaluateStream.
+        row = [l for l in w.stdout.splitlines() if l.startswith("127.0.0.1:%d " % port)]
+        self.assertEqual(len(row), 1, w.stdout)
+        self.assertIn(" stream ", row[0], w.stdout)
         watch = subprocess.run(ctl + ["watch"], capture_output=True, text=True,
                                timeout=TIMEOUT)
         self.assertEqual(watch.returncode, 0, watch.stderr)

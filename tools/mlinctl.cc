@@ -271,15 +271,18 @@ int Main(const std::string& command) {
     v1::WorkerList list;
     grpc::Status st = stub->ListWorkers(&ctx, v1::WorkersRequest(), &list);
     if (!st.ok()) return Unreachable(address, st);
-    std::printf("%-28s %-11s %8s %9s %11s %8s  %s\n", "worker", "state",
-                "capacity", "in_flight", "evaluations", "failures", "note");
+    // batches: "stream" (one EvaluateStream) or "calls" (an Evaluate each).
+    std::printf("%-28s %-11s %8s %9s %11s %8s %7s  %s\n", "worker", "state",
+                "capacity", "in_flight", "evaluations", "failures", "batches",
+                "note");
     for (const v1::WorkerStatus& w : list.workers()) {
       const std::string state =
           !w.state().empty() ? w.state() : (w.up() ? "up" : "down");
-      std::printf("%-28s %-11s %8d %9d %11lld %8lld  %s\n", w.address().c_str(),
-                  state.c_str(), w.capacity(), w.in_flight(),
-                  static_cast<long long>(w.evaluations()),
-                  static_cast<long long>(w.failures()), w.note().c_str());
+      std::printf("%-28s %-11s %8d %9d %11lld %8lld %7s  %s\n",
+                  w.address().c_str(), state.c_str(), w.capacity(),
+                  w.in_flight(), static_cast<long long>(w.evaluations()),
+                  static_cast<long long>(w.failures()),
+                  w.streaming() ? "stream" : "calls", w.note().c_str());
     }
     return 0;
   }
