@@ -95,10 +95,9 @@ struct RemoteEvaluator::Call : RemoteEvaluator::Tag {
   std::unique_ptr<grpc::ClientAsyncResponseReader<v1::EvaluateResponse>>
       eval_rpc;
   std::unique_ptr<grpc::ClientAsyncResponseReader<v1::WorkerInfo>> info_rpc;
-  // A batch on a stream: its id there, the stream, and the coordinator's
-  // own deadline for its answer.
+  // A batch on a stream: its id there, and the coordinator's own deadline
+  // for its answer.
   uint64_t call_id = 0;
-  Stream* stream = nullptr;
   Clock::time_point deadline{};
 };
 
@@ -122,7 +121,9 @@ struct RemoteEvaluator::Stream {
   int ops = 0;  // operations in the completion queue
   bool started = false;
   bool writing = false;
-  bool broken = false;    // no more calls: each was failed
+  bool broken = false;     // detached: no more calls go on it
+  bool cancelled = false;  // TryCancel called
+  bool finish_wanted = false, finish_issued = false;
   bool finished = false;  // Finish completed
   std::deque<grpc::ByteBuffer> to_write;
   grpc::ByteBuffer writing_buf;  // the write in flight
@@ -313,7 +314,7 @@ void RemoteEvaluator::StartProbes(Clock::time_point now) {
     c->info_rpc =
         w->stub->PrepareAsyncGetInfo(&c->ctx, v1::WorkerInfoRequest(), &cq_);
     c->info_rpc->StartCall();
-    c->info_rpc->Finish(&c->info, &c->status, c);
+    c->info_rpc->Finish(&c->info, &c->status, static_cast<Tag*>(c));
     outstanding_.insert(c);
   }
 }
@@ -387,7 +388,6 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
   c->jobs = std::move(batch);
   if (options_.use_streams && w->streams) {
     Stream* s = OpenStream(w);
-    c->stream = s;
     c->call_id = ++next_call_id_;
     c->deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(
                                      std::chrono::duration<double>(deadline_s));
@@ -398,6 +398,7 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
     if (!grpc::SerializationTraits<v1::EvaluateRequest>::Serialize(req, &bytes,
                                                                    &own)
              .ok()) {
+      delete c;  // the run stops: nothing else needs undoing
       return absl::InternalError("cannot serialize a request");
     }
     s->to_write.push_back(std::move(bytes));
@@ -413,7 +414,7 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
   c->eval_rpc = w->stub->PrepareAsyncEvaluate(&c->ctx, req, &cq_);
   c->eval_rpc->StartCall();
   c->response = SpareResponse();
-  c->eval_rpc->Finish(c->response.get(), &c->status, c);
+  c->eval_rpc->Finish(c->response.get(), &c->status, static_cast<Tag*>(c));
   outstanding_.insert(c);
   return absl::OkStatus();
 }
@@ -432,7 +433,7 @@ RemoteEvaluator::Stream* RemoteEvaluator::OpenStream(Worker* w) {
   w->stream = s;
   s->rw =
       w->generic->PrepareCall(&s->ctx, "/mlin.v1.Worker/EvaluateStream", &cq_);
-  s->rw->StartCall(&s->start_op);
+  s->rw->StartCall(static_cast<Tag*>(&s->start_op));
   ++s->ops;
   return s;
 }
@@ -442,7 +443,7 @@ void RemoteEvaluator::WriteNext(Stream* s) {
   s->writing = true;
   s->writing_buf = std::move(s->to_write.front());
   s->to_write.pop_front();
-  s->rw->Write(s->writing_buf, &s->write_op);
+  s->rw->Write(s->writing_buf, static_cast<Tag*>(&s->write_op));
   ++s->ops;
 }
 
@@ -471,15 +472,28 @@ absl::Status RemoteEvaluator::Complete(Call* c,
   return absl::OkStatus();
 }
 
+void RemoteEvaluator::Detach(Stream* s) {
+  if (s->broken) return;
+  s->broken = true;
+  s->to_write.clear();
+  absl::MutexLock lock(&mu_);
+  if (s->worker->stream == s) s->worker->stream = nullptr;
+}
+
+void RemoteEvaluator::MaybeFinish(Stream* s) {
+  if (!s->finish_wanted || s->finish_issued || s->writing) return;
+  s->finish_issued = true;
+  s->rw->Finish(&s->status, static_cast<Tag*>(&s->finish_op));
+  ++s->ops;
+}
+
 absl::Status RemoteEvaluator::BreakStream(Stream* s, const grpc::Status& why,
                                           const std::vector<EvalJob>* jobs,
                                           Generation* gen, int* done_now) {
-  if (!s->broken) {
-    s->broken = true;
-    s->to_write.clear();
+  Detach(s);
+  if (!s->cancelled) {
+    s->cancelled = true;
     s->ctx.TryCancel();  // the read fails, then the finish runs
-    absl::MutexLock lock(&mu_);
-    if (s->worker->stream == s) s->worker->stream = nullptr;
   }
   const grpc::Status status =
       why.ok() ? grpc::Status(grpc::StatusCode::UNAVAILABLE,
@@ -509,13 +523,14 @@ absl::Status RemoteEvaluator::HandleStreamOp(StreamOp* op, bool ok,
     case StreamOp::kStart:
       if (ok) {
         s->started = true;
-        s->rw->Read(&s->read_buf, &s->read_op);
+        s->rw->Read(&s->read_buf, static_cast<Tag*>(&s->read_op));
         ++s->ops;
         WriteNext(s);
       } else {
-        // No read was started: finish here to learn why.
-        s->rw->Finish(&s->status, &s->finish_op);
-        ++s->ops;
+        // No read was started: finish now to learn why.
+        Detach(s);
+        s->finish_wanted = true;
+        MaybeFinish(s);
       }
       break;
     case StreamOp::kWrite:
@@ -525,13 +540,15 @@ absl::Status RemoteEvaluator::HandleStreamOp(StreamOp* op, bool ok,
         WriteNext(s);
       } else {
         // The stream is gone: the read fails too and the finish says why.
-        s->to_write.clear();
+        Detach(s);
       }
+      MaybeFinish(s);  // one the read asked for while this write flew
       break;
     case StreamOp::kRead: {
       if (!ok) {
-        s->rw->Finish(&s->status, &s->finish_op);
-        ++s->ops;
+        Detach(s);
+        s->finish_wanted = true;
+        MaybeFinish(s);
         break;
       }
       std::unique_ptr<v1::EvaluateResponse> response = SpareResponse();
@@ -547,7 +564,7 @@ absl::Status RemoteEvaluator::HandleStreamOp(StreamOp* op, bool ok,
         spare_responses_.push_back(std::move(response));
         // Read on until the read fails (then the finish runs): after a
         // break, answers already on their way may still arrive.
-        s->rw->Read(&s->read_buf, &s->read_op);
+        s->rw->Read(&s->read_buf, static_cast<Tag*>(&s->read_op));
         ++s->ops;
         if (!s->broken) {
           result = BreakStream(
@@ -562,7 +579,8 @@ absl::Status RemoteEvaluator::HandleStreamOp(StreamOp* op, bool ok,
       }
       Call* c = it->second;
       s->calls.erase(it);
-      s->rw->Read(&s->read_buf, &s->read_op);  // the next answer
+      s->rw->Read(&s->read_buf,
+                  static_cast<Tag*>(&s->read_op));  // the next answer
       ++s->ops;
       if (response->error_code() != 0) {
         c->status =
@@ -579,14 +597,21 @@ absl::Status RemoteEvaluator::HandleStreamOp(StreamOp* op, bool ok,
     }
     case StreamOp::kFinish:
       s->finished = true;
+      if (s->status.error_code() == grpc::StatusCode::UNIMPLEMENTED) {
+        absl::MutexLock lock(&mu_);
+        Worker* w = s->worker;
+        if (!w->stream_unimplemented) {
+          LOG(WARNING) << "worker " << w->address << " has no EvaluateStream ("
+                       << s->status.error_message()
+                       << "); unary calls to it from now on";
+        }
+        w->stream_unimplemented = true;
+        w->streams = false;
+      }
       result = BreakStream(s, s->status, jobs, gen, done_now);
       break;
   }
   if (s->finished && s->ops == 0) {
-    if (!s->broken) {
-      absl::MutexLock lock(&mu_);
-      if (s->worker->stream == s) s->worker->stream = nullptr;
-    }
     for (auto& [id, c] : s->calls) delete c;  // none: BreakStream took them
     streams_.erase(s);
     delete s;
@@ -1171,7 +1196,7 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
     absl::erase_if(holders_, [w](const auto& kv) { return kv.second == w; });
   }
   w->instance = c->info.instance();
-  w->streams = c->info.streams();
+  w->streams = c->info.streams() && !w->stream_unimplemented;
   w->next_check =
       t + std::chrono::duration_cast<Clock::duration>(
               std::chrono::duration<double>(options_.recheck_interval_s));
@@ -1332,6 +1357,18 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
   return absl::OkStatus();
 }
 
+absl::Status RemoteEvaluator::HandleEvent(void* tag, bool ok,
+                                          const std::vector<EvalJob>& jobs,
+                                          Generation* gen, int* done_now) {
+  Tag* t = static_cast<Tag*>(tag);
+  if (t->type == Tag::kCall) {
+    Call* c = static_cast<Call*>(t);
+    outstanding_.erase(c);
+    return Complete(c, &jobs, gen, done_now);
+  }
+  return HandleStreamOp(static_cast<StreamOp*>(t), ok, &jobs, gen, done_now);
+}
+
 absl::Status RemoteEvaluator::EvaluateAll(
     const std::vector<EvalJob>& jobs, std::vector<GenomeResult>* results,
     const std::function<void(int)>& progress) {
@@ -1341,6 +1378,21 @@ absl::Status RemoteEvaluator::EvaluateAll(
   ++epoch_;
   StartGeneration(jobs, &gen);
   latencies_ms_.clear();
+  // What happened since the last generation (a stream that died between
+  // generations, say) is handled before the first dispatch.
+  for (int events = 0; events < 100000; ++events) {
+    void* tag = nullptr;
+    bool ok = false;
+    if (cq_.AsyncNext(&tag, &ok, std::chrono::system_clock::now()) !=
+        grpc::CompletionQueue::GOT_EVENT) {
+      break;
+    }
+    int done_now = -1;
+    if (absl::Status st = HandleEvent(tag, ok, jobs, &gen, &done_now);
+        !st.ok()) {
+      return st;
+    }
+  }
   {
     absl::MutexLock lock(&mu_);
     last_none_log_ = Clock::now();
@@ -1391,6 +1443,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
     // completions rather than one per completion.
     auto deadline =
         std::chrono::system_clock::now() + std::chrono::milliseconds(100);
+    bool drained = false;  // the queue ran empty
     for (int events = 0; events < 256; ++events) {
       void* tag = nullptr;
       bool ok = false;
@@ -1398,28 +1451,27 @@ absl::Status RemoteEvaluator::EvaluateAll(
       if (status == grpc::CompletionQueue::SHUTDOWN) {
         return absl::CancelledError("completion queue shut down");
       }
-      if (status == grpc::CompletionQueue::TIMEOUT) break;
+      if (status == grpc::CompletionQueue::TIMEOUT) {
+        drained = true;
+        break;
+      }
       deadline = std::chrono::system_clock::now();
-      Tag* t = static_cast<Tag*>(tag);
       int done_now = -1;
-      if (t->type == Tag::kCall) {
-        Call* c = static_cast<Call*>(t);
-        outstanding_.erase(c);
-        if (absl::Status st = Complete(c, &jobs, &gen, &done_now); !st.ok()) {
-          return st;
-        }
-      } else {
-        absl::Status st = HandleStreamOp(static_cast<StreamOp*>(t), ok, &jobs,
-                                         &gen, &done_now);
-        if (!st.ok()) return st;
+      if (absl::Status st = HandleEvent(tag, ok, jobs, &gen, &done_now);
+          !st.ok()) {
+        return st;
       }
       if (done_now >= 0) report(done_now);
     }
+    // Stream calls are late only when no answer waits in the queue (a unary
+    // call's deadline is judged on arrival, by gRPC).
     int done_now = -1;
-    if (absl::Status st =
-            CheckStreamDeadlines(Clock::now(), jobs, &gen, &done_now);
-        !st.ok()) {
-      return st;
+    if (drained) {
+      if (absl::Status st =
+              CheckStreamDeadlines(Clock::now(), jobs, &gen, &done_now);
+          !st.ok()) {
+        return st;
+      }
     }
     if (done_now >= 0) report(done_now);
   }

@@ -128,7 +128,10 @@ class RemoteEvaluator : public PopulationEvaluator {
     std::string note;
     std::shared_ptr<grpc::Channel> channel;
     std::unique_ptr<grpc::GenericStub> generic;  // for EvaluateStream
-    bool streams = false;                        // WorkerInfo.streams
+    bool streams = false;  // WorkerInfo.streams, unless refused below
+    // Its EvaluateStream ended UNIMPLEMENTED (a proxy without it, say):
+    // unary calls for the rest of the run, whatever GetInfo says.
+    bool stream_unimplemented = false;
     Stream* stream = nullptr;  // open, not broken; in streams_
   };
   struct Tag;
@@ -201,6 +204,16 @@ class RemoteEvaluator : public PopulationEvaluator {
   // cancelled; streams whose calls are past their deadline broken.
   Stream* OpenStream(Worker* w) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void WriteNext(Stream* s);
+  // No more calls go on `s` (the worker opens another); its unanswered ones
+  // fail when its finish says why (or at once, in BreakStream).
+  void Detach(Stream* s) ABSL_LOCKS_EXCLUDED(mu_);
+  // The finish, once it is wanted (the read or the start failed) and no
+  // write is in flight.
+  void MaybeFinish(Stream* s);
+  // One completion-queue event (a unary call done, or a stream operation).
+  absl::Status HandleEvent(void* tag, bool ok, const std::vector<EvalJob>& jobs,
+                           Generation* gen, int* done_now)
+      ABSL_LOCKS_EXCLUDED(mu_);
   absl::Status HandleStreamOp(StreamOp* op, bool ok,
                               const std::vector<EvalJob>* jobs, Generation* gen,
                               int* done_now) ABSL_LOCKS_EXCLUDED(mu_);

@@ -77,6 +77,10 @@ gtest_discover_tests(rpc_robustness_test DISCOVERY_TIMEOUT 60)
 add_executable(remote_evaluator_test remote_evaluator_test.cc)
 target_link_libraries(remote_evaluator_test PRIVATE mlin_coordinator_rpc GTest::gtest_main)
 gtest_discover_tests(remote_evaluator_test DISCOVERY_TIMEOUT 60)
+add_executable(remote_evaluator_streams_test remote_evaluator_streams_test.cc)
+target_link_libraries(remote_evaluator_streams_test PRIVATE mlin_coordinator_rpc
+  mlin_worker_rpc GTest::gtest_main)
+gtest_discover_tests(remote_evaluator_streams_test DISCOVERY_TIMEOUT 60)
 
 # The golden runs (tests/golden/) replay bit for bit on every machine and
 # kernel path (numerics version 2).

@@ -622,19 +622,23 @@ class IntegrationTest(unittest.TestCase):
         self.assert_same_run("slow_point_goal", run_dir)
 
     def test_hung_worker_times_out_and_work_moves(self):
-        procs = [self.cluster.worker() for _ in range(2)]
-        run_dir = os.path.join(self.tmp, "run_hung")
-        p, _ = self.cluster.coordinator(self.config("slow"), run_dir,
-                                        [port for _, port in procs],
-                                        extra=["--min_deadline_s=1"])
-        wait_for(lambda: generations_done(run_dir) >= 2, "generation 1's metrics")
-        procs[0][0].send_signal(signal.SIGSTOP)  # hung, not dead
-        try:
-            self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log())
-        finally:
-            procs[0][0].send_signal(signal.SIGCONT)
-        self.assertIn("DEADLINE", self.coordinator_log().upper())
-        self.assert_same_run("slow", run_dir)
+        # On streams (the coordinator's own deadline breaks the stream) and
+        # on unary calls (gRPC's deadline ends the call).
+        for case, extra in (("streams", []), ("unary", ["--worker_streams=false"])):
+            procs = [self.cluster.worker() for _ in range(2)]
+            run_dir = os.path.join(self.tmp, "run_hung_" + case)
+            log = "hung_" + case
+            p, _ = self.cluster.coordinator(self.config("slow"), run_dir,
+                                            [port for _, port in procs],
+                                            extra=["--min_deadline_s=1"] + extra, name=log)
+            wait_for(lambda: generations_done(run_dir) >= 2, "generation 1's metrics")
+            procs[0][0].send_signal(signal.SIGSTOP)  # hung, not dead
+            try:
+                self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log(log))
+            finally:
+                procs[0][0].send_signal(signal.SIGCONT)
+            self.assertIn("DEADLINE", self.coordinator_log(log).upper(), case)
+            self.assert_same_run("slow", run_dir)
 
     def test_coordinator_killed_at_ten_moments(self):
         # The coordinator's own crash hook stops it at ten named moments of
@@ -1124,6 +1128,11 @@ class IntegrationTest(unittest.TestCase):
                 yield req.SerializeToString()
         answers = {}
         done.clear()
+        # Each phase is judged on its own peak: reset the kernel's high-water
+        # mark (clear_refs 5) and the sampled thread count.
+        with open("/proc/%d/clear_refs" % wp.pid, "w") as f:
+            f.write("5")
+        peak_threads[0] = 0
         sampler = threading.Thread(target=sample, daemon=True)
         sampler.start()
         def drain(k):

@@ -188,14 +188,14 @@ TEST_F(WorkerRpcTest, StreamAnswersEachBatchAsEvaluateWould) {
 TEST_F(WorkerRpcTest, StreamBatchesAreAdmittedAsCallsAre) {
   // One slot and no queue: of three batches sent at once, at least one is
   // refused busy (RESOURCE_EXHAUSTED, per batch) and every batch is answered.
-  // (Each batch is a whole SPEC lifetime, tens of milliseconds: the next two
-  // requests are read long before the first is done.)
+  // (Each batch is four 10,000-step lifetimes, a second or more: the next
+  // two requests are read long before the first is done.)
   Restart(1, 0);
   grpc::ClientContext ctx;
   ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
   auto stream = stub_->EvaluateStream(&ctx);
   for (uint64_t id : {1, 2, 3}) {
-    ASSERT_TRUE(stream->Write(SmallRequest(id, 0, 2000)));
+    ASSERT_TRUE(stream->Write(SmallRequest(id, 0, 10000)));
   }
   int ok = 0, busy = 0;
   std::set<uint64_t> ids;

@@ -102,6 +102,9 @@ void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
                                  const std::string& peer,
                                  std::function<bool()> cancelled,
                                  bool needs_call_id, BatchDone done) {
+  // A stream's answer must name its batch, also when the batch is refused
+  // before it is parsed.
+  auto peek = [&]() { return needs_call_id ? PeekCallId(request) : 0; };
   std::string busy;
   {
     absl::MutexLock lock(&mu_);
@@ -118,8 +121,7 @@ void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
   if (!busy.empty()) {
     // A stream's answer must name its batch: the call_id, read off the raw
     // bytes (nothing else is parsed).
-    done(absl::ResourceExhaustedError(busy), std::string(),
-         needs_call_id ? PeekCallId(request) : 0);
+    done(absl::ResourceExhaustedError(busy), std::string(), peek());
     return;
   }
   auto reject = [&](const absl::Status& st, int64_t Counters::*reason,
@@ -139,7 +141,7 @@ void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
       // Our failure, not the client's: never INVALID_ARGUMENT (a coordinator
       // quarantines a worker that refuses a valid request).
       return reject(absl::InternalError("cannot read the request's bytes"),
-                    &Counters::rejected_unreadable, 0);
+                    &Counters::rejected_unreadable, peek());
     }
     bytes.reserve(request.Length());
     for (const grpc::Slice& s : slices) {
@@ -149,14 +151,14 @@ void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
   // Counts first, on the raw bytes: a request of millions of empty entries
   // is refused before it becomes millions of messages.
   if (absl::Status st = PreScanRequest(bytes); !st.ok()) {
-    return reject(st, &Counters::rejected_too_large, 0);
+    return reject(st, &Counters::rejected_too_large, peek());
   }
   v1::EvaluateRequest req;
   if (!req.ParseFromString(bytes)) {
     return reject(absl::InvalidArgumentError(absl::StrCat(
                       "request (", bytes.size(),
                       " bytes) is not a valid mlin.v1.EvaluateRequest")),
-                  &Counters::rejected_unparseable, 0);
+                  &Counters::rejected_unparseable, peek());
   }
   std::string().swap(bytes);
   const uint64_t call_id = req.call_id();
@@ -288,11 +290,16 @@ class EvaluateStreamReactor
     }
     grpc::ByteBuffer request;
     request.Swap(&in_);
+    bool read_on;
     {
       absl::MutexLock lock(&mu_);
       ++batches_;
+      // A client that sends but does not read: stop reading while its
+      // answers pile up (the writes resume the reads).
+      read_on = batches_ + static_cast<int>(out_.size()) < kMaxUnanswered;
+      read_paused_ = !read_on;
     }
-    StartRead(&in_);
+    if (read_on) StartRead(&in_);
     grpc::CallbackServerContext* ctx = ctx_;
     service_->RunBatch(
         request, peer_, [ctx] { return ctx->IsCancelled(); },
@@ -305,12 +312,18 @@ class EvaluateStreamReactor
   void OnWriteDone(bool ok) override {
     grpc::ByteBuffer* next = nullptr;
     bool finish = false;
+    bool resume = false;
     {
       absl::MutexLock lock(&mu_);
       out_.pop_front();
       if (!ok) {
         broken_ = true;  // the client went away: nobody reads the rest
         out_.clear();
+      }
+      if (read_paused_ &&
+          batches_ + static_cast<int>(out_.size()) < kMaxUnanswered) {
+        read_paused_ = false;
+        resume = true;
       }
       if (!out_.empty()) {
         next = &out_.front();  // stays put: a deque grows at its ends
@@ -319,6 +332,7 @@ class EvaluateStreamReactor
         finish = ShouldFinish();
       }
     }
+    if (resume) StartRead(&in_);
     if (next) StartWrite(next);
     if (finish) Finish(grpc::Status::OK);
   }
@@ -365,6 +379,9 @@ class EvaluateStreamReactor
   WorkerServiceImpl* const service_;
   grpc::CallbackServerContext* const ctx_;
   const std::string peer_;
+  // Batches read and not yet answered, plus answers not yet written, past
+  // which the stream stops reading (admission bounds the computing ones).
+  static constexpr int kMaxUnanswered = 64;
   grpc::ByteBuffer in_;  // the read in flight
   absl::Mutex mu_;
   std::deque<grpc::ByteBuffer> out_ ABSL_GUARDED_BY(mu_);  // front: writing
@@ -373,6 +390,7 @@ class EvaluateStreamReactor
   bool reads_done_ ABSL_GUARDED_BY(mu_) = false;
   bool broken_ ABSL_GUARDED_BY(mu_) = false;
   bool finished_ ABSL_GUARDED_BY(mu_) = false;
+  bool read_paused_ ABSL_GUARDED_BY(mu_) = false;
 };
 
 }  // namespace

@@ -1,0 +1,173 @@
+// The coordinator's stream state machine against workers that get streams
+// wrong: one that advertises EvaluateStream but has none (a proxy that only
+// forwards unary calls) and one that answers on its stream with call ids it
+// was never sent. Each run must finish with the bits an honest worker gives.
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/ga.h"
+#include "common/genome.h"
+#include "common/lifetime.h"
+#include "coordinator/remote_evaluator.h"
+#include "gtest/gtest.h"
+#include "proto/grpc_util.h"
+#include "wire/codec.h"
+#include "worker/worker_service.h"
+
+namespace mlin {
+namespace {
+
+// Forwards to an honest worker; its GetInfo says it streams.
+class Proxy : public v1::Worker::Service {
+ public:
+  enum Mode { kNoStream, kWrongCallIds };
+  Proxy(std::shared_ptr<grpc::Channel> backend, Mode mode)
+      : stub_(v1::Worker::NewStub(std::move(backend))), mode_(mode) {}
+
+  grpc::Status GetInfo(grpc::ServerContext*, const v1::WorkerInfoRequest* req,
+                       v1::WorkerInfo* info) override {
+    grpc::ClientContext ctx;
+    grpc::Status st = stub_->GetInfo(&ctx, *req, info);
+    info->set_streams(true);
+    info->set_instance(info->instance() ^ 0x5a5a);  // another process
+    return st;
+  }
+  grpc::Status Evaluate(grpc::ServerContext*, const v1::EvaluateRequest* req,
+                        v1::EvaluateResponse* resp) override {
+    grpc::ClientContext ctx;
+    return stub_->Evaluate(&ctx, *req, resp);
+  }
+  grpc::Status EvaluateStream(
+      grpc::ServerContext* ctx,
+      grpc::ServerReaderWriter<v1::EvaluateResponse, v1::EvaluateRequest>*
+          stream) override {
+    if (mode_ == kNoStream) {
+      return grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "no streams here");
+    }
+    v1::EvaluateRequest req;
+    while (stream->Read(&req)) {
+      v1::EvaluateResponse resp;
+      grpc::ClientContext c;
+      grpc::Status st = stub_->Evaluate(&c, req, &resp);
+      resp.set_call_id(req.call_id() + 1000);  // a call it was not sent
+      if (!st.ok()) resp.set_error_code(st.error_code());
+      if (!stream->Write(resp)) break;
+    }
+    return grpc::Status::OK;
+  }
+
+ private:
+  std::unique_ptr<v1::Worker::Stub> stub_;
+  Mode mode_;
+};
+
+class StreamFaultTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    service_ = std::make_unique<EvaluationService>(2);
+    honest_ = std::make_unique<WorkerServiceImpl>(service_.get());
+    auto h = StartServer("127.0.0.1:0", {honest_.get()}, kMaxMessageBytes);
+    ASSERT_TRUE(h.ok());
+    honest_handle_ = std::move(*h);
+    lifetime_.exploration_steps = 100;
+    GaConfig ga;
+    for (int i = 0; i < 6; ++i) genomes_.push_back(InitialGenome(ga, 1, i));
+    for (int i = 0; i < 6; ++i) {
+      EvalJob j;
+      j.slot = i;
+      j.genome = &genomes_[i];
+      j.tasks = TasksFor(ga, 1, 0, i);
+      jobs_.push_back(j);
+    }
+    GenomeEvaluator ev(lifetime_, 4);
+    for (const EvalJob& j : jobs_)
+      want_.push_back(ev.Evaluate(*j.genome, j.tasks));
+  }
+  void TearDown() override {
+    if (proxy_handle_.server) proxy_handle_.server->Shutdown();
+    honest_handle_.server->Shutdown();
+  }
+
+  std::string Start(Proxy::Mode mode) {
+    proxy_ = std::make_unique<Proxy>(
+        MakeChannel("127.0.0.1:" + std::to_string(honest_handle_.port),
+                    kMaxMessageBytes),
+        mode);
+    auto h = StartServer("127.0.0.1:0", {proxy_.get()}, kMaxMessageBytes);
+    EXPECT_TRUE(h.ok());
+    proxy_handle_ = std::move(*h);
+    return "127.0.0.1:" + std::to_string(proxy_handle_.port);
+  }
+
+  RemoteEvaluator::Options Options(std::vector<std::string> targets) {
+    RemoteEvaluator::Options o;
+    o.targets = std::move(targets);
+    o.local = LocalWorkerInfo(1);
+    o.lifetime = lifetime_;
+    o.min_deadline_s = 30;
+    o.max_backoff_s = 0.5;
+    return o;
+  }
+
+  void ExpectHonest(const std::vector<GenomeResult>& got) {
+    ASSERT_EQ(got.size(), want_.size());
+    for (size_t i = 0; i < got.size(); ++i) {
+      EXPECT_EQ(got[i].fitness, want_[i].fitness) << i;  // bit for bit
+      EXPECT_EQ(got[i].param_hash, want_[i].param_hash) << i;
+    }
+  }
+
+  LifetimeConfig lifetime_;
+  std::unique_ptr<EvaluationService> service_;
+  std::unique_ptr<WorkerServiceImpl> honest_;
+  ServerHandle honest_handle_, proxy_handle_;
+  std::unique_ptr<Proxy> proxy_;
+  std::vector<Genome> genomes_;
+  std::vector<EvalJob> jobs_;
+  std::vector<GenomeResult> want_;
+};
+
+TEST_F(StreamFaultTest, AdvertisedStreamThatIsUnimplementedFallsBackToCalls) {
+  // Only the proxy: the run can finish only by unary calls to it.
+  RemoteEvaluator ev(Options({Start(Proxy::kNoStream)}));
+  std::vector<GenomeResult> got;
+  for (int round = 0; round < 2; ++round) {
+    ASSERT_TRUE(ev.EvaluateAll(jobs_, &got, nullptr).ok());
+    ExpectHonest(got);
+  }
+  const v1::WorkerList list = ev.Workers();
+  ASSERT_EQ(list.workers_size(), 1);
+  EXPECT_FALSE(list.workers(0).streaming());  // unary from now on
+  EXPECT_TRUE(list.workers(0).up());
+}
+
+TEST_F(StreamFaultTest, AnswersForCallsNeverSentBreakTheStreamAndWorkMoves) {
+  // The liar and an honest worker: the liar's answers are never believed
+  // (their ids match no call), its stream is broken each time, and its jobs
+  // go to the honest one.
+  const std::string liar = Start(Proxy::kWrongCallIds);
+  const std::string honest = "127.0.0.1:" + std::to_string(honest_handle_.port);
+  RemoteEvaluator ev(Options({liar, honest}));
+  std::vector<GenomeResult> got;
+  int64_t liar_evaluations = -1, liar_failures = 0;
+  // Rounds until the liar has been sent work (the honest worker may finish a
+  // round before the liar's probe is answered), bounded.
+  for (int round = 0; round < 20 && liar_failures == 0; ++round) {
+    ASSERT_TRUE(ev.EvaluateAll(jobs_, &got, nullptr).ok());
+    ExpectHonest(got);
+    const v1::WorkerList list = ev.Workers();
+    for (const v1::WorkerStatus& w : list.workers()) {
+      if (w.address() == liar) {
+        liar_evaluations = w.evaluations();
+        liar_failures = w.failures();
+      }
+    }
+  }
+  EXPECT_EQ(liar_evaluations, 0);
+  EXPECT_GE(liar_failures, 1);
+  EXPECT_GE(ev.Retries(), 1);
+}
+
+}  // namespace
+}  // namespace mlin
