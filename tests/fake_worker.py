@@ -5,8 +5,11 @@
       --listen=127.0.0.1:0 --port_file=F [--stub_dir=D]
 
 GetInfo is forwarded unchanged (the coordinator's numerics fingerprint check
-passes), except that it says it has no EvaluateStream (this proxy serves the
-unary Evaluate only, so the coordinator sends it one call per batch). Evaluate is forwarded, then changed according to --mode:
+passes), except that it says whether it serves EvaluateStream: with
+--streams it does (each batch on the stream is forwarded as one Evaluate call
+and its answer changed as below, sent back with the batch's call_id; the
+batches of a stream are answered one at a time); without, the coordinator
+sends it one Evaluate call per batch. Evaluate is forwarded, then changed according to --mode:
 
   honest    unchanged
   nan       task 0's eval_return and fitness = NaN, genome fitness = NaN
@@ -130,12 +133,13 @@ def corrupt(mode, request, response):
 class FakeWorker:
     """The proxy server. start() returns the bound port."""
 
-    def __init__(self, backend, mode, stub_dir=None, threads=4):
+    def __init__(self, backend, mode, stub_dir=None, threads=4, streams=False):
         if mode not in MODES:
             raise ValueError("unknown mode %r; one of %s" % (mode, ", ".join(MODES)))
         self.backend = backend
         self.mode = mode
         self.threads = threads
+        self.streams = streams
         _, self.pb, self.pb_grpc, _, _ = generate_stubs(stub_dir)
         self.server = None
         self.calls = 0
@@ -153,7 +157,7 @@ class FakeWorker:
         class Servicer(self.pb_grpc.WorkerServicer):
             def GetInfo(self, request, context):
                 info = fake._forward(fake.stub.GetInfo, request, context)
-                info.streams = False  # unary Evaluate only
+                info.streams = fake.streams
                 if fake.mode == "noenv":
                     # A build from before environments were plug-ins: it
                     # lists none (and runs only the navigation task).
@@ -168,6 +172,27 @@ class FakeWorker:
                                   "fake worker rejects everything")
                 resp = fake._forward(fake.stub.Evaluate, request, context)
                 return corrupt(fake.mode, request, resp)
+
+            def EvaluateStream(self, request_iterator, context):
+                if not fake.streams:
+                    context.abort(grpc.StatusCode.UNIMPLEMENTED, "no EvaluateStream")
+                for request in request_iterator:
+                    with fake._lock:
+                        fake.calls += 1
+                    if fake.mode == "invalid":
+                        resp = fake.pb.EvaluateResponse(
+                            error_code=grpc.StatusCode.INVALID_ARGUMENT.value[0],
+                            error_message="fake worker rejects everything")
+                    else:
+                        try:
+                            resp = corrupt(fake.mode, request,
+                                           fake.stub.Evaluate(request, timeout=300))
+                        except grpc.RpcError as e:
+                            resp = fake.pb.EvaluateResponse(
+                                error_code=e.code().value[0],
+                                error_message="backend %s: %s" % (fake.backend, e.details()))
+                    resp.call_id = request.call_id
+                    yield resp
 
         self.server = grpc.server(futures.ThreadPoolExecutor(max_workers=self.threads),
                                   options=opts)
@@ -210,12 +235,14 @@ def main():
     ap.add_argument("--stub_dir", default=None,
                     help="where to generate (or find) the Python stubs")
     ap.add_argument("--threads", type=int, default=4)
+    ap.add_argument("--streams", action="store_true",
+                    help="serve EvaluateStream too (and say so in GetInfo)")
     args = ap.parse_args()
     tmp_stubs = None
     if args.stub_dir is None:
         tmp_stubs = tempfile.mkdtemp(prefix="mlin_stubs_")
         args.stub_dir = tmp_stubs
-    fake = FakeWorker(args.backend, args.mode, args.stub_dir, args.threads)
+    fake = FakeWorker(args.backend, args.mode, args.stub_dir, args.threads, args.streams)
     port = fake.start(args.listen)
     print("fake_worker (%s) serving on port %d, backend %s" % (args.mode, port, args.backend),
           file=sys.stderr, flush=True)

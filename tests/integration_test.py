@@ -52,6 +52,9 @@ FAKE_WORKER = os.path.join(SRC, "tests", "fake_worker.py")
 FAULT_MODES = ("nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
                "hashlie", "invalid")
 
+# The modes test_fake_worker_modes_beside_honest runs on a stream.
+STREAMED_FAULT_MODES = ("nan", "huge", "badsum", "evalviol", "lie", "invalid")
+
 _stub_dir = None
 
 
@@ -341,14 +344,15 @@ class Cluster:
         self.procs.append(p)
         return p, read_port(pf, p)
 
-    def fake(self, backend_port, mode):
-        """tests/fake_worker.py in front of the real worker at backend_port."""
+    def fake(self, backend_port, mode, streams=False):
+        """tests/fake_worker.py in front of the real worker at backend_port
+        (serving EvaluateStream too with `streams`)."""
         self.n += 1
         pf = os.path.join(self.tmp, "fake%d.port" % self.n)
         p = subprocess.Popen(
             ["/usr/bin/python3", FAKE_WORKER, "--backend=127.0.0.1:%d" % backend_port,
              "--mode=" + mode, "--listen=127.0.0.1:0", "--port_file=" + pf,
-             "--stub_dir=" + stubs()[0]],
+             "--stub_dir=" + stubs()[0]] + (["--streams"] if streams else []),
             stdout=subprocess.DEVNULL, stderr=self.log("fake%d_%s" % (self.n, mode)))
         self.procs.append(p)
         return p, read_port(pf, p)
@@ -885,14 +889,17 @@ class IntegrationTest(unittest.TestCase):
         # second real worker) per mode, every genome verified: the run is the
         # local-threads run whatever the fake does, and a faulty fake is
         # quarantined. "honest" checks the proxy itself (and that
-        # verification quarantines nobody who tells the truth).
+        # verification quarantines nobody who tells the truth). Half the
+        # modes lie on an EvaluateStream (the coordinator's default
+        # transport), half on unary calls.
         for mode in ("honest",) + FAULT_MODES:
             with self.subTest(mode=mode):
                 procs = []
                 try:
                     honest_p, honest = self.cluster.worker()
                     backend_p, backend = self.cluster.worker()
-                    fake_p, fake = self.cluster.fake(backend, mode)
+                    fake_p, fake = self.cluster.fake(backend, mode,
+                                                     streams=mode in STREAMED_FAULT_MODES)
                     procs += [honest_p, backend_p, fake_p]
                     log = "coordinator_" + mode
                     run_dir = os.path.join(self.tmp, "run_beside_" + mode)
@@ -909,6 +916,11 @@ class IntegrationTest(unittest.TestCase):
                     self.assertEqual(p.wait(timeout=TIMEOUT), 0, self.coordinator_log(log))
                     self.assert_same_run("tiny", run_dir)
                     full_log = self.cluster.read_log(log)
+                    # The honest worker always streams; so does the fake in
+                    # its streamed modes.
+                    self.assertRegex(full_log, r"on streams: [1-9]")
+                    if mode in STREAMED_FAULT_MODES and w.returncode == 0:
+                        self.assertRegex(w.stdout, r"127\.0\.0\.1:%d .* stream " % fake)
                     rows = [l for l in w.stdout.splitlines()
                             if l.startswith("127.0.0.1:%d " % fake)]
                     if w.returncode == 0:

@@ -329,6 +329,18 @@ absl::Status Scan(absl::string_view bytes, const Descriptor* d,
     if (tag == 0) return absl::OkStatus();  // end, or bytes the parse refuses
     const int number = WireFormatLite::GetTagFieldNumber(tag);
     const FieldDescriptor* f = d->FindFieldByNumber(number);
+    if (f) {
+      // A known number with a foreign wire type is, to the parser, an
+      // unknown field (kept as such, and written back so): count it so.
+      const auto wire = WireFormatLite::GetTagWireType(tag);
+      const bool packed = f->is_repeated() && f->is_packable() &&
+                          wire == WireFormatLite::WIRETYPE_LENGTH_DELIMITED;
+      if (!packed &&
+          wire != WireFormatLite::WireTypeForFieldType(
+                      static_cast<WireFormatLite::FieldType>(f->type()))) {
+        f = nullptr;
+      }
+    }
     if (!f) {
       if (++unknown > kMaxUnknownFields) {
         return absl::InvalidArgumentError(absl::StrCat(

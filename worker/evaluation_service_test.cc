@@ -221,6 +221,27 @@ TEST(PreScanRequestTest, TooManyTasksHazardsGoalsOrParamBytes) {
 
 // Unknown fields are kept by the parser (an UnknownFieldSet entry each, ~25x
 // their wire size): millions of empty ones, at any depth, are refused.
+TEST(PreScanRequestTest, KnownNumberWithForeignWireTypeCountsAsUnknown) {
+  // Found by the request fuzzer: a job's field 2 (genome, a message) once
+  // more as a varint. The parser keeps it as an unknown field and the
+  // request validates; its serialization carries both copies, and the scan
+  // must not call that "genome appears more than once".
+  v1::EvaluateRequest req = GoodRequest();
+  const std::string job =
+      req.jobs(0).SerializeAsString() + std::string("\x10\x01", 2);
+  ASSERT_TRUE(req.mutable_jobs(0)->ParseFromString(job));
+  ASSERT_TRUE(ValidateRequest(req).ok());
+  EXPECT_TRUE(PreScanRequest(req.SerializeAsString()).ok())
+      << PreScanRequest(req.SerializeAsString());
+  // Still counted: a flood of them is refused like any unknown field.
+  std::string flood = req.jobs(0).SerializeAsString();
+  for (int i = 0; i < 100000; ++i) flood += std::string("\x10\x01", 2);
+  v1::EvaluateRequest big;
+  *big.mutable_lifetime() = req.lifetime();
+  ASSERT_TRUE(big.add_jobs()->ParseFromString(flood));
+  EXPECT_FALSE(PreScanRequest(big.SerializeAsString()).ok());
+}
+
 TEST(PreScanRequestTest, FloodsOfUnknownFieldsAreRefusedAtAnyDepth) {
   const std::string unknown = Field(15, "");  // field 15: in no message
   ExpectPreScanRejects(Repeat(unknown, 8000000),
