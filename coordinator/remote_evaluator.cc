@@ -612,7 +612,7 @@ absl::Status RemoteEvaluator::HandleStreamOp(StreamOp* op, bool ok,
       break;
   }
   if (s->finished && s->ops == 0) {
-    for (auto& [id, c] : s->calls) delete c;  // none: BreakStream took them
+    DCHECK(s->calls.empty());  // the finish's BreakStream took them
     streams_.erase(s);
     delete s;
   }
