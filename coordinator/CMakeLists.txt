@@ -1,6 +1,6 @@
 # The coordinator's logic without gRPC (run store, GA loop, local threads).
 add_library(mlin_coordinator_lib run_store.cc population_evaluator.cc evolution.cc
-  ancestry.cc
+  ancestry.cc call_sizing.cc
   crash_points.cc tensorboard.cc)
 target_include_directories(mlin_coordinator_lib PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_proto
@@ -23,6 +23,9 @@ if(MLIN_BUILD_TESTS)
   add_executable(evolution_test evolution_test.cc)
   target_link_libraries(evolution_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
   gtest_discover_tests(evolution_test DISCOVERY_TIMEOUT 60)
+  add_executable(call_sizing_test call_sizing_test.cc)
+  target_link_libraries(call_sizing_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
+  gtest_discover_tests(call_sizing_test DISCOVERY_TIMEOUT 60)
   add_executable(tensorboard_test tensorboard_test.cc)
   target_link_libraries(tensorboard_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
   gtest_discover_tests(tensorboard_test DISCOVERY_TIMEOUT 60)

@@ -360,8 +360,12 @@ int Main() {
       return Fail(std::string(st.message()));
     }
   }
-  if (!resuming) {
-    if (config_text.empty()) {
+  if (!resuming || !store.HasConfig()) {
+    // A resumed run dir without its config.textproto (copied from a
+    // checkpoint and its metrics alone, say) gets the checkpoint's config,
+    // which is the run's.
+    if (config_text.empty() || resuming) {
+      config_text.clear();
       google::protobuf::TextFormat::PrintToString(proto, &config_text);
     }
     if (absl::Status st = store.WriteConfig(config_text); !st.ok()) {

@@ -12,6 +12,7 @@
 #include "absl/strings/str_format.h"
 #include "common/experiment_config.h"
 #include "common/lineage.h"
+#include "coordinator/call_sizing.h"
 #include "glog/logging.h"
 #include "grpcpp/support/proto_buffer_reader.h"
 #include "proto/grpc_util.h"
@@ -99,6 +100,9 @@ struct RemoteEvaluator::Call : RemoteEvaluator::Tag {
   // for its answer.
   uint64_t call_id = 0;
   Clock::time_point deadline{};
+  // Its worker held no other call when it was sent: its latency is its own
+  // rounds' (a sample of the worker's job_seconds).
+  bool sent_idle = false;
 };
 
 struct RemoteEvaluator::StreamOp : RemoteEvaluator::Tag {
@@ -382,6 +386,24 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
   const double deadline_s =
       options_.min_deadline_s + 50.0 * expected_seconds_per_task_ *
                                     tasks_per_job * static_cast<double>(rounds);
+  c->sent_idle = w->calls_in_flight == 0;
+  VLOG(2) << w->address << ": a call of " << batch.size() << " genomes ("
+          << w->in_flight << " in flight on " << w->calls_in_flight
+          << " calls)";
+  if (c->sent_idle) {
+    w->busy_since = c->started;
+    w->busy_jobs = 0;
+  }
+  w->busy_jobs += static_cast<int>(batch.size());
+  if (const double job_s =
+          w->job_seconds > 0 ? w->job_seconds : mean_job_seconds_;
+      job_s > 0) {
+    w->free_at =
+        std::max(w->free_at, c->started) +
+        std::chrono::duration_cast<Clock::duration>(
+            std::chrono::duration<double>(
+                job_s * static_cast<double>(batch.size()) / w->capacity));
+  }
   w->in_flight += static_cast<int>(batch.size());
   ++w->calls_in_flight;
   wire_jobs_ += static_cast<int64_t>(batch.size());
@@ -992,47 +1014,63 @@ std::vector<int> RemoteEvaluator::TakeBatch(Worker* w, int max,
 absl::Status RemoteEvaluator::Dispatch(const std::vector<EvalJob>& jobs,
                                        Generation* gen,
                                        std::vector<int>* here) {
+  const Clock::time_point now = Clock::now();
+  auto seconds = [](Clock::duration d) {
+    return std::chrono::duration<double>(d).count();
+  };
+  // Each worker that is up as call sizing sees it (call_sizing.h).
+  auto load_of = [&](const Worker& w) {
+    WorkerLoad wl;
+    wl.capacity = w.capacity;
+    wl.in_flight = w.in_flight;
+    wl.calls_in_flight = w.calls_in_flight;
+    wl.job_seconds = w.job_seconds;
+    wl.free_s = std::max(0.0, seconds(w.free_at - now));
+    const bool busy = w.calls_in_flight > 0;
+    wl.busy_s = busy ? std::max(0.0, seconds(now - w.busy_since)) : 0.0;
+    wl.busy_jobs = busy ? w.busy_jobs : 0;
+    return wl;
+  };
   int up = 0;
-  for (auto& w : workers_) up += w->state == State::kUp;
+  GenerationLoad load;
+  load.mean_job_seconds = mean_job_seconds_;
+  for (auto& w : workers_) {
+    if (w->state != State::kUp) continue;
+    ++up;
+    CountWorker(load_of(*w), &load);
+  }
   if (up == 0) return absl::OkStatus();
   int tickets = static_cast<int>(gen->pending.size());
   for (const auto& [owner, list] : gen->preferred)
     tickets += static_cast<int>(list.size());
-  // Round-robin one call at a time so load spreads over workers. A worker
-  // holds at most two calls (one computing, one in reserve). A call carries
-  // a worker's capacity, or more while each worker's share of what is left
-  // is large (a quarter of that share, up to kMaxJobsPerRequest: fewer
-  // calls, each costing the coordinator far more than a job does), or the
-  // whole share when it is at most two calls' worth; near a generation's
-  // end batches shrink so the last jobs spread over every worker.
+  // Round-robin one call at a time so load spreads over workers; SizeCall
+  // (call_sizing.h) says how many genomes each call carries.
   bool progressed = true;
   while (tickets > 0 && progressed) {
     progressed = false;
-    // Each worker's share of what is left, fixed for the pass (recomputed
-    // per worker it would shrink along the pass and give the last workers
+    // Each worker's share by count, fixed for the pass (recomputed per
+    // worker it would shrink along the pass and give the last workers
     // crumbs).
-    const int spread = (tickets + up - 1) / up;
+    load.spread = (tickets + up - 1) / up;
     for (auto& w : workers_) {
       if (tickets <= 0) break;
-      if (w->state != State::kUp || w->calls_in_flight >= 2) continue;
-      // A share that fits the two-call window goes in one call (both calls
-      // would leave in this pass anyway).
-      const int cap = options_.max_jobs_per_call == 0
-                          ? std::min(kMaxJobsPerRequest, w->capacity)
-                          : std::min(kMaxJobsPerRequest,
-                                     std::max(1, options_.max_jobs_per_call));
-      const int per_call =
-          spread <= 2 * w->capacity
-              ? std::min(cap, spread)
-              : std::min(cap, std::max(w->capacity, spread / 4));
-      const int room = 2 * per_call - w->in_flight;
-      const int max = std::min({room, per_call, spread});
+      if (w->state != State::kUp) continue;
+      load.tickets = tickets;
+      const WorkerLoad wl = load_of(*w);
+      const int max_per_call =
+          options_.max_jobs_per_call == 0
+              ? std::min(kMaxJobsPerRequest, w->capacity)
+              : std::min(kMaxJobsPerRequest,
+                         std::max(1, options_.max_jobs_per_call));
+      const int max = SizeCall(wl, load, max_per_call);
       if (max <= 0) continue;
       std::vector<int> batch = TakeBatch(w.get(), max, gen);
       if (batch.empty()) continue;
-      tickets -= static_cast<int>(batch.size());
+      const int sent = static_cast<int>(batch.size());
+      tickets -= sent;
       absl::Status st = StartCall(w.get(), std::move(batch), jobs, gen);
       if (!st.ok()) return st;
+      load.held += sent;
       progressed = true;
     }
   }
@@ -1266,6 +1304,8 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
   Worker* w = c->worker;
   w->in_flight -= static_cast<int>(c->jobs.size());
   --w->calls_in_flight;
+  // Its queue holds what is still in flight, from now at the earliest.
+  w->free_at = w->calls_in_flight == 0 ? t : std::max(w->free_at, t);
   if (c->epoch != epoch_) return absl::OkStatus();  // an earlier EvaluateAll
   for (int j : c->jobs) {
     auto& busy_on = gen->jobs[j].busy_on;
@@ -1345,6 +1385,11 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
   latencies_ms_.push_back(
       std::chrono::duration<double, std::milli>(t - c->started).count());
   latency_.Add(std::chrono::duration<double>(t - c->started).count());
+  if (c->sent_idle) {
+    RecordIdleCall(std::chrono::duration<double>(t - c->started).count(),
+                   static_cast<int>(c->jobs.size()), w->capacity,
+                   &w->job_seconds, &mean_job_seconds_);
+  }
   w->consecutive_failures = 0;
   for (size_t k = 0; k < c->jobs.size(); ++k) {
     const int j = c->jobs[k];
@@ -1502,6 +1547,21 @@ absl::Status RemoteEvaluator::EvaluateAll(
     }
     lineage_jobs_logged_ = lineage_jobs_;
     replayed_logged_ = replayed_;
+    // What call sizing works from (call_sizing.h).
+    double lo = 0, hi = 0;
+    int timed = 0;
+    for (const auto& w : workers_) {
+      if (w->job_seconds <= 0) continue;
+      lo = timed ? std::min(lo, w->job_seconds) : w->job_seconds;
+      hi = timed ? std::max(hi, w->job_seconds) : w->job_seconds;
+      ++timed;
+    }
+    if (timed > 0) {
+      VLOG(0) << absl::StrFormat(
+          "seconds per genome: %.4f on average, %.4f-%.4f over %d timed "
+          "workers",
+          mean_job_seconds_, lo, hi, timed);
+    }
   }
   return absl::OkStatus();
 }

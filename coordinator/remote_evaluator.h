@@ -117,6 +117,14 @@ class RemoteEvaluator : public PopulationEvaluator {
     int capacity = 0;
     int in_flight = 0;  // genomes in its calls
     int calls_in_flight = 0;
+    // How long one of its genomes holds a slot (an average of calls sent
+    // while it held none: latency over rounds); 0 until one is answered.
+    double job_seconds = 0;
+    // When its queue is expected to drain (calls sent so far, at
+    // job_seconds each over its slots); the answer of its last call sets it.
+    Clock::time_point free_at{};
+    Clock::time_point busy_since{};  // its first call since it held none
+    int busy_jobs = 0;               // genomes sent to it since then
     int64_t evaluations = 0;
     int64_t failures = 0;
     int consecutive_failures = 0;
@@ -263,6 +271,10 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t wire_bytes_ ABSL_GUARDED_BY(mu_) = 0;    // request bytes sent
   int64_t wire_jobs_ ABSL_GUARDED_BY(mu_) = 0;     // genomes in them
   LatencyHistogram latency_ ABSL_GUARDED_BY(mu_);  // answered calls
+  // The workers' job_seconds, averaged over every sample (0: none yet):
+  // the cost of a genome not yet sent, and of one on a worker not yet
+  // measured.
+  double mean_job_seconds_ ABSL_GUARDED_BY(mu_) = 0;
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
   // Latencies of the successful calls of the last EvaluateAll.
   std::vector<double> latencies_ms_;

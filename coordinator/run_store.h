@@ -69,6 +69,7 @@ class RunStore {
   const std::string& dir() const { return dir_; }
 
   absl::Status WriteConfig(const std::string& text);
+  bool HasConfig() const { return fs_->Exists(dir_ + "/config.textproto"); }
   absl::Status AppendMetrics(const std::string& json_line);
   // Drops metrics lines of generations after `generation` (a resume replays
   // them, identically).

@@ -567,7 +567,10 @@ class IntegrationTest(unittest.TestCase):
                 calls[case] = per_gen
         print("calls per generation: %s" % calls, file=sys.stderr)
         self.assertEqual(calls["capacity"], [48] * 5)
-        self.assertLessEqual(max(calls["batched"]), 16, calls)
+        # 12-15 calls a generation when quiet; how fast answers come back
+        # moves the split (under two cores of load, 14-18 with sizing by
+        # time and 14-15 with sizing by count alone).
+        self.assertLessEqual(max(calls["batched"]), 20, calls)
 
     def test_worker_restarted_with_an_empty_cache(self):
         procs = [self.cluster.worker() for _ in range(2)]
@@ -602,11 +605,16 @@ class IntegrationTest(unittest.TestCase):
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=TIMEOUT)
         self.assertLess(generations_done(run_dir), 8, "run ended before the kill")
+        # A run dir restored from its checkpoint and metrics alone: the
+        # resume writes the checkpoint's config back.
+        os.remove(os.path.join(run_dir, "config.textproto"))
         p2, _ = self.cluster.coordinator(self.config("slow"), run_dir,
                                          extra=["--resume"])
         self.assertEqual(p2.wait(timeout=TIMEOUT), 0, self.coordinator_log())
         self.assertIn("resuming after generation", self.coordinator_log())
         self.assert_same_run("slow", run_dir)
+        with open(os.path.join(run_dir, "config.textproto")) as f:
+            self.assertIn("generations: 8", f.read())
 
     def test_point_goal_killed_and_resumed_on_workers(self):
         # A PointGoal run on two workers, killed after generation 2 and

@@ -66,6 +66,7 @@ elif [ "${1:-}" = "--paper" ]; then
       cp "$run/checkpoint.pb" "$run/metrics.jsonl" "$run/input.textproto" \
         "$out/resume.new/"
       [ -f "$run/checkpoint.prev.pb" ] && cp "$run/checkpoint.prev.pb" "$out/resume.new/"
+      [ -f "$run/config.textproto" ] && cp "$run/config.textproto" "$out/resume.new/"
       [ -n "$pid" ] && kill -CONT "$pid"
       trap - EXIT
       rm -rf "$out/resume"; mv "$out/resume.new" "$out/resume"

@@ -1,0 +1,61 @@
+#include "coordinator/call_sizing.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace mlin {
+
+int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call) {
+  if (g.tickets <= 0 || w.calls_in_flight >= 2 || w.capacity < 1 ||
+      max_per_call < 1) {
+    return 0;
+  }
+  const double job_s = w.job_seconds > 0 ? w.job_seconds : g.mean_job_seconds;
+  const bool timed = job_s > 0 && g.rate > 0 && g.untimed == 0;
+  int share = g.spread;
+  if (timed) {
+    const double end_s = (g.held + g.tickets) / g.rate;
+    // Its rounds since it became busy, up to the estimated end, whole.
+    const double busy_s = std::max(0.0, w.busy_s);
+    const double whole = (busy_s + end_s) / job_s;
+    const double rounds = std::ceil(whole - std::min(0.25, 0.06 * whole));
+    const double fill = w.capacity * rounds - w.busy_jobs;
+    // A worker whose queue already runs past the estimate waits for its
+    // answers; an idle one always gets work.
+    if (!(fill >= 1) && w.calls_in_flight > 0) return 0;
+    share =
+        static_cast<int>(std::clamp(std::isnan(fill) ? 1.0 : fill, 1.0, 1e6));
+  }
+  share = std::max(share, 1);
+  int per_call;
+  if (share <= 2 * w.capacity) {
+    per_call = std::min(max_per_call, share);
+  } else {
+    const int quarter = timed ? share / 4 / w.capacity * w.capacity : share / 4;
+    per_call = std::min(max_per_call, std::max(w.capacity, quarter));
+  }
+  const int room = 2 * std::max(per_call, w.capacity) - w.in_flight;
+  return std::max(0, std::min({room, per_call, g.tickets}));
+}
+
+void CountWorker(const WorkerLoad& w, GenerationLoad* g) {
+  const double job_s = w.job_seconds > 0 ? w.job_seconds : g->mean_job_seconds;
+  if (!(job_s > 0) || w.capacity < 1) {
+    ++g->untimed;
+    return;
+  }
+  g->held += w.capacity * std::max(0.0, w.free_s) / job_s;
+  g->rate += w.capacity / job_s;
+}
+
+void RecordIdleCall(double latency_s, int jobs, int capacity,
+                    double* job_seconds, double* mean_job_seconds) {
+  if (jobs < 1 || capacity < 1 || !(latency_s > 0)) return;
+  const double sample = latency_s / ((jobs + capacity - 1) / capacity);
+  *job_seconds =
+      *job_seconds > 0 ? 0.75 * *job_seconds + 0.25 * sample : sample;
+  *mean_job_seconds =
+      *mean_job_seconds > 0 ? 0.9 * *mean_job_seconds + 0.1 * sample : sample;
+}
+
+}  // namespace mlin

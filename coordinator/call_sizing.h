@@ -1,0 +1,66 @@
+// How many genomes the dispatcher puts in the next call to a worker
+// (RemoteEvaluator::Dispatch): the sizing policy, apart from gRPC so it can
+// be tested against a simulated fleet.
+#ifndef MLIN_COORDINATOR_CALL_SIZING_H_
+#define MLIN_COORDINATOR_CALL_SIZING_H_
+
+namespace mlin {
+
+// What the dispatcher knows of one worker that is up.
+struct WorkerLoad {
+  int capacity = 1;         // slots: genomes it computes at once
+  int in_flight = 0;        // genomes in its unanswered calls
+  int calls_in_flight = 0;  // those calls
+  double job_seconds = 0;   // its measured seconds per genome (0: none yet)
+  double free_s = 0;        // seconds until its queue should drain (>= 0)
+  double busy_s = 0;        // seconds since it last went from no call to one
+  int busy_jobs = 0;        // genomes sent to it since then
+};
+
+// What it knows of the generation, over the workers that are up.
+struct GenerationLoad {
+  int tickets = 0;  // genomes not yet sent
+  int spread = 0;   // ceil(tickets / workers up), fixed for one pass
+  double mean_job_seconds = 0;  // over every measurement (0: none yet)
+  // Over the workers up (CountWorker): the genomes they hold, unfinished
+  // (each worker's queue time over its time per genome, times its slots),
+  // the genomes per second they compute together, and how many of them
+  // have no time yet (none of the fleet's either): while any, calls are
+  // sized by count.
+  double held = 0;
+  double rate = 0;
+  int untimed = 0;
+};
+
+// Adds a worker that is up to `g`'s held and rate, at its own time per
+// genome or else the fleet's; with neither, the rate stays 0 (untimed).
+void CountWorker(const WorkerLoad& w, GenerationLoad* g);
+
+// The genomes the next call to `w` carries, at most `max_per_call`; 0: none
+// now (it holds two calls, or enough work). A worker with no call always
+// gets at least one while tickets are left, so dispatch never stalls.
+//
+// A worker holds at most two calls and two rounds of its slots (or two
+// calls' worth where calls carry more). Once genomes have been timed, a
+// worker gets what fills it up to when the generation would end were the
+// work left spread evenly over every slot ((held + tickets) / rate),
+// rounded to a whole number of its rounds
+// (its slots start together, so a part-filled last round costs a whole
+// one; the rounding leans a quarter round down, so a few percent of error
+// in the timing does not cost a round): workers of any size and speed then
+// end together. Before that, its share of the tickets by count. A share that
+// fits the two-call window goes in one call; a larger one in calls of a
+// quarter of it (whole rounds of the worker's slots once timed), since a
+// call costs the coordinator far more than a genome does.
+int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call);
+
+// Folds in an answered call that was sent while its worker held no other:
+// it took ceil(jobs / capacity) rounds, so latency / rounds is a sample of
+// the worker's seconds per genome. Updates the worker's own average and
+// the fleet's (`mean_job_seconds`, the cost of a genome not yet sent).
+void RecordIdleCall(double latency_s, int jobs, int capacity,
+                    double* job_seconds, double* mean_job_seconds);
+
+}  // namespace mlin
+
+#endif  // MLIN_COORDINATOR_CALL_SIZING_H_
