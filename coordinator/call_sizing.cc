@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 
 namespace mlin {
 
@@ -28,14 +29,16 @@ int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call) {
   }
   share = std::max(share, 1);
   int per_call;
-  if (share <= 2 * w.capacity) {
+  if (share <= 2 * static_cast<int64_t>(w.capacity)) {
     per_call = std::min(max_per_call, share);
   } else {
     const int quarter = timed ? share / 4 / w.capacity * w.capacity : share / 4;
     per_call = std::min(max_per_call, std::max(w.capacity, quarter));
   }
-  const int room = 2 * std::max(per_call, w.capacity) - w.in_flight;
-  return std::max(0, std::min({room, per_call, g.tickets}));
+  const int64_t room =
+      2 * static_cast<int64_t>(std::max(per_call, w.capacity)) - w.in_flight;
+  return static_cast<int>(
+      std::max<int64_t>(0, std::min<int64_t>({room, per_call, g.tickets})));
 }
 
 void CountWorker(const WorkerLoad& w, GenerationLoad* g) {
@@ -44,14 +47,22 @@ void CountWorker(const WorkerLoad& w, GenerationLoad* g) {
     ++g->untimed;
     return;
   }
-  g->held += w.capacity * std::max(0.0, w.free_s) / job_s;
+  // Calls sent before the timing moved no free_at: their genomes count
+  // whole.
+  g->held += std::max(w.capacity * std::max(0.0, w.free_s) / job_s,
+                      static_cast<double>(w.untimed_in_flight));
   g->rate += w.capacity / job_s;
 }
 
 void RecordIdleCall(double latency_s, int jobs, int capacity,
                     double* job_seconds, double* mean_job_seconds) {
-  if (jobs < 1 || capacity < 1 || !(latency_s > 0)) return;
-  const double sample = latency_s / ((jobs + capacity - 1) / capacity);
+  if (jobs < 1 || capacity < 1 || !(latency_s > 0) || !std::isfinite(latency_s))
+    return;
+  double sample = latency_s / ((jobs - 1) / capacity + 1);
+  // One odd call (a warm-up, work left from a failed call) moves an
+  // established figure by at most a factor of two.
+  if (*job_seconds > 0)
+    sample = std::clamp(sample, 0.5 * *job_seconds, 2.0 * *job_seconds);
   *job_seconds =
       *job_seconds > 0 ? 0.75 * *job_seconds + 0.25 * sample : sample;
   *mean_job_seconds =

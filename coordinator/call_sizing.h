@@ -8,13 +8,14 @@ namespace mlin {
 
 // What the dispatcher knows of one worker that is up.
 struct WorkerLoad {
-  int capacity = 1;         // slots: genomes it computes at once
-  int in_flight = 0;        // genomes in its unanswered calls
-  int calls_in_flight = 0;  // those calls
-  double job_seconds = 0;   // its measured seconds per genome (0: none yet)
-  double free_s = 0;        // seconds until its queue should drain (>= 0)
-  double busy_s = 0;        // seconds since it last went from no call to one
-  int busy_jobs = 0;        // genomes sent to it since then
+  int capacity = 1;           // slots: genomes it computes at once
+  int in_flight = 0;          // genomes in its unanswered calls
+  int untimed_in_flight = 0;  // of them, sent before any timing
+  int calls_in_flight = 0;    // those calls
+  double job_seconds = 0;     // its measured seconds per genome (0: none yet)
+  double free_s = 0;          // seconds until its queue should drain (>= 0)
+  double busy_s = 0;          // seconds since it last went from no call to one
+  int busy_jobs = 0;          // genomes sent to it since then
 };
 
 // What it knows of the generation, over the workers that are up.
@@ -38,7 +39,9 @@ void CountWorker(const WorkerLoad& w, GenerationLoad* g);
 
 // The genomes the next call to `w` carries, at most `max_per_call`; 0: none
 // now (it holds two calls, or enough work). A worker with no call always
-// gets at least one while tickets are left, so dispatch never stalls.
+// gets at least one while tickets are left (capacity and max_per_call >= 1),
+// so dispatch stalls only where no worker may take the genomes left, which
+// is FindStranded's to resolve.
 //
 // A worker holds at most two calls and two rounds of its slots (or two
 // calls' worth where calls carry more). Once genomes have been timed, a

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <queue>
 #include <tuple>
 #include <vector>
@@ -12,103 +13,141 @@
 namespace mlin {
 namespace {
 
+// Loads built field by field (the project is C++17: no designated
+// initializers).
+WorkerLoad Worker(int capacity, int in_flight = 0, int calls = 0,
+                  double job_seconds = 0, int busy_jobs = 0) {
+  WorkerLoad w;
+  w.capacity = capacity;
+  w.in_flight = in_flight;
+  w.calls_in_flight = calls;
+  w.job_seconds = job_seconds;
+  w.busy_jobs = busy_jobs;
+  return w;
+}
+
+GenerationLoad ByCount(int tickets, int spread) {
+  GenerationLoad g;
+  g.tickets = tickets;
+  g.spread = spread;
+  return g;
+}
+
+// Timed: every worker at `job_seconds`, `slots` of them in all, `held`
+// genomes unfinished.
+GenerationLoad Timed(int tickets, double slots, double held = 0,
+                     double job_seconds = 1) {
+  GenerationLoad g;
+  g.tickets = tickets;
+  g.spread = 1;
+  g.mean_job_seconds = job_seconds;
+  g.held = held;
+  g.rate = slots / job_seconds;
+  return g;
+}
+
 TEST(SizeCallTest, TwoCallsAtMost) {
-  WorkerLoad w{.capacity = 8, .in_flight = 2, .calls_in_flight = 2};
-  GenerationLoad g{.tickets = 100, .spread = 100};
-  EXPECT_EQ(SizeCall(w, g, 64), 0);
-  w.calls_in_flight = 1;
-  EXPECT_GT(SizeCall(w, g, 64), 0);
+  EXPECT_EQ(SizeCall(Worker(8, 2, 2), ByCount(100, 100), 64), 0);
+  EXPECT_GT(SizeCall(Worker(8, 2, 1), ByCount(100, 100), 64), 0);
 }
 
 TEST(SizeCallTest, NeverMoreThanTheCapOrTheTickets) {
-  WorkerLoad w{.capacity = 64};
-  GenerationLoad g{.tickets = 10000, .spread = 10000};
-  EXPECT_EQ(SizeCall(w, g, 64), 64);
-  EXPECT_EQ(SizeCall(w, g, 5), 5);
-  g.tickets = 3;
-  g.spread = 1;
-  EXPECT_EQ(SizeCall(w, g, 64), 1);  // its share by count
-  g.spread = 3;
-  EXPECT_EQ(SizeCall(w, g, 64), 3);
+  EXPECT_EQ(SizeCall(Worker(64), ByCount(10000, 10000), 64), 64);
+  EXPECT_EQ(SizeCall(Worker(64), ByCount(10000, 10000), 5), 5);
+  EXPECT_EQ(SizeCall(Worker(64), ByCount(3, 1), 64), 1);  // its share
+  EXPECT_EQ(SizeCall(Worker(64), ByCount(3, 3), 64), 3);
+  EXPECT_EQ(SizeCall(Worker(64, 0, 0, 1), Timed(3, 64), 64), 3);
 }
 
 TEST(SizeCallTest, AShareThatFitsTwoRoundsGoesInOneCall) {
   // 10 genomes for an 8-slot worker: one call of 10, not 8 + 2.
-  WorkerLoad w{.capacity = 8};
-  GenerationLoad g{.tickets = 10240, .spread = 10};
-  EXPECT_EQ(SizeCall(w, g, 64), 10);
-  // Timed: 1,024 such workers, one second a genome, nothing held: the
-  // work takes 1.25 rounds, so two; both in one call.
-  w.job_seconds = 1;
-  g.mean_job_seconds = 1;
-  g.rate = 1024 * 8;
-  EXPECT_EQ(SizeCall(w, g, 64), 16);
+  EXPECT_EQ(SizeCall(Worker(8), ByCount(10240, 10), 64), 10);
+  // Timed: 1,024 such workers, one second a genome, nothing held: the work
+  // takes 1.25 rounds, so two; both in one call.
+  EXPECT_EQ(SizeCall(Worker(8, 0, 0, 1), Timed(10240, 1024 * 8), 64), 16);
   // Having been sent 12 of them, 4 more.
-  w.calls_in_flight = 1;
-  w.in_flight = 12;
-  w.busy_jobs = 12;
-  EXPECT_EQ(SizeCall(w, g, 64), 4);
+  EXPECT_EQ(SizeCall(Worker(8, 12, 1, 1, 12), Timed(10240, 1024 * 8), 64), 4);
 }
 
 TEST(SizeCallTest, AWorkerAlreadyFullWaitsButAnIdleOneNeverDoes) {
-  GenerationLoad g{.tickets = 10,
-                   .spread = 1,
-                   .mean_job_seconds = 1,
-                   .held = 100,
-                   .rate = 100};
-  // The estimate ends in (100 + 10) / 100 s: two rounds of one slot. It
-  // has been sent 5 genomes.
-  WorkerLoad busy{.capacity = 1,
-                  .in_flight = 5,
-                  .calls_in_flight = 1,
-                  .job_seconds = 1,
-                  .busy_jobs = 5};
-  EXPECT_EQ(SizeCall(busy, g, 64), 0);
-  // One that holds nothing gets work even where the estimate says none.
-  WorkerLoad idle{.capacity = 1, .job_seconds = 100};
-  EXPECT_EQ(SizeCall(idle, g, 64), 1);
+  // 10 genomes left, 100 held, 100 slots: the estimate ends in 1.1 s, two
+  // rounds of one slot. A worker sent 5 since it became busy waits.
+  const GenerationLoad g = Timed(10, 100, 100);
+  EXPECT_EQ(SizeCall(Worker(1, 5, 1, 1, 5), g, 64), 0);
+  // The same count with no call in flight (its answers came back) gets
+  // work, whatever the estimate says.
+  EXPECT_EQ(SizeCall(Worker(1, 0, 0, 1, 5), g, 64), 1);
 }
 
 TEST(SizeCallTest, WholeRoundsLeaningDown) {
   // 64 workers of 32 slots, 10,000 genomes of a second: 4.88 rounds, so 5
-  // (160 genomes) for a worker sent 128, even with its time overestimated
-  // by 5% (4.65 rounds); 4.2 rounds would be 4.
-  GenerationLoad g{
-      .tickets = 10000, .spread = 157, .mean_job_seconds = 1, .rate = 64 * 32};
-  WorkerLoad w{.capacity = 32,
-               .in_flight = 32,
-               .calls_in_flight = 1,
-               .job_seconds = 1,
-               .busy_jobs = 128};
-  EXPECT_EQ(SizeCall(w, g, 64), 32);
-  w.job_seconds = 1.05;
-  EXPECT_EQ(SizeCall(w, g, 64), 32);
-  g.tickets = 8602;  // 4.2 rounds
-  EXPECT_EQ(SizeCall(w, g, 64), 0);
+  // (160 genomes) for a worker sent 128.
+  EXPECT_EQ(SizeCall(Worker(32, 32, 1, 1, 128), Timed(10000, 64 * 32), 64), 32);
+  // Its time underestimated by 3% (5.03 rounds): still 5, not 6, so it
+  // does not become the generation's last worker. Without the lean it
+  // would get 64.
+  EXPECT_EQ(SizeCall(Worker(32, 32, 1, 0.97, 128), Timed(10000, 64 * 32), 64),
+            32);
+  // 4.2 rounds: 4, and it has them.
+  EXPECT_EQ(SizeCall(Worker(32, 32, 1, 1, 128), Timed(8602, 64 * 32), 64), 0);
 }
 
 TEST(SizeCallTest, RoomIsTwoCallsWorth) {
-  WorkerLoad w{.capacity = 32, .in_flight = 60, .calls_in_flight = 1};
-  GenerationLoad g{.tickets = 10000, .spread = 156};
   // By count: a quarter of the share (39); two such calls (78) less the 60
   // it holds leave room for 18.
-  EXPECT_EQ(SizeCall(w, g, 64), 18);
+  EXPECT_EQ(SizeCall(Worker(32, 60, 1), ByCount(10000, 156), 64), 18);
   // Two rounds of its slots where calls are smaller: 8 slots, a share of 6.
-  WorkerLoad small{.capacity = 8, .in_flight = 12, .calls_in_flight = 1};
-  g.spread = 6;
-  EXPECT_EQ(SizeCall(small, g, 64), 4);
+  EXPECT_EQ(SizeCall(Worker(8, 12, 1), ByCount(10000, 6), 64), 4);
 }
 
-TEST(RecordIdleCallTest, LatencyOverRounds) {
+TEST(SizeCallTest, AbsurdCapacitiesDoNotOverflow) {
+  const int huge = std::numeric_limits<int>::max();
+  EXPECT_EQ(SizeCall(Worker(huge), ByCount(100, 100), 64), 64);
+  EXPECT_EQ(SizeCall(Worker(huge, 0, 0, 1), Timed(100, 1e9), 64), 64);
+  GenerationLoad g = Timed(100, 8);
+  CountWorker(Worker(huge, 0, 0, 1), &g);
+  EXPECT_TRUE(std::isfinite(g.rate));
+  double mine = 0, fleet = 0;
+  RecordIdleCall(1.0, 64, huge, &mine, &fleet);
+  EXPECT_DOUBLE_EQ(mine, 1.0);
+}
+
+TEST(CountWorkerTest, HeldIsQueueTimeOverGenomeTimeOrTheUntimedCalls) {
+  GenerationLoad g;
+  g.mean_job_seconds = 0.5;
+  WorkerLoad w = Worker(8, 16, 1, 0.25);
+  w.free_s = 0.5;  // two rounds of 0.25 s
+  CountWorker(w, &g);
+  EXPECT_DOUBLE_EQ(g.held, 16);
+  EXPECT_DOUBLE_EQ(g.rate, 32);
+  // Untimed calls moved no free_at: their genomes count.
+  WorkerLoad late = Worker(8, 12, 2);
+  late.untimed_in_flight = 12;
+  CountWorker(late, &g);  // at the fleet's 0.5 s
+  EXPECT_DOUBLE_EQ(g.held, 28);
+  EXPECT_DOUBLE_EQ(g.rate, 48);
+  EXPECT_EQ(g.untimed, 0);
+  GenerationLoad none = ByCount(100, 8);
+  CountWorker(Worker(8), &none);
+  EXPECT_EQ(none.untimed, 1);
+  EXPECT_EQ(SizeCall(Worker(8), none, 64), 8);  // by count (spread 0 -> 1)
+}
+
+TEST(RecordIdleCallTest, LatencyOverRoundsClampedToAFactorOfTwo) {
   double mine = 0, fleet = 0;
   RecordIdleCall(3.0, 20, 8, &mine, &fleet);  // 3 rounds
   EXPECT_DOUBLE_EQ(mine, 1.0);
   EXPECT_DOUBLE_EQ(fleet, 1.0);
-  RecordIdleCall(4.0, 8, 8, &mine, &fleet);
-  EXPECT_DOUBLE_EQ(mine, 0.75 + 0.25 * 4.0);
-  EXPECT_DOUBLE_EQ(fleet, 0.9 + 0.1 * 4.0);
+  RecordIdleCall(1.5, 8, 8, &mine, &fleet);
+  EXPECT_DOUBLE_EQ(mine, 0.75 + 0.25 * 1.5);
+  EXPECT_DOUBLE_EQ(fleet, 0.9 + 0.1 * 1.5);
+  const double before = mine;
+  RecordIdleCall(100.0, 8, 8, &mine, &fleet);  // counts as twice the figure
+  EXPECT_DOUBLE_EQ(mine, 0.75 * before + 0.25 * 2 * before);
+  const double kept = mine;
   RecordIdleCall(0.0, 8, 8, &mine, &fleet);  // ignored
-  EXPECT_DOUBLE_EQ(mine, 1.75);
+  RecordIdleCall(std::numeric_limits<double>::infinity(), 8, 8, &mine, &fleet);
+  EXPECT_DOUBLE_EQ(mine, kept);
 }
 
 // A simulated fleet driven by the dispatcher's loop (as
@@ -127,12 +166,21 @@ struct Fleet {
     double free_at = 0;
     double busy_since = 0;
     int busy_jobs = 0;
+    int untimed_in_flight = 0;
   };
   std::vector<SimWorker> workers;
   double latency = 0.01;
   double mean_job_seconds = 0;
   int64_t calls = 0;
   bool count_only = false;  // never timed: calls sized by count alone
+  // Each genome takes its worker's time times 1 + jitter * u, u uniform in
+  // [0, 1) from a fixed-seed generator, so runs are exact and repeatable.
+  double jitter = 0;
+  uint64_t state = 0x9e3779b97f4a7c15ull;
+  double Uniform() {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    return static_cast<double>(state >> 11) * 0x1.0p-53;
+  }
 
   void Add(int n, int capacity, double seconds) {
     for (int i = 0; i < n; ++i) {
@@ -150,6 +198,7 @@ struct Fleet {
       int worker, jobs;
       double sent;
       bool idle;
+      bool untimed;
       bool operator>(const Done& o) const {
         return std::tie(t, seq) > std::tie(o.t, o.seq);
       }
@@ -161,13 +210,16 @@ struct Fleet {
       const int up = static_cast<int>(workers.size());
       auto load_of = [&](const SimWorker& w) {
         const bool busy = w.calls > 0;
-        return WorkerLoad{w.capacity,
-                          w.in_flight,
-                          w.calls,
-                          w.job_seconds,
-                          std::max(0.0, w.free_at - now),
-                          busy ? now - w.busy_since : 0.0,
-                          busy ? w.busy_jobs : 0};
+        WorkerLoad wl;
+        wl.capacity = w.capacity;
+        wl.in_flight = w.in_flight;
+        wl.untimed_in_flight = w.untimed_in_flight;
+        wl.calls_in_flight = w.calls;
+        wl.job_seconds = w.job_seconds;
+        wl.free_s = std::max(0.0, w.free_at - now);
+        wl.busy_s = busy ? now - w.busy_since : 0.0;
+        wl.busy_jobs = busy ? w.busy_jobs : 0;
+        return wl;
       };
       GenerationLoad load;
       load.mean_job_seconds = mean_job_seconds;
@@ -186,6 +238,8 @@ struct Fleet {
               w.job_seconds > 0 ? w.job_seconds : mean_job_seconds;
           const double before = std::max(w.free_at, now);
           if (job_s > 0) w.free_at = before + job_s * n / w.capacity;
+          const bool untimed = !(job_s > 0);
+          if (untimed) w.untimed_in_flight += n;
           load.held += n;
           const bool idle = w.calls == 0;
           if (idle) {
@@ -197,10 +251,11 @@ struct Fleet {
           for (int k = 0; k < n; ++k) {
             auto slot =
                 std::min_element(w.slot_free.begin(), w.slot_free.end());
-            *slot = std::max(*slot, now + latency) + w.seconds;
+            *slot = std::max(*slot, now + latency) +
+                    w.seconds * (1 + jitter * Uniform());
             done = std::max(done, *slot);
           }
-          events.push(Done{done + latency, seq++, i, n, now, idle});
+          events.push(Done{done + latency, seq++, i, n, now, idle, untimed});
           tickets -= n;
           w.in_flight += n;
           ++w.calls;
@@ -216,6 +271,7 @@ struct Fleet {
       events.pop();
       SimWorker& w = workers[d.worker];
       w.in_flight -= d.jobs;
+      if (d.untimed) w.untimed_in_flight -= d.jobs;
       --w.calls;
       w.free_at = w.calls == 0 ? d.t : std::max(w.free_at, d.t);
       if (d.idle && !count_only) {
@@ -280,6 +336,25 @@ INSTANTIATE_TEST_SUITE_P(Shapes, EvenFleetTest,
                                   std::to_string(p.param.capacity) + "_p" +
                                   std::to_string(p.param.population);
                          });
+
+// Genome times that vary by up to 5%: still the rounds it must (each at
+// most 5% longer), where sizing by count loses one or two.
+TEST(FleetTest, JitteredGenomesEndInTheRoundsTheyMust) {
+  for (const Shape s :
+       {Shape{64, 32, 10000}, Shape{256, 8, 10000}, Shape{32, 64, 10000}}) {
+    Fleet fleet;
+    fleet.Add(s.workers, s.capacity, 1.0);
+    fleet.jitter = 0.05;
+    const double rounds =
+        std::ceil(static_cast<double>(s.population) / (s.workers * s.capacity));
+    fleet.Generation(s.population, 0.0);
+    for (int g = 1; g <= 3; ++g) {
+      const double t = fleet.Generation(s.population, 1000.0 * g);
+      EXPECT_LE(t, 1.05 * rounds + 0.1)
+          << s.workers << " x " << s.capacity << ", generation " << g + 1;
+    }
+  }
+}
 
 // 1,024 workers of 8 slots and 10,000 genomes: ~10 a worker, one call each
 // (what keeps the coordinator's CPU per genome down), not 8 + 2.

@@ -101,8 +101,13 @@ struct RemoteEvaluator::Call : RemoteEvaluator::Tag {
   uint64_t call_id = 0;
   Clock::time_point deadline{};
   // Its worker held no other call when it was sent: its latency is its own
-  // rounds' (a sample of the worker's job_seconds).
+  // rounds' (a sample of the worker's job_seconds), at the worker's
+  // capacity then.
   bool sent_idle = false;
+  int capacity = 1;
+  // Sent before the worker or the fleet was timed: its genomes count as
+  // held (free_at did not move for them).
+  bool untimed = false;
 };
 
 struct RemoteEvaluator::StreamOp : RemoteEvaluator::Tag {
@@ -387,6 +392,7 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
       options_.min_deadline_s + 50.0 * expected_seconds_per_task_ *
                                     tasks_per_job * static_cast<double>(rounds);
   c->sent_idle = w->calls_in_flight == 0;
+  c->capacity = w->capacity;
   VLOG(2) << w->address << ": a call of " << batch.size() << " genomes ("
           << w->in_flight << " in flight on " << w->calls_in_flight
           << " calls)";
@@ -395,9 +401,10 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
     w->busy_jobs = 0;
   }
   w->busy_jobs += static_cast<int>(batch.size());
-  if (const double job_s =
-          w->job_seconds > 0 ? w->job_seconds : mean_job_seconds_;
-      job_s > 0) {
+  const double job_s = w->job_seconds > 0 ? w->job_seconds : mean_job_seconds_;
+  c->untimed = !(job_s > 0);
+  if (c->untimed) w->untimed_in_flight += static_cast<int>(batch.size());
+  if (job_s > 0) {
     w->free_at =
         std::max(w->free_at, c->started) +
         std::chrono::duration_cast<Clock::duration>(
@@ -1023,6 +1030,7 @@ absl::Status RemoteEvaluator::Dispatch(const std::vector<EvalJob>& jobs,
     WorkerLoad wl;
     wl.capacity = w.capacity;
     wl.in_flight = w.in_flight;
+    wl.untimed_in_flight = w.untimed_in_flight;
     wl.calls_in_flight = w.calls_in_flight;
     wl.job_seconds = w.job_seconds;
     wl.free_s = std::max(0.0, seconds(w.free_at - now));
@@ -1228,10 +1236,12 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
   }
   // consecutive_failures is reset by a successful evaluation only: a
   // worker that answers probes but fails every call keeps backing off.
-  w->capacity = std::max(1, c->info.threads());
+  w->capacity = std::clamp(c->info.threads(), 1, kMaxWorkerThreads);
   if (w->instance != 0 && w->instance != c->info.instance()) {
-    // Another process at the same address: its cache is not the old one's.
+    // Another process at the same address: its cache is not the old one's,
+    // nor its speed.
     absl::erase_if(holders_, [w](const auto& kv) { return kv.second == w; });
+    w->job_seconds = 0;
   }
   w->instance = c->info.instance();
   w->streams = c->info.streams() && !w->stream_unimplemented;
@@ -1303,6 +1313,7 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
                                              Generation* gen) {
   Worker* w = c->worker;
   w->in_flight -= static_cast<int>(c->jobs.size());
+  if (c->untimed) w->untimed_in_flight -= static_cast<int>(c->jobs.size());
   --w->calls_in_flight;
   // Its queue holds what is still in flight, from now at the earliest.
   w->free_at = w->calls_in_flight == 0 ? t : std::max(w->free_at, t);
@@ -1385,11 +1396,6 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
   latencies_ms_.push_back(
       std::chrono::duration<double, std::milli>(t - c->started).count());
   latency_.Add(std::chrono::duration<double>(t - c->started).count());
-  if (c->sent_idle) {
-    RecordIdleCall(std::chrono::duration<double>(t - c->started).count(),
-                   static_cast<int>(c->jobs.size()), w->capacity,
-                   &w->job_seconds, &mean_job_seconds_);
-  }
   w->consecutive_failures = 0;
   for (size_t k = 0; k < c->jobs.size(); ++k) {
     const int j = c->jobs[k];
@@ -1398,6 +1404,12 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
     absl::Status st = Accept(w, j, std::move(answers[k]), jobs, gen);
     if (!st.ok()) return st;
     if (w->state == State::kQuarantined) break;  // the audit caught it
+  }
+  // Its timing, once its answers are believed (a liar's is not wanted).
+  if (c->sent_idle && w->state != State::kQuarantined) {
+    RecordIdleCall(std::chrono::duration<double>(t - c->started).count(),
+                   static_cast<int>(c->jobs.size()), c->capacity,
+                   &w->job_seconds, &mean_job_seconds_);
   }
   return absl::OkStatus();
 }

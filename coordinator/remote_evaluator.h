@@ -7,9 +7,10 @@
 // fingerprint differs from the coordinator's build.
 //
 // Dispatch runs on the thread that calls EvaluateAll, over one completion
-// queue. A call carries up to a worker's capacity of genomes (lineages where
-// the job has one, else the parameters); a worker holds at most two calls,
-// one computing and one in reserve; a child goes first to the worker that
+// queue. A call carries genomes (lineages where the job has one, else the
+// parameters), as many as call_sizing.h says: whole rounds of the worker's
+// slots up to when the generation should end, once workers are timed; a
+// worker holds at most two calls; a child goes first to the worker that
 // evaluated its parent (its lineage cache holds it). Every call has a
 // deadline sized from the work it carries and the work queued before it. A
 // call that fails or times out puts its genomes back at the front of the
@@ -117,9 +118,12 @@ class RemoteEvaluator : public PopulationEvaluator {
     int capacity = 0;
     int in_flight = 0;  // genomes in its calls
     int calls_in_flight = 0;
-    // How long one of its genomes holds a slot (an average of calls sent
-    // while it held none: latency over rounds); 0 until one is answered.
+    // How long one of its genomes holds a slot (a moving average, weight
+    // 1/4, of calls sent while it held none: latency over rounds); 0 until
+    // one is answered, and again when another process answers at its
+    // address.
     double job_seconds = 0;
+    int untimed_in_flight = 0;  // genomes in calls sent before any timing
     // When its queue is expected to drain (calls sent so far, at
     // job_seconds each over its slots); the answer of its last call sets it.
     Clock::time_point free_at{};
@@ -271,9 +275,8 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t wire_bytes_ ABSL_GUARDED_BY(mu_) = 0;    // request bytes sent
   int64_t wire_jobs_ ABSL_GUARDED_BY(mu_) = 0;     // genomes in them
   LatencyHistogram latency_ ABSL_GUARDED_BY(mu_);  // answered calls
-  // The workers' job_seconds, averaged over every sample (0: none yet):
-  // the cost of a genome not yet sent, and of one on a worker not yet
-  // measured.
+  // Every worker's timing samples in one moving average (weight 1/10; 0:
+  // none yet): the time of a genome on a worker not yet measured.
   double mean_job_seconds_ ABSL_GUARDED_BY(mu_) = 0;
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
   // Latencies of the successful calls of the last EvaluateAll.

@@ -26,6 +26,9 @@ namespace mlin {
 // lineage jobs, and results that say the genome's learning rate and ParamHash).
 inline constexpr int kProtocolVersion = 3;
 inline constexpr int kMaxJobsPerRequest = 64;
+// The most evaluations a worker runs at once (WorkerInfo.threads): a worker
+// refuses more at start-up; a coordinator counts one that says more as this.
+inline constexpr int kMaxWorkerThreads = 1024;
 inline constexpr int kMaxTasksPerJob = 16;
 // Upper bound of the work one request may ask for (jobs x tasks x steps), so
 // no request can pin a worker for hours.

@@ -53,8 +53,9 @@ int Main() {
     return 2;
   }
   int threads = absl::GetFlag(FLAGS_threads);
-  if (threads < 0 || threads > 1024) {
-    std::fprintf(stderr, "--threads=%d is out of range [0, 1024]\n", threads);
+  if (threads < 0 || threads > kMaxWorkerThreads) {
+    std::fprintf(stderr, "--threads=%d is out of range [0, %d]\n", threads,
+                 kMaxWorkerThreads);
     return 2;
   }
   if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
