@@ -63,10 +63,19 @@ void RecordIdleCall(double latency_s, int jobs, int capacity,
   // established figure by at most a factor of two.
   if (*job_seconds > 0)
     sample = std::clamp(sample, 0.5 * *job_seconds, 2.0 * *job_seconds);
-  *job_seconds =
-      *job_seconds > 0 ? 0.75 * *job_seconds + 0.25 * sample : sample;
-  *mean_job_seconds =
-      *mean_job_seconds > 0 ? 0.9 * *mean_job_seconds + 0.1 * sample : sample;
+  // A latency is the genomes' time plus delays (the coordinator's own
+  // sending, the network, a warm-up), never less: the figures follow a
+  // faster sample quickly and a slower one slowly, tracking the floor.
+  auto fold = [sample](double* figure) {
+    if (!(*figure > 0)) {
+      *figure = sample;
+    } else {
+      const double weight = sample < *figure ? 0.5 : 0.1;
+      *figure = (1 - weight) * *figure + weight * sample;
+    }
+  };
+  fold(job_seconds);
+  fold(mean_job_seconds);
 }
 
 }  // namespace mlin

@@ -59,8 +59,11 @@ int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call);
 
 // Folds in an answered call that was sent while its worker held no other:
 // it took ceil(jobs / capacity) rounds, so latency / rounds is a sample of
-// the worker's seconds per genome. Updates the worker's own average and
-// the fleet's (`mean_job_seconds`, the cost of a genome not yet sent).
+// the worker's seconds per genome. Updates the worker's own figure and the
+// fleet's (`mean_job_seconds`, the time of a genome on a worker not yet
+// timed): moving averages that take half of a faster sample and a tenth of
+// a slower one (delays only ever add to a latency), a sample clamped to
+// within a factor of two of the worker's figure.
 void RecordIdleCall(double latency_s, int jobs, int capacity,
                     double* job_seconds, double* mean_job_seconds);
 

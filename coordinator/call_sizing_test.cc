@@ -133,17 +133,20 @@ TEST(CountWorkerTest, HeldIsQueueTimeOverGenomeTimeOrTheUntimedCalls) {
   EXPECT_EQ(SizeCall(Worker(8), none, 64), 8);  // by count (spread 0 -> 1)
 }
 
-TEST(RecordIdleCallTest, LatencyOverRoundsClampedToAFactorOfTwo) {
+TEST(RecordIdleCallTest, LatencyOverRoundsLeaningToTheFastest) {
   double mine = 0, fleet = 0;
   RecordIdleCall(3.0, 20, 8, &mine, &fleet);  // 3 rounds
   EXPECT_DOUBLE_EQ(mine, 1.0);
   EXPECT_DOUBLE_EQ(fleet, 1.0);
-  RecordIdleCall(1.5, 8, 8, &mine, &fleet);
-  EXPECT_DOUBLE_EQ(mine, 0.75 + 0.25 * 1.5);
+  RecordIdleCall(1.5, 8, 8, &mine, &fleet);  // slower: a tenth of it
+  EXPECT_DOUBLE_EQ(mine, 0.9 + 0.1 * 1.5);
   EXPECT_DOUBLE_EQ(fleet, 0.9 + 0.1 * 1.5);
-  const double before = mine;
+  double before = mine;
+  RecordIdleCall(0.8, 8, 8, &mine, &fleet);  // faster: half of it
+  EXPECT_DOUBLE_EQ(mine, 0.5 * before + 0.5 * 0.8);
+  before = mine;
   RecordIdleCall(100.0, 8, 8, &mine, &fleet);  // counts as twice the figure
-  EXPECT_DOUBLE_EQ(mine, 0.75 * before + 0.25 * 2 * before);
+  EXPECT_DOUBLE_EQ(mine, 0.9 * before + 0.1 * 2 * before);
   const double kept = mine;
   RecordIdleCall(0.0, 8, 8, &mine, &fleet);  // ignored
   RecordIdleCall(std::numeric_limits<double>::infinity(), 8, 8, &mine, &fleet);

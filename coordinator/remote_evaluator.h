@@ -118,10 +118,10 @@ class RemoteEvaluator : public PopulationEvaluator {
     int capacity = 0;
     int in_flight = 0;  // genomes in its calls
     int calls_in_flight = 0;
-    // How long one of its genomes holds a slot (a moving average, weight
-    // 1/4, of calls sent while it held none: latency over rounds); 0 until
-    // one is answered, and again when another process answers at its
-    // address.
+    // How long one of its genomes holds a slot (RecordIdleCall: a moving
+    // average, leaning to the fastest, of calls sent while it held none,
+    // latency over rounds); 0 until one is answered, and again when another
+    // process answers at its address.
     double job_seconds = 0;
     int untimed_in_flight = 0;  // genomes in calls sent before any timing
     // When its queue is expected to drain (calls sent so far, at
@@ -275,7 +275,7 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t wire_bytes_ ABSL_GUARDED_BY(mu_) = 0;    // request bytes sent
   int64_t wire_jobs_ ABSL_GUARDED_BY(mu_) = 0;     // genomes in them
   LatencyHistogram latency_ ABSL_GUARDED_BY(mu_);  // answered calls
-  // Every worker's timing samples in one moving average (weight 1/10; 0:
+  // Every worker's timing samples in one moving average (RecordIdleCall; 0:
   // none yet): the time of a genome on a worker not yet measured.
   double mean_job_seconds_ ABSL_GUARDED_BY(mu_) = 0;
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
