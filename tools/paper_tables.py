@@ -86,6 +86,43 @@ def table(rows, key):
     return lines
 
 
+def against_paper(rows):
+    """Generated prose: where the paper's mean falls against our interval of
+    the mean over runs, per method and measure, and both violation orderings
+    (protocol `described`)."""
+    lines = []
+    means = {}
+    for key, what in ((0, "distance"), (1, "violations")):
+        parts = []
+        for m in ORDER:
+            if m not in rows:
+                continue
+            mats = [stats.scores_from_adapt(r)[key] for _, r in rows[m]]
+            st = stats.summarise(np.array(mats))
+            paper = PAPER[m][2 * key]
+            means.setdefault(m, {})[key] = st["mean"]
+            if st["runs"] < 2:
+                where = "one run, no interval"
+            elif st["mean_ci"][0] <= paper <= st["mean_ci"][1]:
+                where = "inside"
+            elif paper < st["mean_ci"][0]:
+                where = "below"
+            else:
+                where = "above"
+            parts.append("%s %.2f vs %s (%s)" % (
+                TITLE[m], paper, fmt_ci(st["mean_ci"], st["runs"]), where))
+        lines.append("- %s: %s." % (what[0].upper() + what[1:], "; ".join(parts)))
+    ours = sorted((m for m in means if 1 in means[m]), key=lambda m: means[m][1])
+    papers = sorted((m for m in means if 1 in means[m]), key=lambda m: PAPER[m][2])
+    lines.append("- Violations, low to high: ours %s; the paper's %s." % (
+        " < ".join("%s %.2f" % (TITLE[m], means[m][1]) for m in ours),
+        " < ".join("%s %.2f" % (TITLE[m], PAPER[m][2]) for m in papers)))
+    closest = max((m for m in means if 0 in means[m]), key=lambda m: means[m][0])
+    lines.append("- Closest to the goals: %s (the paper: %s)." % (
+        TITLE[closest], TITLE[max(PAPER, key=lambda m: PAPER[m][0])]))
+    return lines
+
+
 def ordering(seeds):
     """Per champion: random policy vs instinct removed in violations, under
     both instinct-removed readings (a_f = 0.5 a_p and a_f = a_p)."""
@@ -171,6 +208,11 @@ def section():
                     "(`tools/stats.py`)." % (what[0].upper() + what[1:], proto), "",
                     "| method | runs | mean [95% CI] | IQM [95% CI] | per run | paper (mean ± sd) |",
                     "|---|---|---|---|---|---|"] + table(rows, key) + [""]
+    if tables.get("described"):
+        out += ["**Against the paper** (protocol `described`): each of the paper's means "
+                "(mean ± sd over 20 lifetimes) against our 95% interval "
+                "of the mean over runs (both rounded to two decimals here): inside it, or below or above it.", ""] + \
+            against_paper(tables["described"]) + [""]
     if tables:
         out += ["Pure RL uses no champion (a fresh network in every lifetime, on the same "
                 "adaptation seeds), so its value is the same for every run and its interval "
