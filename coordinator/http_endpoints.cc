@@ -200,6 +200,12 @@ std::string CoordinatorMetrics(const v1::RunStatus& s,
   for (const v1::WorkerStatus& w : workers.workers())
     p.Sample("mlin_dispatch_worker_streaming", {{"worker", w.address()}},
              w.streaming() ? 1 : 0);
+  p.Family("mlin_dispatch_worker_seconds_per_genome", "gauge",
+           "The worker's measured seconds per genome, which sizes its calls "
+           "(0 until timed).");
+  for (const v1::WorkerStatus& w : workers.workers())
+    p.Sample("mlin_dispatch_worker_seconds_per_genome",
+             {{"worker", w.address()}}, w.seconds_per_genome());
   p.Family("mlin_dispatch_worker_slots", "gauge",
            "Evaluations the worker runs at once.");
   for (const v1::WorkerStatus& w : workers.workers())

@@ -1592,6 +1592,7 @@ v1::WorkerList RemoteEvaluator::Workers() const {
     s->set_failures(w->failures);
     s->set_note(w->note);
     s->set_streaming(options_.use_streams && w->streams);
+    s->set_seconds_per_genome(w->job_seconds);
   }
   return list;
 }

@@ -840,6 +840,12 @@ class IntegrationTest(unittest.TestCase):
         row = [l for l in w.stdout.splitlines() if l.startswith("127.0.0.1:%d " % port)]
         self.assertEqual(len(row), 1, w.stdout)
         self.assertIn(" stream ", row[0], w.stdout)
+        # It has been timed (s/genome, the column after batches): a
+        # positive figure, and below the run's whole wall time.
+        fields = row[0].split()
+        spg = float(fields[fields.index("stream") + 1])
+        self.assertGreater(spg, 0, w.stdout)
+        self.assertLess(spg, TIMEOUT, w.stdout)
         watch = subprocess.run(ctl + ["watch"], capture_output=True, text=True,
                                timeout=TIMEOUT)
         self.assertEqual(watch.returncode, 0, watch.stderr)

@@ -271,18 +271,24 @@ int Main(const std::string& command) {
     v1::WorkerList list;
     grpc::Status st = stub->ListWorkers(&ctx, v1::WorkersRequest(), &list);
     if (!st.ok()) return Unreachable(address, st);
-    // batches: "stream" (one EvaluateStream) or "calls" (an Evaluate each).
-    std::printf("%-28s %-11s %8s %9s %11s %8s %7s  %s\n", "worker", "state",
+    // batches: "stream" (one EvaluateStream) or "calls" (an Evaluate each);
+    // s/genome: its measured time per genome ("-" until timed).
+    std::printf("%-28s %-11s %8s %9s %11s %8s %7s %9s  %s\n", "worker", "state",
                 "capacity", "in_flight", "evaluations", "failures", "batches",
-                "note");
+                "s/genome", "note");
     for (const v1::WorkerStatus& w : list.workers()) {
       const std::string state =
           !w.state().empty() ? w.state() : (w.up() ? "up" : "down");
-      std::printf("%-28s %-11s %8d %9d %11lld %8lld %7s  %s\n",
+      const std::string timed =
+          w.seconds_per_genome() > 0
+              ? absl::StrFormat("%.4f", w.seconds_per_genome())
+              : std::string("-");
+      std::printf("%-28s %-11s %8d %9d %11lld %8lld %7s %9s  %s\n",
                   w.address().c_str(), state.c_str(), w.capacity(),
                   w.in_flight(), static_cast<long long>(w.evaluations()),
                   static_cast<long long>(w.failures()),
-                  w.streaming() ? "stream" : "calls", w.note().c_str());
+                  w.streaming() ? "stream" : "calls", timed.c_str(),
+                  w.note().c_str());
     }
     return 0;
   }
