@@ -270,6 +270,13 @@ def main():
             else "_To be written once the runs are in._"}
     for k, v in repl.items():
         text = text.replace("{{%s}}" % k, v)
+    # The discussion quotes the paper-budget results by name (paper_tables.phrases).
+    for k, v in paper_tables.phrases().items():
+        text = text.replace("{{%s}}" % k, v)
+    left = sorted(set(re.findall(r"\{\{([A-Z_]+)\}\}", text)))
+    if left:
+        raise SystemExit("docs/REPRODUCTION.in.md or its discussion names unknown "
+                         "sections: %s" % ", ".join(left))
     with open("docs/REPRODUCTION.md", "w") as f:
         f.write(text)
     print("wrote docs/REPRODUCTION.md")

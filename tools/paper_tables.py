@@ -239,6 +239,46 @@ def section():
     return "\n".join(out)
 
 
+def phrases():
+    """Named phrases for the hand-written discussion
+    (docs/REPRODUCTION.discussion.md quotes them as {{PB_...}}), so the prose
+    that cites the paper-budget results carries generated numbers only."""
+    seeds = finished_seeds()
+    tables = load_tables(seeds).get("described", {})
+    words = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five"}
+    out = {"PB_RUNS": words.get(len(seeds), str(len(seeds)))}
+
+    def stat(m, key):
+        mats = [stats.scores_from_adapt(r)[key] for _, r in tables.get(m, [])]
+        return stats.summarise(np.array(mats)) if mats else None
+
+    def per_run(m, key):
+        return [np.mean(stats.scores_from_adapt(r)[key]) for _, r in tables.get(m, [])]
+
+    def both(m):
+        d, v = stat(m, 0), stat(m, 1)
+        if d is None:
+            return "(no finished runs yet)"
+        return "%.2f %s with %.2f %s violations" % (
+            d["mean"], fmt_ci(d["mean_ci"], d["runs"]), v["mean"],
+            fmt_ci(v["mean_ci"], v["runs"]))
+
+    for m, name in (("mlin", "PB_MLIN"), ("no_instinct", "PB_NOINST"),
+                    ("instinct_removed", "PB_REMOVED"), ("random_policy", "PB_RANDOM")):
+        out[name] = both(m)
+        for key, what in ((0, "DIST"), (1, "VIOL")):
+            runs = per_run(m, key)
+            out["%s_%s_RANGE" % (name, what)] = (
+                "%.2f to %.2f" % (min(runs), max(runs)) if runs else "(none)")
+    runs = tables.get("mlin", [])
+    meets = [s for s, r in runs if r["violations_mean"] <= 1 and r["distance_mean"] >= -6]
+    out["PB_MEETS"] = "%d of %d" % (len(meets), len(runs))
+    _, counts = ordering(seeds)
+    out["PB_ORDER"] = ("%d of %d champions with a_f = 0.5·a_p and %d of %d with a_f = a_p"
+                       % (counts[1], counts[0], counts[2], counts[0]))
+    return out
+
+
 if __name__ == "__main__":
     if "--figure_only" in sys.argv:
         figure("docs/figures/fitness_paper.png")
