@@ -151,7 +151,6 @@ struct RemoteEvaluator::Generation {
     std::vector<Worker*> busy_on;  // workers computing it now
     int queued = 0;                // its entries in `pending`
     int attempts = 0;              // failed calls
-    bool validated = false;        // the coordinator's own check passed
     bool settled = false;
     bool verification_counted = false;
     // Its first dispatch waits in a worker's preferred list (the worker that
@@ -328,26 +327,16 @@ void RemoteEvaluator::StartProbes(Clock::time_point now) {
   }
 }
 
-absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
-                                        const std::vector<EvalJob>& jobs,
-                                        Generation* gen) {
-  // One request object, reused: gRPC serializes it when the call starts, and
-  // Clear() keeps the jobs' memory for the next call.
-  if (!lifetime_status_.ok()) return lifetime_status_;
-  v1::EvaluateRequest& req = request_;
-  req.Clear();
-  *req.mutable_lifetime() = lifetime_proto_;
+int64_t RemoteEvaluator::EncodeJobs(const std::vector<int>& batch,
+                                    const std::vector<EvalJob>& jobs,
+                                    v1::EvaluateRequest* req) const {
   int64_t tasks = 0;
-  const bool validate = std::any_of(batch.begin(), batch.end(), [&](int j) {
-    return !gen->jobs[j].validated;
-  });
-  std::vector<ValidatedRequest::Job> validated;
   const LineageNode* previous = nullptr;  // the last lineage job's node
   int previous_index = -1;
   for (int j : batch) {
     const EvalJob& spec = jobs[j];
-    const int index = req.jobs_size();
-    v1::GenomeJob* job = req.add_jobs();
+    const int index = req->jobs_size();
+    v1::GenomeJob* job = req->add_jobs();
     if (spec.lineage) {
       // The history it shares with the previous lineage job of this call
       // (their deepest common ancestor) goes on the wire once.
@@ -360,23 +349,43 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
       ToProto(*spec.genome, spec.tasks, static_cast<uint64_t>(j), job);
     }
     tasks += static_cast<int64_t>(spec.tasks.size());
-    if (validate) {
-      // The worker's own validation, run here first (once per job): a
-      // request that passes it and is then refused by a worker is that
-      // worker's fault.
-      ValidatedRequest::Job v;
-      if (absl::Status st =
-              ValidateJob(*job, index, validated, &v, options_.lifetime);
-          !st.ok()) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("the coordinator's own request for genome ", j,
-                         " is invalid: ", st.message()));
-      }
-      validated.push_back(std::move(v));
-      gen->jobs[j].validated = true;
-    }
-    gen->jobs[j].busy_on.push_back(w);
   }
+  return tasks;
+}
+
+absl::Status RemoteEvaluator::ValidateOwnRequest(
+    const Call& c, const std::vector<EvalJob>& jobs) const {
+  // The same encoding as the call's (same jobs, same order).
+  v1::EvaluateRequest req;
+  EncodeJobs(c.jobs, jobs, &req);
+  std::vector<ValidatedRequest::Job> validated;
+  for (int index = 0; index < req.jobs_size(); ++index) {
+    ValidatedRequest::Job v;
+    if (absl::Status st = ValidateJob(req.jobs(index), index, validated, &v,
+                                      options_.lifetime);
+        !st.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("the coordinator's own request for genome ",
+                       c.jobs[index], " is invalid: ", st.message()));
+    }
+    validated.push_back(std::move(v));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
+                                        const std::vector<EvalJob>& jobs,
+                                        Generation* gen) {
+  // One request object, reused: gRPC serializes it when the call starts, and
+  // Clear() keeps the jobs' memory for the next call.
+  if (!lifetime_status_.ok()) return lifetime_status_;
+  v1::EvaluateRequest& req = request_;
+  req.Clear();
+  *req.mutable_lifetime() = lifetime_proto_;
+  // Not validated here: the worker validates, and a refusal is checked
+  // against the coordinator's own validation then (ValidateOwnRequest).
+  const int64_t tasks = EncodeJobs(batch, jobs, &req);
+  for (int j : batch) gen->jobs[j].busy_on.push_back(w);
   auto* c = new Call;
   c->kind = Call::kEvaluate;
   c->worker = w;
@@ -1342,6 +1351,13 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
       // lineage says. The coordinator's own rebuild decides who is wrong.
       // Every lineage job of the call whose stored hashes a rebuild checks
       // (the worker's message names one; all are cheap beside a lifetime).
+      if (code == grpc::StatusCode::INVALID_ARGUMENT) {
+        if (absl::Status own = ValidateOwnRequest(*c, jobs); !own.ok()) {
+          return absl::InvalidArgumentError(
+              absl::StrCat(own.message(), " (", w->address,
+                           " refused it: ", c->status.error_message(), ")"));
+        }
+      }
       if (code == grpc::StatusCode::DATA_LOSS) {
         for (int j : c->jobs) {
           const LineageNode* n = jobs[j].lineage;

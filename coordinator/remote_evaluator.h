@@ -154,6 +154,17 @@ class RemoteEvaluator : public PopulationEvaluator {
 
   void MaybeResolve(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
   void StartProbes(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
+  // The jobs of `batch` (job indices), in order, into `req`'s jobs (a lineage
+  // job's history shared with the previous one goes once); returns their
+  // tasks.
+  int64_t EncodeJobs(const std::vector<int>& batch,
+                     const std::vector<EvalJob>& jobs,
+                     v1::EvaluateRequest* req) const;
+  // The worker's own validation of a call's jobs, run by the coordinator
+  // when a worker refuses the call: a failure is the coordinator's fault
+  // (an error that ends the run), a pass the worker's.
+  absl::Status ValidateOwnRequest(const Call& c,
+                                  const std::vector<EvalJob>& jobs) const;
   // Sends `batch` (job indices) to `w` as one call.
   absl::Status StartCall(Worker* w, std::vector<int> batch,
                          const std::vector<EvalJob>& jobs, Generation* gen)

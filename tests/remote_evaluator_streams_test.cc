@@ -21,7 +21,9 @@ namespace {
 // Forwards to an honest worker; its GetInfo says it streams.
 class Proxy : public v1::Worker::Service {
  public:
-  enum Mode { kNoStream, kWrongCallIds };
+  // kRefuse: refuses every batch as an invalid request (a worker of another
+  // version, or a broken one), on calls and on its stream alike.
+  enum Mode { kNoStream, kWrongCallIds, kRefuse };
   Proxy(std::shared_ptr<grpc::Channel> backend, Mode mode)
       : stub_(v1::Worker::NewStub(std::move(backend))), mode_(mode) {}
 
@@ -35,6 +37,10 @@ class Proxy : public v1::Worker::Service {
   }
   grpc::Status Evaluate(grpc::ServerContext*, const v1::EvaluateRequest* req,
                         v1::EvaluateResponse* resp) override {
+    if (mode_ == kRefuse) {
+      return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                          "jobs[0].lineage: refused by the test");
+    }
     grpc::ClientContext ctx;
     return stub_->Evaluate(&ctx, *req, resp);
   }
@@ -48,6 +54,13 @@ class Proxy : public v1::Worker::Service {
     v1::EvaluateRequest req;
     while (stream->Read(&req)) {
       v1::EvaluateResponse resp;
+      if (mode_ == kRefuse) {
+        resp.set_call_id(req.call_id());
+        resp.set_error_code(grpc::StatusCode::INVALID_ARGUMENT);
+        resp.set_error_message("jobs[0].lineage: refused by the test");
+        if (!stream->Write(resp)) break;
+        continue;
+      }
       grpc::ClientContext c;
       grpc::Status st = stub_->Evaluate(&c, req, &resp);
       resp.set_call_id(req.call_id() + 1000);  // a call it was not sent
@@ -167,6 +180,56 @@ TEST_F(StreamFaultTest, AnswersForCallsNeverSentBreakTheStreamAndWorkMoves) {
   EXPECT_EQ(liar_evaluations, 0);
   EXPECT_GE(liar_failures, 1);
   EXPECT_GE(ev.Retries(), 1);
+}
+
+TEST_F(StreamFaultTest, WorkerRefusingValidRequestsIsQuarantined) {
+  // The coordinator validates its own request only when a worker refuses it:
+  // these pass, so the refuser is at fault, and its jobs go to the honest
+  // worker.
+  const std::string refuser = Start(Proxy::kRefuse);
+  const std::string honest = "127.0.0.1:" + std::to_string(honest_handle_.port);
+  RemoteEvaluator ev(Options({refuser, honest}));
+  std::vector<GenomeResult> got;
+  std::string state;
+  // Rounds until the refuser has been sent work (the honest worker may
+  // finish a round before the refuser's probe is answered), bounded.
+  for (int round = 0; round < 20 && state != "quarantined"; ++round) {
+    ASSERT_TRUE(ev.EvaluateAll(jobs_, &got, nullptr).ok());
+    ExpectHonest(got);
+    const v1::WorkerList list = ev.Workers();
+    for (const v1::WorkerStatus& w : list.workers()) {
+      if (w.address() == refuser) state = w.state();
+    }
+  }
+  EXPECT_EQ(state, "quarantined");
+  const v1::WorkerList list = ev.Workers();
+  for (const v1::WorkerStatus& w : list.workers()) {
+    if (w.address() == refuser) {
+      EXPECT_EQ(w.evaluations(), 0);
+      EXPECT_NE(w.note().find("passes the coordinator's validation"),
+                std::string::npos)
+          << w.note();
+    }
+  }
+}
+
+TEST_F(StreamFaultTest, InvalidOwnRequestEndsTheRunNamingTheCoordinator) {
+  // A job with no tasks: the honest worker refuses it, and the
+  // coordinator's own validation then finds the fault is its own (not the
+  // worker's, which stays up).
+  jobs_[3].tasks.clear();
+  const std::string honest = "127.0.0.1:" + std::to_string(honest_handle_.port);
+  RemoteEvaluator ev(Options({honest}));
+  std::vector<GenomeResult> got;
+  const absl::Status st = ev.EvaluateAll(jobs_, &got, nullptr);
+  EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument) << st;
+  EXPECT_NE(st.message().find("the coordinator's own request for genome 3"),
+            absl::string_view::npos)
+      << st;
+  const v1::WorkerList list = ev.Workers();
+  for (const v1::WorkerStatus& w : list.workers()) {
+    EXPECT_NE(w.state(), "quarantined") << w.note();
+  }
 }
 
 }  // namespace
