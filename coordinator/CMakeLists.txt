@@ -10,7 +10,8 @@ target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_proto
 add_library(mlin_coordinator_rpc remote_evaluator.cc coordinator_service.cc
   http_endpoints.cc)
 target_link_libraries(mlin_coordinator_rpc PUBLIC mlin_coordinator_lib mlin_rpc
-  mlin_wire mlin_http absl::flat_hash_map absl::flat_hash_set)
+  mlin_wire mlin_http absl::flat_hash_map absl::flat_hash_set
+  absl::inlined_vector)
 
 add_executable(mlin_coordinator mlin_coordinator.cc)
 target_link_libraries(mlin_coordinator PRIVATE mlin_coordinator_rpc

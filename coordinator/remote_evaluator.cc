@@ -8,6 +8,7 @@
 #include <cmath>
 #include <numeric>
 
+#include "absl/container/inlined_vector.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "common/experiment_config.h"
@@ -147,10 +148,12 @@ struct RemoteEvaluator::Stream {
 struct RemoteEvaluator::Generation {
   struct Job {
     int need = 1;  // agreeing answers from distinct workers
-    std::vector<std::pair<Worker*, GenomeResult>> answers;
-    std::vector<Worker*> busy_on;  // workers computing it now
-    int queued = 0;                // its entries in `pending`
-    int attempts = 0;              // failed calls
+    // Inline: one answer and two workers are the common case, and a
+    // generation's ten thousand jobs then cost no allocation each for them.
+    absl::InlinedVector<std::pair<Worker*, GenomeResult>, 1> answers;
+    absl::InlinedVector<Worker*, 2> busy_on;  // workers computing it now
+    int queued = 0;                           // its entries in `pending`
+    int attempts = 0;                         // failed calls
     bool settled = false;
     bool verification_counted = false;
     // Its first dispatch waits in a worker's preferred list (the worker that
@@ -376,11 +379,13 @@ absl::Status RemoteEvaluator::ValidateOwnRequest(
 absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
                                         const std::vector<EvalJob>& jobs,
                                         Generation* gen) {
-  // One request object, reused: gRPC serializes it when the call starts, and
-  // Clear() keeps the jobs' memory for the next call.
+  // A request on the arena, gone with the next call's Reset: gRPC
+  // serializes it when the call starts.
   if (!lifetime_status_.ok()) return lifetime_status_;
-  v1::EvaluateRequest& req = request_;
-  req.Clear();
+  request_arena_.Reset();
+  v1::EvaluateRequest& req =
+      *google::protobuf::Arena::CreateMessage<v1::EvaluateRequest>(
+          &request_arena_);
   *req.mutable_lifetime() = lifetime_proto_;
   // Not validated here: the worker validates, and a refusal is checked
   // against the coordinator's own validation then (ValidateOwnRequest).
@@ -848,7 +853,7 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
       if (!computed.ok()) return computed.status();
       here = *std::move(computed);
     }
-    std::vector<std::pair<Worker*, GenomeResult>> all = s.answers;
+    auto all = s.answers;
     all.emplace_back(w, std::move(r));
     // "Every answer differs": two or more workers, no two of them and the
     // coordinator alike. Otherwise the coordinator's answer stands and every
@@ -906,7 +911,7 @@ absl::Status RemoteEvaluator::Accept(Worker* w, int j, GenomeResult r,
       GenomeResult here = *std::move(computed);
       if (!SameResultBits(s.answers.front().second, here)) {
         ++mismatches_;
-        const std::vector<std::pair<Worker*, GenomeResult>> agreed = s.answers;
+        const auto agreed = s.answers;
         for (const auto& a : agreed) {
           if (a.first && !SameResultBits(a.second, here)) {
             Quarantine(a.first,

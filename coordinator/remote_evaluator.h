@@ -55,6 +55,7 @@
 #include "absl/synchronization/mutex.h"
 #include "common/lineage.h"
 #include "coordinator/population_evaluator.h"
+#include "google/protobuf/arena.h"
 #include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"
 #include "mlin/v1/service.grpc.pb.h"
@@ -252,7 +253,12 @@ class RemoteEvaluator : public PopulationEvaluator {
 
   Options options_;
   v1::LifetimeConfig lifetime_proto_;  // the exported lifetime
-  v1::EvaluateRequest request_;        // reused by StartCall
+  // StartCall's request lives on an arena reset for every call (gRPC
+  // serializes it when the call starts): its lineages, tasks and lifetime
+  // cost no malloc and free each. The first block is ours and is kept.
+  std::vector<char> request_block_ = std::vector<char>(1 << 20);
+  google::protobuf::Arena request_arena_{request_block_.data(),
+                                         request_block_.size()};
   absl::Status lifetime_status_;
   GenomeCache here_cache_;  // genomes the coordinator rebuilt (arbitration)
   double expected_seconds_per_task_;
