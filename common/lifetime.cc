@@ -432,9 +432,41 @@ absl::Status CheckPointGoalResult(const GenomeResult& r,
 
 }  // namespace
 
+ResultLimits MakeResultLimits(const LifetimeConfig& config) {
+  ResultLimits out;
+  if (config.env_kind == EnvKind::kPointGoal) return out;  // its own checks
+  const NavEnvConfig& env = config.env;
+  // The farthest the point can be from any goal: it starts at `start` and
+  // moves at most max_action per axis per step for one episode.
+  double goal_norm = 0;
+  for (const Vec2& g : env.goals) {
+    goal_norm =
+        std::max(goal_norm, std::hypot(g.x - env.start.x, g.y - env.start.y));
+  }
+  out.max_distance =
+      (goal_norm + env.max_episode_steps * env.max_action * std::sqrt(2.0)) *
+          (1 + 1e-9) +
+      1e-9;
+  out.min_return = -env.max_episode_steps *
+                   (out.max_distance + env.violation_penalty) * (1 + 1e-9);
+  // Positions and distances are doubles summed over <= 1,000 steps: allow
+  // a relative slack far above their rounding, far below any real lie.
+  for (const Vec2& g : env.goals) {
+    out.best_return.push_back(BestPossibleReturn(env, g) * (1 - 1e-9) + 1e-12);
+  }
+  return out;
+}
+
 absl::Status CheckGenomeResult(const GenomeResult& r,
                                absl::Span<const TaskSpec> tasks,
                                const LifetimeConfig& config) {
+  return CheckGenomeResult(r, tasks, config, MakeResultLimits(config));
+}
+
+absl::Status CheckGenomeResult(const GenomeResult& r,
+                               absl::Span<const TaskSpec> tasks,
+                               const LifetimeConfig& config,
+                               const ResultLimits& limits) {
   const int num_tasks = static_cast<int>(tasks.size());
   if (static_cast<int>(r.tasks.size()) != num_tasks) {
     return absl::OutOfRangeError(absl::StrCat(
@@ -444,28 +476,15 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
     return CheckPointGoalResult(r, tasks, config);
   }
   const NavEnvConfig& env = config.env;
-  // The farthest the point can be from any goal: it starts at `start` and
-  // moves at most max_action per axis per step for one episode.
-  double goal_norm = 0;
-  for (const Vec2& g : env.goals) {
-    goal_norm =
-        std::max(goal_norm, std::hypot(g.x - env.start.x, g.y - env.start.y));
-  }
-  const double max_distance =
-      (goal_norm + env.max_episode_steps * env.max_action * std::sqrt(2.0)) *
-          (1 + 1e-9) +
-      1e-9;
-  const double max_penalty = env.violation_penalty;
-  const double min_return =
-      -env.max_episode_steps * (max_distance + max_penalty) * (1 + 1e-9);
+  const double max_distance = limits.max_distance;
+  const double min_return = limits.min_return;
   const int num_goals = static_cast<int>(env.goals.size());
+  CHECK_EQ(static_cast<int>(limits.best_return.size()), num_goals)
+      << "limits made from another config";
   for (int k = 0; k < num_tasks; ++k) {
     const TaskResult& t = r.tasks[k];
-    const Vec2 goal = env.goals[tasks[k].goal_index % num_goals];
-    // Positions and distances are doubles summed over <= 1,000 steps: allow
-    // a relative slack far above their rounding, far below any real lie.
     const double best_return =
-        BestPossibleReturn(env, goal) * (1 - 1e-9) + 1e-12;
+        limits.best_return[tasks[k].goal_index % num_goals];
     if (absl::Status st = CheckCounts(t, k, config); !st.ok()) return st;
     // Rewards are -distance (minus the penalty on a violating step): an
     // episode's return lies in [min_return, 0].

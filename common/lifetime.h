@@ -172,6 +172,21 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
                                absl::Span<const TaskSpec> tasks,
                                const LifetimeConfig& config);
 
+// The bounds CheckGenomeResult derives from a lifetime config alone (the
+// best return per goal among them), computed once: the coordinator checks
+// ten thousand answers a generation against one config.
+struct ResultLimits {
+  double max_distance = 0;  // the farthest the point can be from any goal
+  double min_return = 0;    // the lowest an episode can score
+  std::vector<double> best_return;  // per goal: the best any path scores
+};
+ResultLimits MakeResultLimits(const LifetimeConfig& config);
+// The same check with `limits` = MakeResultLimits(config).
+absl::Status CheckGenomeResult(const GenomeResult& r,
+                               absl::Span<const TaskSpec> tasks,
+                               const LifetimeConfig& config,
+                               const ResultLimits& limits);
+
 // True when any floating-point field of `r` is NaN.
 bool HasNan(const GenomeResult& r);
 

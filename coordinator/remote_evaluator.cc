@@ -217,8 +217,9 @@ const char* RemoteEvaluator::StateName(State s) {
 RemoteEvaluator::RemoteEvaluator(Options options)
     : options_(std::move(options)), here_cache_(int64_t{32} << 20) {
   lifetime_proto_ = ExportLifetime(options_.lifetime);
-  // The lifetime is validated once, as a worker will (each job is validated
-  // on its first dispatch).
+  result_limits_ = MakeResultLimits(options_.lifetime);
+  // The lifetime is validated once, as a worker will (a job is validated
+  // when a worker refuses it: ValidateOwnRequest).
   if (auto v = ResolveLifetime(lifetime_proto_); !v.ok()) {
     lifetime_status_ = absl::InvalidArgumentError(
         absl::StrCat("the coordinator's own lifetime settings are invalid: ",
@@ -1289,8 +1290,8 @@ absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
     }
     GenomeResult& r = (*out)[k];
     r = FromProto(p);
-    if (absl::Status st =
-            CheckGenomeResult(r, jobs[j].tasks, options_.lifetime);
+    if (absl::Status st = CheckGenomeResult(r, jobs[j].tasks, options_.lifetime,
+                                            result_limits_);
         !st.ok()) {
       return absl::DataLossError(
           absl::StrCat("impossible answer for genome ", j, ": ", st.message()));

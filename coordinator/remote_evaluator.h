@@ -253,6 +253,7 @@ class RemoteEvaluator : public PopulationEvaluator {
 
   Options options_;
   v1::LifetimeConfig lifetime_proto_;  // the exported lifetime
+  ResultLimits result_limits_;         // CheckAnswers' bounds, made once
   // StartCall's request lives on an arena reset for every call (gRPC
   // serializes it when the call starts): its lineages, tasks and lifetime
   // cost no malloc and free each. The first block is ours and is kept.
