@@ -11,7 +11,7 @@ int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call) {
       max_per_call < 1) {
     return 0;
   }
-  const double job_s = w.job_seconds > 0 ? w.job_seconds : g.mean_job_seconds;
+  const double job_s = PlannedJobSeconds(w.job_seconds, g.mean_job_seconds);
   const bool timed = job_s > 0 && g.rate > 0 && g.untimed == 0;
   int share = g.spread;
   if (timed) {
@@ -42,7 +42,7 @@ int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call) {
 }
 
 void CountWorker(const WorkerLoad& w, GenerationLoad* g) {
-  const double job_s = w.job_seconds > 0 ? w.job_seconds : g->mean_job_seconds;
+  const double job_s = PlannedJobSeconds(w.job_seconds, g->mean_job_seconds);
   if (!(job_s > 0) || w.capacity < 1) {
     ++g->untimed;
     return;

@@ -4,6 +4,8 @@
 #ifndef MLIN_COORDINATOR_CALL_SIZING_H_
 #define MLIN_COORDINATOR_CALL_SIZING_H_
 
+#include <cstdint>
+
 namespace mlin {
 
 // What the dispatcher knows of one worker that is up.
@@ -66,6 +68,46 @@ int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call);
 // within a factor of two of the worker's figure.
 void RecordIdleCall(double latency_s, int jobs, int capacity,
                     double* job_seconds, double* mean_job_seconds);
+
+// The time per genome a call to a worker is planned with: its own
+// measured one, else the fleet's (0: untimed).
+inline double PlannedJobSeconds(double own, double fleet) {
+  return own > 0 ? own : fleet;
+}
+
+// One dispatch: passes round-robin over the `up` workers that are up while
+// any call goes out. `load` holds the CountWorker sums over them. For
+// worker i, load_of(i) is its WorkerLoad now, max_per_call(i) its cap, and
+// send(i, max) sends it a call of at most `max` genomes and returns how
+// many it carried (0: none fit it). A worker's share by count (`spread`) is
+// fixed for a pass: recomputed per worker it would shrink along the pass
+// and give the last workers crumbs. Returns the calls sent.
+// RemoteEvaluator::Dispatch and the simulated fleet of call_sizing_test
+// both run this loop.
+template <typename LoadOf, typename MaxPerCall, typename Send>
+int64_t DispatchPasses(int up, int tickets, GenerationLoad load,
+                       LoadOf&& load_of, MaxPerCall&& max_per_call,
+                       Send&& send) {
+  int64_t calls = 0;
+  if (up <= 0) return 0;
+  bool progressed = true;
+  while (tickets > 0 && progressed) {
+    progressed = false;
+    load.spread = (tickets + up - 1) / up;
+    for (int i = 0; i < up && tickets > 0; ++i) {
+      load.tickets = tickets;
+      const int max = SizeCall(load_of(i), load, max_per_call(i));
+      if (max <= 0) continue;
+      const int sent = send(i, max);
+      if (sent <= 0) continue;
+      tickets -= sent;
+      load.held += sent;
+      ++calls;
+      progressed = true;
+    }
+  }
+  return calls;
+}
 
 }  // namespace mlin
 

@@ -153,8 +153,8 @@ TEST(RecordIdleCallTest, LatencyOverRoundsLeaningToTheFastest) {
   EXPECT_DOUBLE_EQ(mine, kept);
 }
 
-// A simulated fleet driven by the dispatcher's loop (as
-// RemoteEvaluator::Dispatch runs it): each worker runs the genomes it is
+// A simulated fleet driven by the dispatcher's own loop (DispatchPasses,
+// which RemoteEvaluator::Dispatch runs too): each worker runs the genomes it is
 // sent first come first served over its slots, a genome holding a slot for
 // the worker's own time, and answers a call when its last genome is done;
 // messages take `latency` each way. No clocks: the times are simulated, so
@@ -227,45 +227,40 @@ struct Fleet {
       GenerationLoad load;
       load.mean_job_seconds = mean_job_seconds;
       for (const SimWorker& w : workers) CountWorker(load_of(w), &load);
-      bool progressed = true;
-      while (tickets > 0 && progressed) {
-        progressed = false;
-        load.spread = (tickets + up - 1) / up;
-        for (int i = 0; i < up && tickets > 0; ++i) {
-          SimWorker& w = workers[i];
-          load.tickets = tickets;
-          const int n = SizeCall(load_of(w), load, 64);
-          if (n <= 0) continue;
-          EXPECT_LE(n, 64);
-          const double job_s =
-              w.job_seconds > 0 ? w.job_seconds : mean_job_seconds;
-          const double before = std::max(w.free_at, now);
-          if (job_s > 0) w.free_at = before + job_s * n / w.capacity;
-          const bool untimed = !(job_s > 0);
-          if (untimed) w.untimed_in_flight += n;
-          load.held += n;
-          const bool idle = w.calls == 0;
-          if (idle) {
-            w.busy_since = now;
-            w.busy_jobs = 0;
-          }
-          w.busy_jobs += n;
-          double done = 0;
-          for (int k = 0; k < n; ++k) {
-            auto slot =
-                std::min_element(w.slot_free.begin(), w.slot_free.end());
-            *slot = std::max(*slot, now + latency) +
-                    w.seconds * (1 + jitter * Uniform());
-            done = std::max(done, *slot);
-          }
-          events.push(Done{done + latency, seq++, i, n, now, idle, untimed});
-          tickets -= n;
-          w.in_flight += n;
-          ++w.calls;
-          ++calls;
-          progressed = true;
-        }
-      }
+      // The dispatcher's own loop; `send` does what StartCall does to the
+      // worker's bookkeeping, and the slot model runs the genomes.
+      calls += DispatchPasses(
+          up, tickets, load, [&](int i) { return load_of(workers[i]); },
+          [](int) { return 64; },
+          [&](int i, int n) {
+            EXPECT_LE(n, 64);
+            SimWorker& w = workers[i];
+            const double job_s =
+                PlannedJobSeconds(w.job_seconds, mean_job_seconds);
+            const double before = std::max(w.free_at, now);
+            if (job_s > 0) w.free_at = before + job_s * n / w.capacity;
+            const bool untimed = !(job_s > 0);
+            if (untimed) w.untimed_in_flight += n;
+            const bool idle = w.calls == 0;
+            if (idle) {
+              w.busy_since = now;
+              w.busy_jobs = 0;
+            }
+            w.busy_jobs += n;
+            double done = 0;
+            for (int k = 0; k < n; ++k) {
+              auto slot =
+                  std::min_element(w.slot_free.begin(), w.slot_free.end());
+              *slot = std::max(*slot, now + latency) +
+                      w.seconds * (1 + jitter * Uniform());
+              done = std::max(done, *slot);
+            }
+            events.push(Done{done + latency, seq++, i, n, now, idle, untimed});
+            tickets -= n;
+            w.in_flight += n;
+            ++w.calls;
+            return n;
+          });
     };
     dispatch(start);
     double end = start;

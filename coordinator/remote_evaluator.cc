@@ -416,7 +416,7 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
     w->busy_jobs = 0;
   }
   w->busy_jobs += static_cast<int>(batch.size());
-  const double job_s = w->job_seconds > 0 ? w->job_seconds : mean_job_seconds_;
+  const double job_s = PlannedJobSeconds(w->job_seconds, mean_job_seconds_);
   c->untimed = !(job_s > 0);
   if (c->untimed) w->untimed_in_flight += static_cast<int>(batch.size());
   if (job_s > 0) {
@@ -1054,49 +1054,38 @@ absl::Status RemoteEvaluator::Dispatch(const std::vector<EvalJob>& jobs,
     wl.busy_jobs = busy ? w.busy_jobs : 0;
     return wl;
   };
-  int up = 0;
+  std::vector<Worker*> up;
   GenerationLoad load;
   load.mean_job_seconds = mean_job_seconds_;
   for (auto& w : workers_) {
     if (w->state != State::kUp) continue;
-    ++up;
+    up.push_back(w.get());
     CountWorker(load_of(*w), &load);
   }
-  if (up == 0) return absl::OkStatus();
   int tickets = static_cast<int>(gen->pending.size());
   for (const auto& [owner, list] : gen->preferred)
     tickets += static_cast<int>(list.size());
   // Round-robin one call at a time so load spreads over workers; SizeCall
   // (call_sizing.h) says how many genomes each call carries.
-  bool progressed = true;
-  while (tickets > 0 && progressed) {
-    progressed = false;
-    // Each worker's share by count, fixed for the pass (recomputed per
-    // worker it would shrink along the pass and give the last workers
-    // crumbs).
-    load.spread = (tickets + up - 1) / up;
-    for (auto& w : workers_) {
-      if (tickets <= 0) break;
-      if (w->state != State::kUp) continue;
-      load.tickets = tickets;
-      const WorkerLoad wl = load_of(*w);
-      const int max_per_call =
-          options_.max_jobs_per_call == 0
-              ? std::min(kMaxJobsPerRequest, w->capacity)
-              : std::min(kMaxJobsPerRequest,
-                         std::max(1, options_.max_jobs_per_call));
-      const int max = SizeCall(wl, load, max_per_call);
-      if (max <= 0) continue;
-      std::vector<int> batch = TakeBatch(w.get(), max, gen);
-      if (batch.empty()) continue;
-      const int sent = static_cast<int>(batch.size());
-      tickets -= sent;
-      absl::Status st = StartCall(w.get(), std::move(batch), jobs, gen);
-      if (!st.ok()) return st;
-      load.held += sent;
-      progressed = true;
-    }
-  }
+  absl::Status failed;
+  DispatchPasses(
+      static_cast<int>(up.size()), tickets, load,
+      [&](int i) { return load_of(*up[i]); },
+      [&](int i) {
+        return options_.max_jobs_per_call == 0
+                   ? std::min(kMaxJobsPerRequest, up[i]->capacity)
+                   : std::min(kMaxJobsPerRequest,
+                              std::max(1, options_.max_jobs_per_call));
+      },
+      [&](int i, int max) ABSL_NO_THREAD_SAFETY_ANALYSIS {
+        if (!failed.ok()) return 0;  // the run stops: send nothing more
+        std::vector<int> batch = TakeBatch(up[i], max, gen);
+        const int sent = static_cast<int>(batch.size());
+        if (sent == 0) return 0;
+        failed = StartCall(up[i], std::move(batch), jobs, gen);
+        return failed.ok() ? sent : 0;
+      });
+  if (!failed.ok()) return failed;
   (void)here;
   return absl::OkStatus();
 }
