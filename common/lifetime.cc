@@ -479,10 +479,17 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
   const double max_distance = limits.max_distance;
   const double min_return = limits.min_return;
   const int num_goals = static_cast<int>(env.goals.size());
+  // Limits made from another config: a programmer's bug (only the goal
+  // count is checked).
   CHECK_EQ(static_cast<int>(limits.best_return.size()), num_goals)
       << "limits made from another config";
   for (int k = 0; k < num_tasks; ++k) {
     const TaskResult& t = r.tasks[k];
+    if (tasks[k].goal_index < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("the job's tasks[", k,
+                       "].goal_index = ", tasks[k].goal_index, " is negative"));
+    }
     const double best_return =
         limits.best_return[tasks[k].goal_index % num_goals];
     if (absl::Status st = CheckCounts(t, k, config); !st.ok()) return st;

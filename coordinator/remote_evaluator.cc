@@ -11,6 +11,7 @@
 #include "absl/container/inlined_vector.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "common/experiment_config.h"
 #include "common/lineage.h"
 #include "coordinator/call_sizing.h"
@@ -359,8 +360,11 @@ int64_t RemoteEvaluator::EncodeJobs(const std::vector<int>& batch,
 
 absl::Status RemoteEvaluator::ValidateOwnRequest(
     const Call& c, const std::vector<EvalJob>& jobs) const {
-  // The same encoding as the call's (same jobs, same order).
+  // The same encoding as the call's (same jobs, same order), checked as a
+  // worker checks it: each job (naming the genome), then the pre-scan of
+  // the bytes and the request-wide limits.
   v1::EvaluateRequest req;
+  *req.mutable_lifetime() = lifetime_proto_;
   EncodeJobs(c.jobs, jobs, &req);
   std::vector<ValidatedRequest::Job> validated;
   for (int index = 0; index < req.jobs_size(); ++index) {
@@ -373,6 +377,13 @@ absl::Status RemoteEvaluator::ValidateOwnRequest(
                        c.jobs[index], " is invalid: ", st.message()));
     }
     validated.push_back(std::move(v));
+  }
+  absl::Status st = PreScanRequest(req.SerializeAsString());
+  if (st.ok()) st = ValidateRequest(req).status();
+  if (!st.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "the coordinator's own request for genomes ",
+        absl::StrJoin(c.jobs, ", "), " is invalid: ", st.message()));
   }
   return absl::OkStatus();
 }
@@ -1077,7 +1088,8 @@ absl::Status RemoteEvaluator::Dispatch(const std::vector<EvalJob>& jobs,
                    : std::min(kMaxJobsPerRequest,
                               std::max(1, options_.max_jobs_per_call));
       },
-      [&](int i, int max) ABSL_NO_THREAD_SAFETY_ANALYSIS {
+      [&](int i, int max) {
+        mu_.AssertHeld();            // Dispatch's caller holds it
         if (!failed.ok()) return 0;  // the run stops: send nothing more
         std::vector<int> batch = TakeBatch(up[i], max, gen);
         const int sent = static_cast<int>(batch.size());
@@ -1342,10 +1354,8 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
     if (all_settled) return absl::OkStatus();  // a redundant call failed
     if (code == grpc::StatusCode::INVALID_ARGUMENT ||
         code == grpc::StatusCode::DATA_LOSS) {
-      // DATA_LOSS: its rebuild of a lineage hashes otherwise than the
-      // lineage says. The coordinator's own rebuild decides who is wrong.
-      // Every lineage job of the call whose stored hashes a rebuild checks
-      // (the worker's message names one; all are cheap beside a lifetime).
+      // INVALID_ARGUMENT: the coordinator's own validation of the request
+      // decides whose fault it is (its own ends the run).
       if (code == grpc::StatusCode::INVALID_ARGUMENT) {
         if (absl::Status own = ValidateOwnRequest(*c, jobs); !own.ok()) {
           return absl::InvalidArgumentError(
@@ -1353,6 +1363,10 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
                            " refused it: ", c->status.error_message(), ")"));
         }
       }
+      // DATA_LOSS: its rebuild of a lineage hashes otherwise than the
+      // lineage says. The coordinator's own rebuild decides who is wrong.
+      // Every lineage job of the call whose stored hashes a rebuild checks
+      // (the worker's message names one; all are cheap beside a lifetime).
       if (code == grpc::StatusCode::DATA_LOSS) {
         for (int j : c->jobs) {
           const LineageNode* n = jobs[j].lineage;

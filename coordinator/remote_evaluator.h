@@ -26,7 +26,8 @@
 //    One that does not is a fault: the worker is quarantined for the run and
 //    everything it returned in this EvaluateAll is computed again elsewhere. So
 //    is an INVALID_ARGUMENT for a request that passes the coordinator's own
-//    ValidateRequest (the worker's fault, not the run's).
+//    validation, run when a worker refuses a call (ValidateOwnRequest: the
+//    worker's checks; a request that fails them ends the run instead).
 //  - A job with `verify` set, and any job whose first answer is NaN, needs
 //    two answers from different workers that agree bit for bit (fitness is
 //    deterministic). When they differ, the coordinator evaluates the genome

@@ -6,9 +6,11 @@
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "common/ga.h"
 #include "common/genome.h"
 #include "common/lifetime.h"
+#include "common/lineage.h"
 #include "coordinator/remote_evaluator.h"
 #include "gtest/gtest.h"
 #include "proto/grpc_util.h"
@@ -185,30 +187,73 @@ TEST_F(StreamFaultTest, AnswersForCallsNeverSentBreakTheStreamAndWorkMoves) {
 TEST_F(StreamFaultTest, WorkerRefusingValidRequestsIsQuarantined) {
   // The coordinator validates its own request only when a worker refuses it:
   // these pass, so the refuser is at fault, and its jobs go to the honest
-  // worker.
+  // worker. On streams and on unary calls; with genomes, and with lineages
+  // whose calls share history (so the re-encoding at the refusal must be
+  // the call's own).
   const std::string refuser = Start(Proxy::kRefuse);
   const std::string honest = "127.0.0.1:" + std::to_string(honest_handle_.port);
-  RemoteEvaluator ev(Options({refuser, honest}));
-  std::vector<GenomeResult> got;
-  std::string state;
-  // Rounds until the refuser has been sent work (the honest worker may
-  // finish a round before the refuser's probe is answered), bounded.
-  for (int round = 0; round < 20 && state != "quarantined"; ++round) {
-    ASSERT_TRUE(ev.EvaluateAll(jobs_, &got, nullptr).ok());
-    ExpectHonest(got);
-    const v1::WorkerList list = ev.Workers();
-    for (const v1::WorkerStatus& w : list.workers()) {
-      if (w.address() == refuser) state = w.state();
-    }
+  GaConfig ga;
+  std::vector<std::shared_ptr<const LineageNode>> nodes;
+  std::vector<EvalJob> lineage_jobs;
+  // Two inits, three children each: jobs of one call share a root.
+  const std::shared_ptr<const LineageNode> roots[] = {
+      LineageNode::Root(InitOf(ga, 1, 0)), LineageNode::Root(InitOf(ga, 1, 1))};
+  for (int i = 0; i < 6; ++i) {
+    const auto& root = roots[i / 3];
+    MutationStep step;
+    step.seed = 1000 + i;
+    step.sigma = 0.01;
+    step.skip = 1;
+    nodes.push_back(LineageNode::Child(root, step));
+    EvalJob j;
+    j.slot = i;
+    j.lineage = nodes.back().get();
+    j.tasks = TasksFor(ga, 1, 0, i);
+    lineage_jobs.push_back(j);
   }
-  EXPECT_EQ(state, "quarantined");
-  const v1::WorkerList list = ev.Workers();
-  for (const v1::WorkerStatus& w : list.workers()) {
-    if (w.address() == refuser) {
-      EXPECT_EQ(w.evaluations(), 0);
-      EXPECT_NE(w.note().find("passes the coordinator's validation"),
-                std::string::npos)
-          << w.note();
+  std::vector<GenomeResult> lineage_want;
+  {
+    RemoteEvaluator ev(Options({honest}));
+    ASSERT_TRUE(ev.EvaluateAll(lineage_jobs, &lineage_want, nullptr).ok());
+  }
+  for (const bool streams : {true, false}) {
+    for (const bool lineage : {false, true}) {
+      SCOPED_TRACE(absl::StrCat("streams ", streams, ", lineage ", lineage));
+      RemoteEvaluator::Options o = Options({refuser, honest});
+      o.use_streams = streams;
+      RemoteEvaluator ev(o);
+      const std::vector<EvalJob>& jobs = lineage ? lineage_jobs : jobs_;
+      std::vector<GenomeResult> got;
+      std::string state;
+      // Rounds until the refuser has been sent work (the honest worker may
+      // finish a round before the refuser's probe is answered), bounded.
+      for (int round = 0; round < 20 && state != "quarantined"; ++round) {
+        ASSERT_TRUE(ev.EvaluateAll(jobs, &got, nullptr).ok());
+        if (lineage) {
+          ASSERT_EQ(got.size(), lineage_want.size());
+          for (size_t i = 0; i < got.size(); ++i) {
+            EXPECT_EQ(got[i].fitness, lineage_want[i].fitness) << i;
+            EXPECT_EQ(got[i].param_hash, lineage_want[i].param_hash) << i;
+          }
+        } else {
+          ExpectHonest(got);
+        }
+        const v1::WorkerList list = ev.Workers();
+        for (const v1::WorkerStatus& w : list.workers()) {
+          if (w.address() == refuser) state = w.state();
+        }
+      }
+      EXPECT_EQ(state, "quarantined");
+      const v1::WorkerList list = ev.Workers();
+      for (const v1::WorkerStatus& w : list.workers()) {
+        if (w.address() == refuser) {
+          EXPECT_EQ(w.evaluations(), 0);
+          EXPECT_FALSE(w.streaming() && !streams);
+          EXPECT_NE(w.note().find("passes the coordinator's validation"),
+                    std::string::npos)
+              << w.note();
+        }
+      }
     }
   }
 }
