@@ -86,8 +86,8 @@ def row(args, n, population, tmp):
     os.makedirs(d)
     config = os.path.join(d, "scale.textproto")
     with open(config, "w") as f:
-        f.write('name: "scale"\nseed: 1\nevolution { population: %d generations: 253 }\n'
-                % population)
+        f.write('name: "scale"\nseed: 1\nevolution { population: %d generations: %d }\n'
+                % (population, 253 + args.extra_generations))
     run_dir = os.path.join(d, "run")
     subprocess.run([os.path.join(args.build_dir, "bench", "deep_checkpoint"),
                     "--config=" + config, "--run_dir=" + run_dir, "--generation=249"],
@@ -153,6 +153,10 @@ def row(args, n, population, tmp):
     # "dispatch latency over N calls" ends each generation's dispatch: the
     # last two are the measured generations.
     calls = [int(x) for x in re.findall(r"dispatch latency over (\d+) calls", text)]
+    # One line of each per generation, in order: drop the extra generations'.
+    if args.extra_generations:
+        wire = wire[:-args.extra_generations]
+        calls = calls[:-args.extra_generations]
     gen_seconds = sum(s for s, _ in measured) / len(measured)
     cpu = sum(c for _, c in measured)
     out = {
@@ -191,6 +195,10 @@ def main():
     ap.add_argument("--coordinator_prefix", default="",
                     help="a command the coordinator runs under, e.g. "
                     "'env LD_PRELOAD=libtcmalloc_minimal.so.4' (A/B of an allocator)")
+    ap.add_argument("--extra_generations", type=int, default=0,
+                    help="run this many generations past the measured 251-252 "
+                    "(a longer steady state for a profiler in --coordinator_prefix; "
+                    "the figures still come from 251-252)")
     ap.add_argument("--keep", action="store_true",
                     help="keep the rows' run dirs and logs (the path is printed)")
     ap.add_argument("--random_fitness", action="store_true",

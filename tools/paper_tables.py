@@ -64,6 +64,12 @@ def load_tables(seeds):
     return out
 
 
+def seeds_meeting(runs):
+    """The seeds whose MLIN champion meets the issue's thresholds alone
+    (violations <= 1, distance >= -6), from (seed, adapt row) pairs."""
+    return [s for s, r in runs if r["violations_mean"] <= 1 and r["distance_mean"] >= -6]
+
+
 def fmt_ci(ci, runs):
     # One run resamples to itself: no interval yet.
     return "[%.2f, %.2f]" % ci if runs > 1 else "(1 run: no interval)"
@@ -228,7 +234,7 @@ def section():
                     counts[1], counts[0], counts[2], counts[0]), ""]
     if "described" in tables and "mlin" in tables["described"]:
         runs = tables["described"]["mlin"]
-        meets = [s for s, r in runs if r["violations_mean"] <= 1 and r["distance_mean"] >= -6]
+        meets = seeds_meeting(runs)
         d = np.mean([r["distance_mean"] for _, r in runs])
         v = np.mean([r["violations_mean"] for _, r in runs])
         out += ["**Acceptance at the paper's budget** (MLIN, violations ≤ 1 and distance "
@@ -271,7 +277,7 @@ def phrases():
             out["%s_%s_RANGE" % (name, what)] = (
                 "%.2f to %.2f" % (min(runs), max(runs)) if runs else "(none)")
     runs = tables.get("mlin", [])
-    meets = [s for s, r in runs if r["violations_mean"] <= 1 and r["distance_mean"] >= -6]
+    meets = seeds_meeting(runs)
     out["PB_MEETS"] = "%d of %d" % (len(meets), len(runs))
     _, counts = ordering(seeds)
     out["PB_ORDER"] = ("%d of %d champions with a_f = 0.5·a_p and %d of %d with a_f = a_p"
