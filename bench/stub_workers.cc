@@ -48,6 +48,11 @@ ABSL_FLAG(double, delay_ms, 100, "time one job holds a slot");
 ABSL_FLAG(std::string, port_file, "", "write the ports here, one per line");
 ABSL_FLAG(bool, random_fitness, false,
           "an independent fitness per genome instead of a heritable one");
+ABSL_FLAG(int, lineage_cache_mb, 64,
+          "each simulated worker's lineage cache, as mlin_worker's: it holds "
+          "what fits of the genomes it answered (and their parents), oldest "
+          "out, and answers a job based on one it does not hold "
+          "base_missing");
 
 namespace mlin {
 namespace {
@@ -57,6 +62,10 @@ using Clock = std::chrono::steady_clock;
 struct SimWorker {
   std::vector<Clock::time_point> slot_free;
   uint64_t instance = 0;
+  // Its simulated lineage cache: the quality of each genome held, by
+  // lineage key, oldest first out.
+  std::unordered_map<uint64_t, double> held;
+  std::deque<uint64_t> held_order;
 };
 
 class StubStream;
@@ -73,9 +82,12 @@ struct Due {
 
 class StubService final : public v1::Worker::CallbackService {
  public:
-  StubService(int capacity, double delay_ms, bool random_fitness)
+  StubService(int capacity, double delay_ms, bool random_fitness,
+              int64_t cache_bytes)
       : capacity_(capacity),
         random_fitness_(random_fitness),
+        cache_bytes_(cache_bytes),
+        cache_entries_(cache_bytes / GenomeCache::EntryBytes()),
         delay_(std::chrono::duration_cast<Clock::duration>(
             std::chrono::duration<double, std::milli>(delay_ms))),
         timer_([this] { TimerLoop(); }) {}
@@ -136,8 +148,10 @@ class StubService final : public v1::Worker::CallbackService {
                           "the stub workers answer nav2d only");
     }
     for (const ValidatedRequest::Job& job : validated->jobs) {
-      Answer(job, resp->add_results());
       std::lock_guard<std::mutex> lock(mu_);
+      v1::GenomeResult* out = resp->add_results();
+      Answer(w, job, out);
+      if (out->base_missing()) continue;  // no slot: nothing computed
       auto slot = std::min_element(w->slot_free.begin(), w->slot_free.end());
       *slot = std::max(*slot, now) + delay_;
       *done = std::max(*done, *slot);
@@ -166,7 +180,8 @@ class StubService final : public v1::Worker::CallbackService {
                                     const v1::WorkerInfoRequest*,
                                     v1::WorkerInfo* info) override {
     grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
-    static const v1::WorkerInfo local = LocalWorkerInfo(capacity_);
+    static const v1::WorkerInfo local =
+        LocalWorkerInfo(capacity_, cache_bytes_);
     *info = local;
     if (SimWorker* w = Find(ctx)) info->set_instance(w->instance);
     info->set_isa("stub");
@@ -183,7 +198,19 @@ class StubService final : public v1::Worker::CallbackService {
     return static_cast<double>(bits >> 11) * 0x1p-53;
   }
 
-  void Answer(const ValidatedRequest::Job& job, v1::GenomeResult* out) const {
+  void Remember(SimWorker* w, uint64_t key, double quality) {
+    if (cache_entries_ <= 0) return;
+    auto [it, fresh] = w->held.emplace(key, quality);
+    if (!fresh) return;
+    w->held_order.push_back(key);
+    while (static_cast<int64_t>(w->held_order.size()) > cache_entries_) {
+      w->held.erase(w->held_order.front());
+      w->held_order.pop_front();
+    }
+  }
+
+  void Answer(SimWorker* w, const ValidatedRequest::Job& job,
+              v1::GenomeResult* out) {
     uint64_t key = 0;
     bool hash_known = false;
     uint64_t hash = 0;
@@ -194,13 +221,32 @@ class StubService final : public v1::Worker::CallbackService {
     // genome (--random_fitness).
     double quality = 0;
     if (job.has_lineage) {
-      key = LineageKey(job.lineage.init);
-      for (const MutationStep& s : job.lineage.steps) {
+      const FlatLineage& l = job.lineage;
+      if (l.has_base) {
+        auto it = w->held.find(l.base_key);
+        if (it == w->held.end()) {
+          out->set_id(job.id);
+          out->set_base_missing(true);
+          return;
+        }
+        key = l.base_key;
+        quality = it->second;
+      } else {
+        key = LineageKey(l.init);
+      }
+      double parent_quality = quality;
+      uint64_t parent_key = key;
+      for (const MutationStep& s : l.steps) {
+        parent_key = key;
+        parent_quality = quality;
         key = LineageKey(key, s);
         quality += Unit(Mix64(key)) - 0.5;
       }
-      hash_known = job.lineage.hash_known;
-      hash = job.lineage.hash;
+      // As a worker's cache: the genome and its parent.
+      if (!l.steps.empty()) Remember(w, parent_key, parent_quality);
+      Remember(w, key, quality);
+      hash_known = l.hash_known;
+      hash = l.hash;
     } else {
       key = ParamHash(*job.genome);
     }
@@ -250,6 +296,8 @@ class StubService final : public v1::Worker::CallbackService {
 
   const int capacity_;
   const bool random_fitness_;
+  const int64_t cache_bytes_;
+  const int64_t cache_entries_;  // genomes each simulated worker holds
   const Clock::duration delay_;
   std::map<int, SimWorker> workers_;
   std::mutex mu_;
@@ -383,8 +431,15 @@ int Main() {
     std::fprintf(stderr, "--workers in [1, 8192], --capacity in [1, 64]\n");
     return 2;
   }
+  const int cache_mb = absl::GetFlag(FLAGS_lineage_cache_mb);
+  if (cache_mb < 0 || cache_mb > 1 << 20) {
+    std::fprintf(stderr, "--lineage_cache_mb=%d is out of range [0, %d]\n",
+                 cache_mb, 1 << 20);
+    return 2;
+  }
   StubService service(capacity, absl::GetFlag(FLAGS_delay_ms),
-                      absl::GetFlag(FLAGS_random_fitness));
+                      absl::GetFlag(FLAGS_random_fitness),
+                      int64_t{cache_mb} << 20);
   grpc::ServerBuilder builder;
   std::vector<int> ports(n, 0);
   for (int i = 0; i < n; ++i) {

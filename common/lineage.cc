@@ -270,9 +270,12 @@ FlatLineage Flatten(const LineageNode& node) {
 absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
     const FlatLineage& lineage, GenomeCache* cache, BuildStats* stats) {
   const int n = static_cast<int>(lineage.steps.size());
-  // keys[d]: the prefix of d steps.
+  // Depth of the first prefix this lineage names: its base's, or the init.
+  const int b = lineage.has_base ? lineage.base_steps : 0;
+  const int total = b + n;
+  // keys[d]: the prefix of b + d steps.
   std::vector<uint64_t> keys(n + 1);
-  keys[0] = LineageKey(lineage.init);
+  keys[0] = lineage.has_base ? lineage.base_key : LineageKey(lineage.init);
   for (int d = 1; d <= n; ++d)
     keys[d] = LineageKey(keys[d - 1], lineage.steps[d - 1]);
   auto check = [&](int d, const Genome& g) -> absl::Status {
@@ -283,7 +286,7 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
     const uint64_t got = ParamHash(g);
     if (got == want) return absl::OkStatus();
     return absl::DataLossError(absl::StrCat(
-        "lineage: the genome after step ", d, " of ", n, " hashes to ",
+        "lineage: the genome after step ", b + d, " of ", total, " hashes to ",
         absl::Hex(got, absl::kZeroPad16), " but the lineage says ",
         absl::Hex(want, absl::kZeroPad16),
         " (this build's mutation differs, or the hash was misreported)"));
@@ -297,6 +300,11 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
     }
   }
   if (stats) *stats = BuildStats{};
+  if (!start && lineage.has_base) {
+    return absl::NotFoundError(absl::StrCat(
+        "lineage: base_key ", absl::Hex(lineage.base_key, absl::kZeroPad16),
+        " (", b, " steps) is not in this worker's cache"));
+  }
   if (from == n && start) {
     // Cached genomes were checked when built; a stored hash is checked again
     // (a cache never holds another lineage's genome under a key, but the
@@ -318,7 +326,7 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
               g.get());
     if (stats) ++stats->replayed;
     if (absl::Status st = check(d, *g); !st.ok()) return st;
-    if (cache && d < n && (d == n - 1 || d % 8 == 0)) {
+    if (cache && d < n && (d == n - 1 || (b + d) % 8 == 0)) {
       cache->Insert(keys[d], std::make_shared<Genome>(*g));
     }
   }

@@ -144,6 +144,13 @@ class GenomeCache {
 struct FlatLineage {
   LineageInit init;
   std::vector<MutationStep> steps;
+  // A based lineage (the wire's base_key, protocol 4): the genome cached
+  // under LineageKey base_key, base_steps steps from the init, then `steps`.
+  // BuildLineage starts it from the cache or fails NOT_FOUND; Flatten never
+  // makes one.
+  bool has_base = false;
+  uint64_t base_key = 0;
+  int base_steps = 0;
   bool parent_hash_known = false;  // of the prefix without the last step
   uint64_t parent_hash = 0;
   bool hash_known = false;  // of the whole lineage
@@ -156,7 +163,9 @@ struct BuildStats {
 };
 // Rebuilds `lineage` from the deepest cached prefix (or the init), checking
 // the stored hashes it passes (DataLoss on a mismatch, naming the step), and
-// caches the result, its parent and every 8th ancestor on the way.
+// caches the result, its parent and every 8th ancestor on the way. A based
+// lineage whose base (and every later prefix) is not cached is NOT_FOUND:
+// it cannot start from the init.
 absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
     const FlatLineage& lineage, GenomeCache* cache, BuildStats* stats);
 

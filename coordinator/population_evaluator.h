@@ -53,6 +53,10 @@ struct EvaluatorCounters {
   int64_t mutations_replayed = 0;  // mutation steps the workers replayed
   int64_t wire_bytes = 0;          // request bytes sent
   int64_t wire_jobs = 0;           // genomes in those requests
+  // Lineage jobs sent from a genome their worker holds (only the steps
+  // after it), and the answers that said it no longer held it.
+  int64_t based_jobs = 0;
+  int64_t base_misses = 0;
   // Remote: each Evaluate call's round trip; local threads: each genome.
   LatencyHistogram latency;
 };

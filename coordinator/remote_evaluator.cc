@@ -88,6 +88,9 @@ struct RemoteEvaluator::Call : RemoteEvaluator::Tag {
       std::chrono::steady_clock::now();
   Worker* worker = nullptr;
   std::vector<int> jobs;  // the genomes it carries, in request order
+  // Per job, the genome the worker was asked to start from (Lineage.base_key),
+  // or null where the lineage went whole; empty when none was based.
+  std::vector<const LineageNode*> bases;
   uint64_t epoch = 0;
   grpc::ClientContext ctx;
   grpc::Status status;
@@ -160,6 +163,14 @@ struct RemoteEvaluator::Generation {
     // Its first dispatch waits in a worker's preferred list (the worker that
     // holds its parent) rather than in `pending`.
     bool preferred_ticket = false;
+    // What that worker holds (the parent, or for an elite the genome
+    // itself), and the worker's process then: a call to it sends only the
+    // steps after `base`. `whole`: the worker answered base_missing, so
+    // every later call sends the whole lineage.
+    const LineageNode* base = nullptr;
+    const Worker* base_on = nullptr;
+    uint64_t base_instance = 0;
+    bool whole = false;
     // The coordinator also computes it, after the workers agree (one
     // replicated job per generation, and every NaN).
     bool audit = false;
@@ -169,6 +180,10 @@ struct RemoteEvaluator::Generation {
   // First dispatches routed to the worker that holds the job's parent
   // (stale entries are skipped: see Job::preferred_ticket).
   std::unordered_map<Worker*, std::deque<int>> preferred;
+  // The workers with a preferred list, in the fleet's order: each dispatch
+  // offers them calls first, so a job reaches the worker that holds its
+  // parent (and goes as one step) rather than being taken by an idle one.
+  std::vector<Worker*> owners;
   int done = 0;  // settled jobs
   std::vector<GenomeResult>* results = nullptr;
 
@@ -332,17 +347,23 @@ void RemoteEvaluator::StartProbes(Clock::time_point now) {
   }
 }
 
-int64_t RemoteEvaluator::EncodeJobs(const std::vector<int>& batch,
-                                    const std::vector<EvalJob>& jobs,
-                                    v1::EvaluateRequest* req) const {
+int64_t RemoteEvaluator::EncodeJobs(
+    const std::vector<int>& batch, const std::vector<EvalJob>& jobs,
+    const std::vector<const LineageNode*>& bases,
+    v1::EvaluateRequest* req) const {
   int64_t tasks = 0;
-  const LineageNode* previous = nullptr;  // the last lineage job's node
+  const LineageNode* previous = nullptr;  // the last whole lineage job's node
   int previous_index = -1;
-  for (int j : batch) {
+  for (size_t k = 0; k < batch.size(); ++k) {
+    const int j = batch[k];
     const EvalJob& spec = jobs[j];
     const int index = req->jobs_size();
     v1::GenomeJob* job = req->add_jobs();
-    if (spec.lineage) {
+    if (spec.lineage && !bases.empty() && bases[k]) {
+      // The worker holds bases[k]: only the steps after it (usually one).
+      ToProtoBased(*spec.lineage, *bases[k], spec.tasks,
+                   static_cast<uint64_t>(j), job);
+    } else if (spec.lineage) {
       // The history it shares with the previous lineage job of this call
       // (their deepest common ancestor) goes on the wire once.
       const LineageNode* shared = CommonAncestor(spec.lineage, previous);
@@ -365,7 +386,7 @@ absl::Status RemoteEvaluator::ValidateOwnRequest(
   // the bytes and the request-wide limits.
   v1::EvaluateRequest req;
   *req.mutable_lifetime() = lifetime_proto_;
-  EncodeJobs(c.jobs, jobs, &req);
+  EncodeJobs(c.jobs, jobs, c.bases, &req);
   std::vector<ValidatedRequest::Job> validated;
   for (int index = 0; index < req.jobs_size(); ++index) {
     ValidatedRequest::Job v;
@@ -401,9 +422,23 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
   *req.mutable_lifetime() = lifetime_proto_;
   // Not validated here: the worker validates, and a refusal is checked
   // against the coordinator's own validation then (ValidateOwnRequest).
-  const int64_t tasks = EncodeJobs(batch, jobs, &req);
+  std::vector<const LineageNode*> bases;
+  if (w->cache_bytes > 0) {
+    for (size_t k = 0; k < batch.size(); ++k) {
+      const Generation::Job& s = gen->jobs[batch[k]];
+      if (!s.base || s.whole || s.base_on != w ||
+          s.base_instance != w->instance) {
+        continue;
+      }
+      if (bases.empty()) bases.resize(batch.size(), nullptr);
+      bases[k] = s.base;
+      ++based_jobs_;
+    }
+  }
+  const int64_t tasks = EncodeJobs(batch, jobs, bases, &req);
   for (int j : batch) gen->jobs[j].busy_on.push_back(w);
   auto* c = new Call;
+  c->bases = std::move(bases);
   c->kind = Call::kEvaluate;
   c->worker = w;
   c->epoch = epoch_;
@@ -983,6 +1018,9 @@ void RemoteEvaluator::StartGeneration(const std::vector<EvalJob>& jobs,
         auto it = holders_.find(k->key);
         if (it != holders_.end() && it->second->state == State::kUp) {
           holder = it->second;
+          s.base = k;
+          s.base_on = holder;
+          s.base_instance = holder->instance;
           break;
         }
       }
@@ -993,6 +1031,9 @@ void RemoteEvaluator::StartGeneration(const std::vector<EvalJob>& jobs,
       continue;
     }
     for (int k = 0; k < s.need; ++k) gen->pending.push_back(i);
+  }
+  for (auto& w : workers_) {
+    if (gen->preferred.count(w.get())) gen->owners.push_back(w.get());
   }
   holders_.clear();  // rebuilt from this generation's answers
   holders_.reserve(jobs.size());
@@ -1068,9 +1109,24 @@ absl::Status RemoteEvaluator::Dispatch(const std::vector<EvalJob>& jobs,
   std::vector<Worker*> up;
   GenerationLoad load;
   load.mean_job_seconds = mean_job_seconds_;
+  // Workers holding parents of jobs not yet sent first (Generation::owners;
+  // one whose list is drained leaves it), then the rest in the fleet's
+  // order.
+  ++dispatch_serial_;
+  auto owner = gen->owners.begin();
+  for (auto it = gen->owners.begin(); it != gen->owners.end(); ++it) {
+    Worker* w = *it;
+    auto list = gen->preferred.find(w);
+    if (list == gen->preferred.end() || list->second.empty()) continue;
+    *owner++ = w;
+    if (w->state != State::kUp) continue;
+    w->dispatch_serial = dispatch_serial_;
+    up.push_back(w);
+  }
+  gen->owners.erase(owner, gen->owners.end());
   for (auto& w : workers_) {
     if (w->state != State::kUp) continue;
-    up.push_back(w.get());
+    if (w->dispatch_serial != dispatch_serial_) up.push_back(w.get());
     CountWorker(load_of(*w), &load);
   }
   int tickets = static_cast<int>(gen->pending.size());
@@ -1260,6 +1316,7 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
     w->job_seconds = 0;
   }
   w->instance = c->info.instance();
+  w->cache_bytes = std::max<int64_t>(0, c->info.lineage_cache_bytes());
   w->streams = c->info.streams() && !w->stream_unimplemented;
   w->next_check =
       t + std::chrono::duration_cast<Clock::duration>(
@@ -1273,7 +1330,8 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
 
 absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
                                            const std::vector<EvalJob>& jobs,
-                                           std::vector<GenomeResult>* out) {
+                                           std::vector<GenomeResult>* out,
+                                           std::vector<int>* missing) {
   const int n = static_cast<int>(c.jobs.size());
   if (c.response->results_size() != n) {
     return absl::DataLossError(
@@ -1288,6 +1346,16 @@ absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
       return absl::DataLossError(absl::StrCat("malformed response: result ", k,
                                               " is for id ", p.id(),
                                               "; expected id ", j));
+    }
+    if (p.base_missing()) {
+      // Only a job sent from a base may say its base is gone.
+      if (c.bases.empty() || !c.bases[k]) {
+        return absl::DataLossError(absl::StrCat(
+            "malformed response: result ", k, " (genome ", j,
+            ") says its base is not cached, but its lineage went whole"));
+      }
+      missing->push_back(k);
+      continue;
     }
     GenomeResult& r = (*out)[k];
     r = FromProto(p);
@@ -1413,7 +1481,9 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
     return absl::OkStatus();
   }
   std::vector<GenomeResult> answers;
-  if (absl::Status fault = CheckAnswers(*c, jobs, &answers); !fault.ok()) {
+  std::vector<int> missing;  // results k that said base_missing
+  if (absl::Status fault = CheckAnswers(*c, jobs, &answers, &missing);
+      !fault.ok()) {
     Quarantine(w, std::string(fault.message()), gen);
     refill_all();
     return absl::OkStatus();
@@ -1422,16 +1492,27 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
       std::chrono::duration<double, std::milli>(t - c->started).count());
   latency_.Add(std::chrono::duration<double>(t - c->started).count());
   w->consecutive_failures = 0;
+  auto next_missing = missing.begin();
   for (size_t k = 0; k < c->jobs.size(); ++k) {
     const int j = c->jobs[k];
+    if (next_missing != missing.end() && *next_missing == static_cast<int>(k)) {
+      // Its worker no longer holds the base (evicted, or restarted): not a
+      // fault; it goes again, whole, to whoever takes it next.
+      ++next_missing;
+      ++base_misses_;
+      gen->jobs[j].whole = true;
+      Refill(gen, j);
+      continue;
+    }
     ++w->evaluations;
     if (jobs[j].lineage) holders_[jobs[j].lineage->key] = w;
     absl::Status st = Accept(w, j, std::move(answers[k]), jobs, gen);
     if (!st.ok()) return st;
     if (w->state == State::kQuarantined) break;  // the audit caught it
   }
-  // Its timing, once its answers are believed (a liar's is not wanted).
-  if (c->sent_idle && w->state != State::kQuarantined) {
+  // Its timing, once its answers are believed (a liar's is not wanted), and
+  // only if it computed every job it carried.
+  if (c->sent_idle && missing.empty() && w->state != State::kQuarantined) {
     RecordIdleCall(std::chrono::duration<double>(t - c->started).count(),
                    static_cast<int>(c->jobs.size()), c->capacity,
                    &w->job_seconds, &mean_job_seconds_);
@@ -1576,14 +1657,19 @@ absl::Status RemoteEvaluator::EvaluateAll(
     if (jobs_now > 0) {
       VLOG(0) << absl::StrFormat(
           "lineage jobs: %d, mutations replayed %d (%.2f per job); wire %.0f "
-          "bytes per job",
+          "bytes per job; sent from a genome the worker holds %d (its base "
+          "missing %d)",
           static_cast<int>(jobs_now),
           static_cast<int>(replayed_ - replayed_logged_),
           static_cast<double>(replayed_ - replayed_logged_) / jobs_now,
-          wire_jobs_ ? static_cast<double>(wire_bytes_) / wire_jobs_ : 0.0);
+          wire_jobs_ ? static_cast<double>(wire_bytes_) / wire_jobs_ : 0.0,
+          static_cast<int>(based_jobs_ - based_jobs_logged_),
+          static_cast<int>(base_misses_ - base_misses_logged_));
     }
     lineage_jobs_logged_ = lineage_jobs_;
     replayed_logged_ = replayed_;
+    based_jobs_logged_ = based_jobs_;
+    base_misses_logged_ = base_misses_;
     // What call sizing works from (call_sizing.h).
     double lo = 0, hi = 0;
     int timed = 0;
@@ -1650,6 +1736,8 @@ void RemoteEvaluator::Counters(EvaluatorCounters* out) const {
   out->mutations_replayed = replayed_;
   out->wire_bytes = wire_bytes_;
   out->wire_jobs = wire_jobs_;
+  out->based_jobs = based_jobs_;
+  out->base_misses = base_misses_;
   out->latency = latency_;
 }
 

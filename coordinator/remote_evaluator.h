@@ -137,7 +137,9 @@ class RemoteEvaluator : public PopulationEvaluator {
     Clock::time_point next_probe{};  // kDown / kRefused: when to probe again
     Clock::time_point next_check{};  // kUp: when to re-check its numerics
     bool probe_in_flight = false;
-    uint64_t instance = 0;           // its process's id (WorkerInfo.instance)
+    uint64_t instance = 0;         // its process's id (WorkerInfo.instance)
+    int64_t cache_bytes = 0;       // its lineage cache (0: send lineages whole)
+    uint64_t dispatch_serial = 0;  // the Dispatch that last listed it first
     int64_t evaluations_before = 0;  // its answers before this EvaluateAll
     std::string note;
     std::shared_ptr<grpc::Channel> channel;
@@ -157,10 +159,12 @@ class RemoteEvaluator : public PopulationEvaluator {
   void MaybeResolve(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
   void StartProbes(Clock::time_point now) ABSL_LOCKS_EXCLUDED(mu_);
   // The jobs of `batch` (job indices), in order, into `req`'s jobs (a lineage
-  // job's history shared with the previous one goes once); returns their
-  // tasks.
+  // job's history shared with the previous one goes once; where bases[k] is
+  // set, only the steps after that genome, which the worker holds); returns
+  // their tasks. `bases`: empty, or one entry per job.
   int64_t EncodeJobs(const std::vector<int>& batch,
                      const std::vector<EvalJob>& jobs,
+                     const std::vector<const LineageNode*>& bases,
                      v1::EvaluateRequest* req) const;
   // The worker's own validation of a call's jobs, run by the coordinator
   // when a worker refuses the call: a failure is the coordinator's fault
@@ -195,9 +199,11 @@ class RemoteEvaluator : public PopulationEvaluator {
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The results of a successful call, each checked (one per job, in order,
   // plausible, of the genome asked for where it is known); DataLoss names
-  // the fault.
+  // the fault. A job sent from a base that the worker says it no longer
+  // holds goes into `missing` (its index in the call), not `out`.
   absl::Status CheckAnswers(const Call& c, const std::vector<EvalJob>& jobs,
-                            std::vector<GenomeResult>* out)
+                            std::vector<GenomeResult>* out,
+                            std::vector<int>* missing)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void MarkFailed(Worker* w, const std::string& why, Clock::time_point now)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
@@ -291,6 +297,13 @@ class RemoteEvaluator : public PopulationEvaluator {
   int64_t lineage_jobs_ ABSL_GUARDED_BY(mu_) = 0;  // answers to lineage jobs
   int64_t replayed_logged_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t lineage_jobs_logged_ ABSL_GUARDED_BY(mu_) = 0;
+  // Lineage jobs sent from a genome their worker holds, and the answers
+  // that said it no longer did (the job then went whole).
+  int64_t based_jobs_ ABSL_GUARDED_BY(mu_) = 0;
+  uint64_t dispatch_serial_ ABSL_GUARDED_BY(mu_) = 0;  // Dispatch calls
+  int64_t base_misses_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t based_jobs_logged_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t base_misses_logged_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t wire_bytes_ ABSL_GUARDED_BY(mu_) = 0;    // request bytes sent
   int64_t wire_jobs_ ABSL_GUARDED_BY(mu_) = 0;     // genomes in them
   LatencyHistogram latency_ ABSL_GUARDED_BY(mu_);  // answered calls

@@ -522,13 +522,23 @@ class IntegrationTest(unittest.TestCase):
         return [int(m.group(2)) / int(m.group(1)) for m in re.finditer(
             r"lineage jobs: (\d+), mutations replayed (\d+)", log)]
 
+    def based_per_generation(self, log):
+        """(jobs sent from a genome the worker holds, of them answered
+        base_missing) in each generation's log line."""
+        return [(int(m.group(1)), int(m.group(2))) for m in re.finditer(
+            r"sent from a genome the worker holds (\d+) \(its base missing "
+            r"(\d+)\)", log)]
+
     def test_lineage_caches_warm_cold_and_evicting(self):
         # Warm: one worker with the default cache holds every parent, so
         # after the first generation a job replays at most its own mutation
         # (one worker: which worker built a parent is not up to timing). No
         # cache: every job replays its whole lineage. A 1 MiB cache (7
         # genomes) on two workers evicts all the time. The run is the same in
-        # every case.
+        # every case. Where the worker holds a job's parent the job goes as
+        # one step from it (protocol 4): never to a worker without a cache,
+        # and never missing on one whose cache holds every parent; a miss
+        # (evicted) goes again whole.
         for case, cache_mb, n in (("warm", None, 1), ("cold", "0", 2),
                                   ("evicting", "1", 2)):
             with self.subTest(case=case):
@@ -547,6 +557,17 @@ class IntegrationTest(unittest.TestCase):
                 if case == "cold":
                     # Generation g's children have lineages of up to g steps.
                     self.assertGreater(per_job[-1], 3.0, per_job)
+                based = self.based_per_generation(self.coordinator_log(log))
+                print("sent from a held genome (base missing), %s: %s" % (
+                    case, " ".join("%d (%d)" % b for b in based)), file=sys.stderr)
+                self.assertEqual(len(based), 8, based)
+                if case == "warm":
+                    self.assertGreater(min(b for b, _ in based[1:]), 0, based)
+                    self.assertEqual(sum(m for _, m in based), 0, based)
+                if case == "cold":
+                    self.assertEqual(sum(b for b, _ in based), 0, based)
+                if case == "evicting":
+                    self.assertGreater(sum(b for b, _ in based), 0, based)
 
     def test_calls_carry_more_than_capacity_while_shares_are_large(self):
         # Population 48 on one 1-thread worker: its share starts at 48, so a

@@ -25,7 +25,10 @@ class Proxy : public v1::Worker::Service {
  public:
   // kRefuse: refuses every batch as an invalid request (a worker of another
   // version, or a broken one), on calls and on its stream alike.
-  enum Mode { kNoStream, kWrongCallIds, kRefuse };
+  // kForgetful: says it has a lineage cache, but its backend has none, so
+  // every job based on a genome it "holds" comes back base_missing.
+  // kAlwaysMissing: says base_missing for every job, whole lineages too.
+  enum Mode { kNoStream, kWrongCallIds, kRefuse, kForgetful, kAlwaysMissing };
   Proxy(std::shared_ptr<grpc::Channel> backend, Mode mode)
       : stub_(v1::Worker::NewStub(std::move(backend))), mode_(mode) {}
 
@@ -35,7 +38,20 @@ class Proxy : public v1::Worker::Service {
     grpc::Status st = stub_->GetInfo(&ctx, *req, info);
     info->set_streams(true);
     info->set_instance(info->instance() ^ 0x5a5a);  // another process
+    if (mode_ == kForgetful || mode_ == kAlwaysMissing) {
+      info->set_lineage_cache_bytes(int64_t{64} << 20);
+    }
     return st;
+  }
+  // kAlwaysMissing: every result of a good answer becomes base_missing.
+  void Rewrite(v1::EvaluateResponse* resp) const {
+    if (mode_ != kAlwaysMissing) return;
+    for (v1::GenomeResult& r : *resp->mutable_results()) {
+      const uint64_t id = r.id();
+      r.Clear();
+      r.set_id(id);
+      r.set_base_missing(true);
+    }
   }
   grpc::Status Evaluate(grpc::ServerContext*, const v1::EvaluateRequest* req,
                         v1::EvaluateResponse* resp) override {
@@ -44,7 +60,9 @@ class Proxy : public v1::Worker::Service {
                           "jobs[0].lineage: refused by the test");
     }
     grpc::ClientContext ctx;
-    return stub_->Evaluate(&ctx, *req, resp);
+    grpc::Status st = stub_->Evaluate(&ctx, *req, resp);
+    if (st.ok()) Rewrite(resp);
+    return st;
   }
   grpc::Status EvaluateStream(
       grpc::ServerContext* ctx,
@@ -65,8 +83,13 @@ class Proxy : public v1::Worker::Service {
       }
       grpc::ClientContext c;
       grpc::Status st = stub_->Evaluate(&c, req, &resp);
-      resp.set_call_id(req.call_id() + 1000);  // a call it was not sent
-      if (!st.ok()) resp.set_error_code(st.error_code());
+      if (st.ok()) Rewrite(&resp);
+      // kWrongCallIds: a call it was not sent.
+      resp.set_call_id(req.call_id() + (mode_ == kWrongCallIds ? 1000 : 0));
+      if (!st.ok()) {
+        resp.set_error_code(st.error_code());
+        resp.set_error_message(st.error_message());
+      }
       if (!stream->Write(resp)) break;
     }
     return grpc::Status::OK;
@@ -256,6 +279,118 @@ TEST_F(StreamFaultTest, WorkerRefusingValidRequestsIsQuarantined) {
       }
     }
   }
+}
+
+// Two generations of lineage jobs: two inits with three children each,
+// then a child of each of those.
+struct TwoGenerations {
+  std::vector<std::shared_ptr<const LineageNode>> nodes;
+  std::vector<EvalJob> first, second;
+};
+TwoGenerations MakeTwoGenerations() {
+  GaConfig ga;
+  TwoGenerations t;
+  const std::shared_ptr<const LineageNode> roots[] = {
+      LineageNode::Root(InitOf(ga, 1, 0)), LineageNode::Root(InitOf(ga, 1, 1))};
+  auto child = [](std::shared_ptr<const LineageNode> parent, uint64_t seed) {
+    MutationStep step;
+    step.seed = seed;
+    step.sigma = 0.01;
+    step.skip = 1;
+    return LineageNode::Child(std::move(parent), step);
+  };
+  auto job = [&](const LineageNode* n, int slot) {
+    EvalJob j;
+    j.slot = slot;
+    j.lineage = n;
+    j.tasks = TasksFor(ga, 1, 0, slot);
+    return j;
+  };
+  for (int i = 0; i < 6; ++i) {
+    t.nodes.push_back(child(roots[i / 3], 1000 + i));
+    t.first.push_back(job(t.nodes.back().get(), i));
+  }
+  for (int i = 0; i < 6; ++i) {
+    t.nodes.push_back(child(t.nodes[i], 2000 + i));
+    t.second.push_back(job(t.nodes.back().get(), i));
+  }
+  return t;
+}
+
+TEST_F(StreamFaultTest, BaseMissingAnswersAreSentAgainWhole) {
+  // The worker says it caches lineages but holds nothing: every child sent
+  // as one step from its parent comes back base_missing, and goes again as
+  // the whole lineage. The bits are the honest worker's.
+  TwoGenerations t = MakeTwoGenerations();
+  const std::string honest = "127.0.0.1:" + std::to_string(honest_handle_.port);
+  std::vector<GenomeResult> want1, want2;
+  {
+    RemoteEvaluator ev(Options({honest}));
+    ASSERT_TRUE(ev.EvaluateAll(t.first, &want1, nullptr).ok());
+    ASSERT_TRUE(ev.EvaluateAll(t.second, &want2, nullptr).ok());
+    EvaluatorCounters k;
+    ev.Counters(&k);
+    EXPECT_EQ(k.based_jobs, 0);  // it has no cache: lineages go whole
+  }
+  const std::string forgetful = Start(Proxy::kForgetful);
+  for (const bool streams : {true, false}) {
+    SCOPED_TRACE(absl::StrCat("streams ", streams));
+    RemoteEvaluator::Options o = Options({forgetful});
+    o.use_streams = streams;
+    RemoteEvaluator ev(o);
+    std::vector<GenomeResult> got1, got2;
+    ASSERT_TRUE(ev.EvaluateAll(t.first, &got1, nullptr).ok());
+    ASSERT_TRUE(ev.EvaluateAll(t.second, &got2, nullptr).ok());
+    for (size_t i = 0; i < want2.size(); ++i) {
+      EXPECT_EQ(got1[i].fitness, want1[i].fitness) << i;
+      EXPECT_EQ(got2[i].fitness, want2[i].fitness) << i;
+      EXPECT_EQ(got2[i].param_hash, want2[i].param_hash) << i;
+    }
+    EvaluatorCounters k;
+    ev.Counters(&k);
+    EXPECT_EQ(k.based_jobs, 6);  // the second generation, each from its parent
+    EXPECT_EQ(k.base_misses, 6);
+    EXPECT_EQ(ev.Mismatches(), 0);
+    const v1::WorkerList list = ev.Workers();
+    ASSERT_EQ(list.workers_size(), 1);
+    EXPECT_EQ(list.workers(0).state(), "up");
+    EXPECT_EQ(list.workers(0).evaluations(), 12);
+  }
+}
+
+TEST_F(StreamFaultTest, BaseMissingForAWholeLineageIsQuarantined) {
+  // A lineage sent whole has no base to miss: a worker that says so is
+  // lying (or broken), and its jobs go to the honest worker.
+  TwoGenerations t = MakeTwoGenerations();
+  const std::string honest = "127.0.0.1:" + std::to_string(honest_handle_.port);
+  std::vector<GenomeResult> want;
+  {
+    RemoteEvaluator ev(Options({honest}));
+    ASSERT_TRUE(ev.EvaluateAll(t.first, &want, nullptr).ok());
+  }
+  const std::string liar = Start(Proxy::kAlwaysMissing);
+  RemoteEvaluator ev(Options({liar, honest}));
+  std::string state, note;
+  // Rounds until the liar has been sent work, bounded.
+  for (int round = 0; round < 20 && state != "quarantined"; ++round) {
+    std::vector<GenomeResult> got;
+    ASSERT_TRUE(ev.EvaluateAll(t.first, &got, nullptr).ok());
+    for (size_t i = 0; i < want.size(); ++i) {
+      EXPECT_EQ(got[i].fitness, want[i].fitness) << i;
+    }
+    const v1::WorkerList list = ev.Workers();
+    for (const v1::WorkerStatus& w : list.workers()) {
+      if (w.address() == liar) {
+        state = w.state();
+        note = w.note();
+      }
+    }
+  }
+  EXPECT_EQ(state, "quarantined");
+  EXPECT_NE(
+      note.find("says its base is not cached, but its lineage went whole"),
+      std::string::npos)
+      << note;
 }
 
 TEST_F(StreamFaultTest, InvalidOwnRequestEndsTheRunNamingTheCoordinator) {

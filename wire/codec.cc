@@ -139,6 +139,17 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
                        " before this one)"));
     }
     const FlatLineage& base = earlier[i].lineage;
+    if (base.has_base) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          f, ".prefix_job = ", l.prefix_job(),
+          " names a lineage based on a cached genome (its base_key is set); "
+          "only whole lineages can be shared"));
+    }
+    if (l.has_base_key() || l.base_steps() != 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".base_key (or base_steps) and ", f,
+                       ".prefix_job are both set; a lineage has one start"));
+    }
     if (l.prefix_steps() < 0 ||
         l.prefix_steps() > static_cast<int>(base.steps.size())) {
       return absl::InvalidArgumentError(
@@ -161,14 +172,32 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
     out->init.config.initial_learning_rate = l.init_learning_rate();
     out->init.config.obs_dim = layout.obs_dim;  // the request's environment
     if (absl::Status st = CheckInit(out->init, f); !st.ok()) return st;
+    if (l.has_base_key()) {
+      if (l.base_steps() < 0 || l.base_steps() > kMaxLineageSteps) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(f, ".base_steps = ", l.base_steps(),
+                         " is out of range [0, ", kMaxLineageSteps, "]"));
+      }
+      out->has_base = true;
+      out->base_key = l.base_key();
+      out->base_steps = l.base_steps();
+      prefix = l.base_steps();  // for the length bound only
+    } else if (l.base_steps() != 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, ".base_steps is set without base_key"));
+    }
   }
   const int n = l.step_seed_size();
   if (n > kMaxLineageSteps - prefix) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        f, ".step_seed has ", n, " entries", prefix ? " after the prefix" : "",
-        "; allowed at most ", kMaxLineageSteps,
-        " steps (evolution.generations' bound)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".step_seed has ", n, " entries",
+                     out->has_base ? " after the base"
+                     : prefix      ? " after the prefix"
+                                   : "",
+                     "; allowed at most ", kMaxLineageSteps,
+                     " steps (evolution.generations' bound)"));
   }
+  if (out->has_base) prefix = 0;  // its own steps are all it holds
   struct Column {
     const char* name;
     int size;
@@ -480,26 +509,15 @@ void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
   }
 }
 
-void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
-             uint64_t id, v1::GenomeJob* out, const LineageNode* prefix,
-             int prefix_job) {
-  out->set_id(id);
-  // Straight from the tree into the packed columns, newest step last (the
-  // coordinator's per-genome cost: no flat copy in between).
+namespace {
+
+// The lineage's steps after its first `from` into the packed columns,
+// straight from the tree, newest step last (the coordinator's per-genome
+// cost: no flat copy in between), then its stored hashes and the tasks.
+void WriteSteps(const LineageNode& lineage, int from, bool based,
+                absl::Span<const TaskSpec> tasks, v1::GenomeJob* out) {
   v1::Lineage* l = out->mutable_lineage();
-  int shared = 0;
-  if (prefix && prefix_job >= 0) {
-    shared = prefix->depth;
-    l->set_prefix_job(prefix_job + 1);
-    l->set_prefix_steps(shared);
-  } else {
-    const GenomeInitConfig& init = lineage.init.config;
-    l->set_init_seed(lineage.init.seed);
-    l->set_init_kind(ToProto(init.policy_init));
-    l->set_init_sigma(init.initial_sigma);
-    l->set_init_learning_rate(init.initial_learning_rate);
-  }
-  const int n = lineage.depth - shared;
+  const int n = lineage.depth - from;
   l->mutable_step_seed()->Resize(n, 0);
   l->mutable_step_sigma()->Resize(n, 0);
   l->mutable_step_skip()->Resize(n, 0);
@@ -521,7 +539,9 @@ void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
     node = node->parent.get();
   }
   if (lineage.built) l->set_hash(lineage.param_hash);
-  if (lineage.parent && lineage.parent->built) {
+  // The parent's hash is checked where the rebuild makes the parent: never
+  // inside a base.
+  if ((n > 0 || !based) && lineage.parent && lineage.parent->built) {
     l->set_parent_hash(lineage.parent->param_hash);
   }
   for (const TaskSpec& t : tasks) {
@@ -529,6 +549,43 @@ void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
     p->set_goal_index(t.goal_index);
     p->set_seed(t.seed);
   }
+}
+
+void WriteInit(const LineageInit& init, v1::Lineage* l) {
+  l->set_init_seed(init.seed);
+  l->set_init_kind(ToProto(init.config.policy_init));
+  l->set_init_sigma(init.config.initial_sigma);
+  l->set_init_learning_rate(init.config.initial_learning_rate);
+}
+
+}  // namespace
+
+void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
+             uint64_t id, v1::GenomeJob* out, const LineageNode* prefix,
+             int prefix_job) {
+  out->set_id(id);
+  v1::Lineage* l = out->mutable_lineage();
+  int shared = 0;
+  if (prefix && prefix_job >= 0) {
+    shared = prefix->depth;
+    l->set_prefix_job(prefix_job + 1);
+    l->set_prefix_steps(shared);
+  } else {
+    WriteInit(lineage.init, l);
+  }
+  WriteSteps(lineage, shared, /*based=*/false, tasks, out);
+}
+
+void ToProtoBased(const LineageNode& lineage, const LineageNode& base,
+                  absl::Span<const TaskSpec> tasks, uint64_t id,
+                  v1::GenomeJob* out) {
+  DCHECK_LE(base.depth, lineage.depth);
+  out->set_id(id);
+  v1::Lineage* l = out->mutable_lineage();
+  WriteInit(lineage.init, l);
+  l->set_base_key(base.key);
+  l->set_base_steps(base.depth);
+  WriteSteps(lineage, base.depth, /*based=*/true, tasks, out);
 }
 
 }  // namespace mlin

@@ -23,8 +23,9 @@ namespace mlin {
 // The meaning of the wire contract (WorkerInfo.protocol): bump it whenever a
 // worker of the previous release would compute something else for the same
 // request (2: LifetimeConfig carries the Adam betas and advantage epsilon; 3:
-// lineage jobs, and results that say the genome's learning rate and ParamHash).
-inline constexpr int kProtocolVersion = 3;
+// lineage jobs, and results that say the genome's learning rate and ParamHash;
+// 4: lineages based on a genome the worker holds, and base_missing answers).
+inline constexpr int kProtocolVersion = 4;
 inline constexpr int kMaxJobsPerRequest = 64;
 // The most evaluations a worker runs at once (WorkerInfo.threads): a worker
 // refuses more at start-up; a coordinator counts one that says more as this.
@@ -105,6 +106,12 @@ void ToProto(const Genome& genome, absl::Span<const TaskSpec> tasks,
 void ToProto(const LineageNode& lineage, absl::Span<const TaskSpec> tasks,
              uint64_t id, v1::GenomeJob* out,
              const LineageNode* prefix = nullptr, int prefix_job = -1);
+// `base`: an ancestor of `lineage` (or itself) that the receiving worker
+// holds in its cache: it goes as its key (Lineage.base_key), then only the
+// steps after it (protocol 4).
+void ToProtoBased(const LineageNode& lineage, const LineageNode& base,
+                  absl::Span<const TaskSpec> tasks, uint64_t id,
+                  v1::GenomeJob* out);
 
 }  // namespace mlin
 

@@ -51,6 +51,16 @@ absl::Status EvaluationService::EvaluateJob(
   if (job.has_lineage) {
     auto built = BuildLineage(
         job.lineage, cache_.max_bytes() > 0 ? &cache_ : nullptr, &stats);
+    if (!built.ok() && job.lineage.has_base &&
+        absl::IsNotFound(built.status())) {
+      // Not a failure: the coordinator sends the whole lineage again.
+      Release(slot);
+      out->set_id(job.id);
+      out->set_base_missing(true);
+      absl::MutexLock lock(&mu_);
+      ++base_misses_;
+      return absl::OkStatus();
+    }
     if (!built.ok()) {
       Release(slot);
       return absl::Status(
@@ -95,6 +105,11 @@ absl::Status EvaluationService::EvaluateJobs(
 int64_t EvaluationService::mutations_replayed() const {
   absl::MutexLock lock(&mu_);
   return replayed_;
+}
+
+int64_t EvaluationService::base_misses() const {
+  absl::MutexLock lock(&mu_);
+  return base_misses_;
 }
 
 int64_t EvaluationService::lineage_jobs() const {

@@ -38,8 +38,9 @@ class EvaluationService {
   // Evaluates job `index` of an already-validated request into `out` on a
   // free slot (waiting for one). A lineage is rebuilt first, from the cache
   // where it can be; a rebuild whose hash differs from the lineage's is
-  // DATA_LOSS. `cancelled`, checked once a slot is free, lets a call the
-  // client abandoned give its slot back (CANCELLED).
+  // DATA_LOSS; one based on a genome the cache no longer holds is answered
+  // base_missing (OK, nothing computed). `cancelled`, checked once a slot is
+  // free, lets a call the client abandoned give its slot back (CANCELLED).
   absl::Status EvaluateJob(const ValidatedRequest& req, int index,
                            v1::GenomeResult* out,
                            const std::function<bool()>& cancelled = nullptr);
@@ -48,9 +49,11 @@ class EvaluationService {
                             v1::EvaluateResponse* out,
                             const std::function<bool()>& cancelled = nullptr);
 
-  // Mutation steps replayed and lineage jobs served, over the service's life.
+  // Mutation steps replayed and lineage jobs served, over the service's life,
+  // and the jobs answered base_missing (their base was not cached).
   int64_t mutations_replayed() const;
   int64_t lineage_jobs() const;
+  int64_t base_misses() const;
 
  private:
   struct Slot;
@@ -64,6 +67,7 @@ class EvaluationService {
   std::vector<Slot*> free_ ABSL_GUARDED_BY(mu_);
   int64_t replayed_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t lineage_jobs_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t base_misses_ ABSL_GUARDED_BY(mu_) = 0;
 };
 
 }  // namespace mlin

@@ -4,6 +4,7 @@
 #include <functional>
 #include <limits>
 #include <thread>
+#include <tuple>
 
 #include "common/experiment_config.h"
 #include "common/ga.h"
@@ -411,12 +412,117 @@ TEST(ValidateRequestTest, MalformedLineages) {
          l->clear_step_lr_sd();
          l->set_parent_hash(1);
        }},
+      {"jobs[0].lineage.base_steps = -1 is out of range [0, 1000000]",
+       [](v1::Lineage* l) {
+         l->set_base_key(5);
+         l->set_base_steps(-1);
+       }},
+      {"jobs[0].lineage.base_steps = 1000001",
+       [](v1::Lineage* l) {
+         l->set_base_key(5);
+         l->set_base_steps(1000001);
+       }},
+      {"jobs[0].lineage.base_steps is set without base_key",
+       [](v1::Lineage* l) { l->set_base_steps(2); }},
+      {"jobs[0].lineage.step_seed has 3 entries after the base; allowed at "
+       "most 1000000",
+       [](v1::Lineage* l) {
+         l->set_base_key(5);
+         l->set_base_steps(1000000 - 2);
+       }},
   };
   for (const Case& k : cases) {
     v1::EvaluateRequest r = good;
     k.craft(r.mutable_jobs(0)->mutable_lineage());
     ExpectRejected(r, k.field);
   }
+}
+
+// A lineage based on a genome the worker holds (protocol 4) is the same
+// genome as the whole lineage; a base the cache does not hold is answered
+// base_missing, with nothing computed.
+TEST(LineageJobTest, BasedJobsStartFromTheCacheOrSayTheBaseIsMissing) {
+  const LineageCase c = MakeLineage(3);
+  GaConfig ga;
+  int pick = 0;
+  auto child = LineageNode::Child(c.node, PlanChild(ga, 4, 3, 4, 1, &pick));
+  auto based = [&](const LineageNode& node, const LineageNode& base) {
+    v1::EvaluateRequest req = LineageRequest(node);
+    req.clear_jobs();
+    ToProtoBased(node, base, TasksFor(ga, 1, 0, 0), 78, req.add_jobs());
+    return req;
+  };
+  EvaluationService reference(1, 0);
+  auto want_child = reference.Evaluate(LineageRequest(*child));
+  auto want_parent = reference.Evaluate(LineageRequest(*c.node));
+  ASSERT_TRUE(want_child.ok() && want_parent.ok());
+
+  EvaluationService service(1, int64_t{64} << 20);
+  // Nothing cached yet: the base is missing.
+  auto missing = service.Evaluate(based(*child, *c.node));
+  ASSERT_TRUE(missing.ok()) << missing.status();
+  ASSERT_EQ(missing->results_size(), 1);
+  EXPECT_TRUE(missing->results(0).base_missing());
+  EXPECT_EQ(missing->results(0).id(), 78u);
+  EXPECT_EQ(missing->results(0).tasks_size(), 0);
+  EXPECT_EQ(service.base_misses(), 1);
+  EXPECT_EQ(service.lineage_jobs(), 0);
+
+  ASSERT_TRUE(service.Evaluate(LineageRequest(*c.node)).ok());  // caches it
+  for (const auto& [node, base, want, replayed] :
+       {std::make_tuple(child.get(), c.node.get(), &*want_child, 1),
+        std::make_tuple(c.node.get(), c.node.get(), &*want_parent, 0)}) {
+    auto got = service.Evaluate(based(*node, *base));
+    ASSERT_TRUE(got.ok()) << got.status();
+    EXPECT_FALSE(got->results(0).base_missing());
+    EXPECT_EQ(got->results(0).mutations_replayed(), replayed);
+    v1::GenomeResult same = got->results(0);
+    same.clear_mutations_replayed();
+    v1::GenomeResult whole = want->results(0);
+    whole.clear_mutations_replayed();
+    EXPECT_EQ(same.SerializeAsString(), whole.SerializeAsString());
+  }
+  EXPECT_EQ(service.base_misses(), 1);
+
+  // A worker without a cache holds nothing.
+  EvaluationService uncached(1, 0);
+  auto none = uncached.Evaluate(based(*child, *c.node));
+  ASSERT_TRUE(none.ok());
+  EXPECT_TRUE(none->results(0).base_missing());
+
+  // A wrong stored hash of a based child is still DATA_LOSS.
+  child->built = true;
+  child->param_hash = want_child->results(0).param_hash() ^ 1;
+  auto lie = service.Evaluate(based(*child, *c.node));
+  EXPECT_EQ(lie.status().code(), absl::StatusCode::kDataLoss) << lie.status();
+  EXPECT_NE(lie.status().message().find("after step 4 of 4"), std::string::npos)
+      << lie.status();
+  child->built = false;
+}
+
+TEST(ValidateRequestTest, BasedLineagesShareNoPrefix) {
+  const LineageCase c = MakeLineage(3);
+  GaConfig ga;
+  v1::EvaluateRequest req = LineageRequest(*c.node);
+  req.clear_jobs();
+  ToProtoBased(*c.node, *c.node->parent, TasksFor(ga, 1, 0, 0), 1,
+               req.add_jobs());
+  ToProto(*c.node, TasksFor(ga, 1, 0, 0), 2, req.add_jobs());
+  ASSERT_TRUE(ValidateRequest(req).ok());
+  // A later job may not take its history from a based one,
+  v1::EvaluateRequest shares = req;
+  shares.mutable_jobs(1)->mutable_lineage()->set_prefix_job(1);
+  shares.mutable_jobs(1)->mutable_lineage()->set_prefix_steps(1);
+  ExpectRejected(shares,
+                 "jobs[1].lineage.prefix_job = 1 names a lineage "
+                 "based on a cached genome");
+  // nor have a base and a prefix at once.
+  v1::EvaluateRequest both = req;
+  ToProto(*c.node, TasksFor(ga, 1, 0, 0), 3, both.add_jobs(), c.node.get(), 1);
+  both.mutable_jobs(2)->mutable_lineage()->set_base_key(9);
+  ExpectRejected(both,
+                 "jobs[2].lineage.base_key (or base_steps) and "
+                 "jobs[2].lineage.prefix_job are both set");
 }
 
 TEST(EvaluationServiceTest, ConcurrentJobsShareSlotsAndCache) {

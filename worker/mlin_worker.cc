@@ -105,7 +105,8 @@ int Main() {
       HttpResponse r;
       r.content_type = kPrometheusContentType;
       r.body =
-          WorkerMetrics(impl.GetCounters(), info, service.mutations_replayed());
+          WorkerMetrics(impl.GetCounters(), info, service.mutations_replayed(),
+                        service.base_misses());
       return r;
     });
     auto port = http.Start(hl);

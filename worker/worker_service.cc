@@ -211,7 +211,9 @@ void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
                                    call->cancelled);
         absl::MutexLock lock(&mu_);
         --counters_.busy_slots;
-        if (st.ok()) ++counters_.evaluations;
+        if (st.ok() && !call->results[i].base_missing()) {
+          ++counters_.evaluations;
+        }
       }
       absl::Status error;
       {
@@ -411,7 +413,7 @@ grpc::Status WorkerServiceImpl::GetInfo(grpc::ServerContext*,
 
 std::string WorkerMetrics(const WorkerServiceImpl::Counters& c,
                           const v1::WorkerInfo& info,
-                          int64_t mutations_replayed) {
+                          int64_t mutations_replayed, int64_t base_misses) {
   PrometheusText p;
   p.Family("mlin_build_info", "gauge",
            "The worker's build: version, numerics version and fingerprint, "
@@ -460,6 +462,10 @@ std::string WorkerMetrics(const WorkerServiceImpl::Counters& c,
            "Mutation steps replayed to rebuild lineage jobs.");
   p.Sample("mlin_worker_mutations_replayed_total",
            static_cast<double>(mutations_replayed));
+  p.Family("mlin_worker_base_misses_total", "counter",
+           "Lineage jobs based on a genome the cache no longer held (answered "
+           "base_missing; the coordinator resends them whole).");
+  p.Sample("mlin_worker_base_misses_total", static_cast<double>(base_misses));
   return p.text();
 }
 

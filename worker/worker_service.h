@@ -105,7 +105,7 @@ class WorkerServiceImpl final
 // lineage cache's bound and the mutations replayed.
 std::string WorkerMetrics(const WorkerServiceImpl::Counters& c,
                           const v1::WorkerInfo& info,
-                          int64_t mutations_replayed);
+                          int64_t mutations_replayed, int64_t base_misses = 0);
 
 }  // namespace mlin
 
