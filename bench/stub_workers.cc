@@ -147,10 +147,13 @@ class StubService final : public v1::Worker::CallbackService {
       return grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
                           "the stub workers answer nav2d only");
     }
-    for (const ValidatedRequest::Job& job : validated->jobs) {
+    std::vector<Chain> chains(validated->jobs.size());
+    for (size_t k = 0; k < validated->jobs.size(); ++k) {
+      const ValidatedRequest::Job& job = validated->jobs[k];
       std::lock_guard<std::mutex> lock(mu_);
       v1::GenomeResult* out = resp->add_results();
-      Answer(w, job, out);
+      Answer(w, job, req.jobs(static_cast<int>(k)), &chains,
+             static_cast<int>(k), out);
       if (out->base_missing()) continue;  // no slot: nothing computed
       auto slot = std::min_element(w->slot_free.begin(), w->slot_free.end());
       *slot = std::max(*slot, now) + delay_;
@@ -209,7 +212,17 @@ class StubService final : public v1::Worker::CallbackService {
     }
   }
 
+  // The keys and qualities of a request's lineage prefixes, by depth (from
+  // its base for a based lineage): a job sharing an earlier one's history
+  // starts from that job's, so a call's lineages cost their own steps, not
+  // ~250 keys each.
+  struct Chain {
+    std::vector<uint64_t> keys;
+    std::vector<double> quality;
+  };
+
   void Answer(SimWorker* w, const ValidatedRequest::Job& job,
+              const v1::GenomeJob& raw, std::vector<Chain>* chains, int k,
               v1::GenomeResult* out) {
     uint64_t key = 0;
     bool hash_known = false;
@@ -222,6 +235,8 @@ class StubService final : public v1::Worker::CallbackService {
     double quality = 0;
     if (job.has_lineage) {
       const FlatLineage& l = job.lineage;
+      Chain& c = (*chains)[k];
+      size_t from = 0;  // steps of l.steps already in c
       if (l.has_base) {
         auto it = w->held.find(l.base_key);
         if (it == w->held.end()) {
@@ -229,21 +244,29 @@ class StubService final : public v1::Worker::CallbackService {
           out->set_base_missing(true);
           return;
         }
-        key = l.base_key;
-        quality = it->second;
+        c.keys.assign(1, l.base_key);
+        c.quality.assign(1, it->second);
+      } else if (raw.lineage().prefix_job() > 0) {
+        // Validated: an earlier whole lineage with at least this prefix.
+        const Chain& e = (*chains)[raw.lineage().prefix_job() - 1];
+        from = static_cast<size_t>(raw.lineage().prefix_steps());
+        c.keys.assign(e.keys.begin(), e.keys.begin() + from + 1);
+        c.quality.assign(e.quality.begin(), e.quality.begin() + from + 1);
       } else {
-        key = LineageKey(l.init);
+        c.keys.assign(1, LineageKey(l.init));
+        c.quality.assign(1, 0.0);
       }
-      double parent_quality = quality;
-      uint64_t parent_key = key;
-      for (const MutationStep& s : l.steps) {
-        parent_key = key;
-        parent_quality = quality;
-        key = LineageKey(key, s);
-        quality += Unit(Mix64(key)) - 0.5;
+      for (size_t d = from; d < l.steps.size(); ++d) {
+        const uint64_t next = LineageKey(c.keys.back(), l.steps[d]);
+        c.keys.push_back(next);
+        c.quality.push_back(c.quality.back() + Unit(Mix64(next)) - 0.5);
       }
+      key = c.keys.back();
+      quality = c.quality.back();
       // As a worker's cache: the genome and its parent.
-      if (!l.steps.empty()) Remember(w, parent_key, parent_quality);
+      if (!l.steps.empty()) {
+        Remember(w, c.keys[c.keys.size() - 2], c.quality[c.quality.size() - 2]);
+      }
       Remember(w, key, quality);
       hash_known = l.hash_known;
       hash = l.hash;
