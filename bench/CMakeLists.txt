@@ -12,6 +12,14 @@ if(MLIN_BUILD_SERVICE)
   add_executable(deep_checkpoint deep_checkpoint.cc)
   target_link_libraries(deep_checkpoint PRIVATE mlin_coordinator_lib absl::flags
     absl::flags_parse)
+  if(MLIN_BUILD_TESTS)
+    # The harness end to end on a tiny row (its figures are not checked).
+    add_test(NAME coordinator_scale_harness
+      COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/coordinator_scale_test.py
+        --build_dir=${CMAKE_BINARY_DIR})
+    set_tests_properties(coordinator_scale_harness PROPERTIES TIMEOUT 300
+      RUN_SERIAL TRUE)
+  endif()
 endif()
 
 # Exhaustive accuracy of the float tanh and logistic function (not a Google

@@ -77,6 +77,11 @@ def wait_for_file(path, proc, timeout):
     raise RuntimeError("timed out waiting for %s" % path)
 
 
+# The coordinator and the stub on cores of their own (both on core 0 where
+# there is only one: the figures then mean little, the harness still runs).
+STUB_CPU = "1" if (os.cpu_count() or 1) > 1 else "0"
+
+
 def row(args, n, population, tmp):
     c = args.capacity
     rounds = math.ceil(population / (n * c))
@@ -95,9 +100,10 @@ def row(args, n, population, tmp):
     port_file = os.path.join(d, "ports")
     stub_log = open(os.path.join(d, "stub.log"), "w")
     stub = subprocess.Popen(
-        ["taskset", "-c", "1", os.path.join(args.build_dir, "bench", "stub_workers"),
+        ["taskset", "-c", STUB_CPU, os.path.join(args.build_dir, "bench", "stub_workers"),
          "--workers=%d" % n, "--capacity=%d" % c, "--delay_ms=%g" % (1000 * delay),
-         "--port_file=" + port_file] + (["--random_fitness"] if args.random_fitness else []),
+         "--port_file=" + port_file] + (["--random_fitness"] if args.random_fitness else [])
+        + (["--call_trace=" + os.path.join(d, "stub.trace")] if args.trace else []),
         stdout=stub_log, stderr=stub_log)
     try:
         wait_for_file(port_file, stub, 60)
@@ -118,6 +124,8 @@ def row(args, n, population, tmp):
                  "--run_dir=" + run_dir, "--resume", "--workers=" + workers,
                  "--listen=127.0.0.1:0", "--linger_s=0", "--verify_fraction=0",
                  "--testonly_unchecked_champion", "--startup_resolve_s=60"]
+                + (["--testonly_call_trace=" + os.path.join(d, "coordinator.trace")]
+                   if args.trace else [])
                 + args.coordinator_flags.split(),
                 stdout=log, stderr=log, timeout=args.timeout_s)
         wall = time.time() - t0
@@ -174,6 +182,52 @@ def row(args, n, population, tmp):
         "wall_s": wall,
     }
     out["ratio"] = out["achieved_per_s"] / out["ideal_per_s"]
+    if args.trace:
+        out["trace"] = call_trace(d)
+    return out
+
+
+def call_trace(d):
+    """Where each measured generation's time goes, call by call: the
+    coordinator's trace (EvaluateAll number, call id, sent, answered) joined
+    with the stub's (call id, received, planned, due, sent) on stream call
+    ids; both clocks are CLOCK_MONOTONIC on this host. Milliseconds from the
+    generation's first send."""
+    coord = {}
+    with open(os.path.join(d, "coordinator.trace")) as f:
+        for line in f:
+            epoch, call, sent, answered = map(int, line.split())
+            if call:
+                coord[call] = (epoch, sent, answered)
+    stub = {}
+    with open(os.path.join(d, "stub.trace")) as f:
+        for line in f:
+            call, received, planned, due, sent = map(int, line.split())
+            stub[call] = (received, planned, due, sent)
+    epochs = sorted({e for e, _, _ in coord.values()})
+    out = []
+    # The first EvaluateAll is generation 250 (it warms the routing); the
+    # next two are the measured 251-252.
+    for g, epoch in zip((251, 252), epochs[1:3]):
+        calls = [c for c, v in coord.items() if v[0] == epoch and c in stub]
+        if not calls:
+            continue
+        t0 = min(coord[c][1] for c in calls)
+        ms = lambda ns: ns / 1e6
+        recv_lag = sorted(ms(stub[c][0] - coord[c][1]) for c in calls)
+        back_lag = sorted(ms(coord[c][2] - stub[c][3]) for c in calls)
+        pct = lambda v, q: v[min(len(v) - 1, int(q * len(v)))]
+        out.append({
+            "generation": g, "calls": len(calls),
+            "last_send_ms": ms(max(coord[c][1] for c in calls) - t0),
+            "last_received_ms": ms(max(stub[c][0] for c in calls) - t0),
+            "receive_lag_p50_ms": pct(recv_lag, 0.5),
+            "receive_lag_max_ms": recv_lag[-1],
+            "stub_plan_total_ms": ms(sum(stub[c][1] - stub[c][0] for c in calls)),
+            "stub_late_max_ms": ms(max(stub[c][3] - stub[c][2] for c in calls)),
+            "answer_lag_p90_ms": pct(back_lag, 0.9),
+            "last_answer_ms": ms(max(coord[c][2] for c in calls) - t0),
+        })
     return out
 
 
@@ -199,6 +253,10 @@ def main():
                     help="run this many generations past the measured 251-252 "
                     "(a longer steady state for a profiler in --coordinator_prefix; "
                     "the figures still come from 251-252)")
+    ap.add_argument("--trace", action="store_true",
+                    help="trace every stream call on both sides and print, per "
+                    "measured generation, when the last call was sent, when the "
+                    "stub received it, and when the last answer came back")
     ap.add_argument("--keep", action="store_true",
                     help="keep the rows' run dirs and logs (the path is printed)")
     ap.add_argument("--random_fitness", action="store_true",
@@ -228,6 +286,17 @@ def main():
                     r["achieved_per_s"], r["ideal_per_s"],
                     "—" if r["saturated"] else "%.1f%%" % (100 * r["ratio"]),
                     r["overhead_s"], 100 * r["stub_core_use"], note), flush=True)
+                for t in r.get("trace", []):
+                    print("  trace, generation %d (%d stream calls, ms from its first "
+                          "send): last sent %.1f, last received by the stub %.1f "
+                          "(lag p50 %.1f, max %.1f; the stub's planning %.1f in all), "
+                          "answers sent up to %.1f late, back in p90 %.1f, last "
+                          "answer %.1f" % (
+                              t["generation"], t["calls"], t["last_send_ms"],
+                              t["last_received_ms"], t["receive_lag_p50_ms"],
+                              t["receive_lag_max_ms"], t["stub_plan_total_ms"],
+                              t["stub_late_max_ms"], t["answer_lag_p90_ms"],
+                              t["last_answer_ms"]), flush=True)
     finally:
         if args.keep:
             print("kept " + tmp)

@@ -19,6 +19,7 @@
 #include <sys/resource.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
@@ -48,6 +49,10 @@ ABSL_FLAG(double, delay_ms, 100, "time one job holds a slot");
 ABSL_FLAG(std::string, port_file, "", "write the ports here, one per line");
 ABSL_FLAG(bool, random_fitness, false,
           "an independent fitness per genome instead of a heritable one");
+ABSL_FLAG(std::string, call_trace, "",
+          "at exit, write a line per stream call answered: call id, and when "
+          "it was received, planned, due and sent, in CLOCK_MONOTONIC "
+          "nanoseconds (bench/coordinator_scale.py --trace)");
 ABSL_FLAG(int, lineage_cache_mb, 64,
           "each simulated worker's lineage cache, as mlin_worker's: it holds "
           "what fits of the genomes it answered (and their parents), oldest "
@@ -69,6 +74,46 @@ struct SimWorker {
 };
 
 class StubStream;
+
+// --call_trace: per stream call, its id and its received, planned, due and
+// sent times (steady clock, nanoseconds).
+class CallTrace {
+ public:
+  static int64_t Ns(Clock::time_point t) {
+    return std::chrono::duration_cast<std::chrono::nanoseconds>(
+               t.time_since_epoch())
+        .count();
+  }
+  void Planned(uint64_t id, Clock::time_point received, Clock::time_point due) {
+    std::lock_guard<std::mutex> lock(mu_);
+    index_[id] = rows_.size();
+    rows_.push_back(
+        {static_cast<int64_t>(id), Ns(received), Ns(Clock::now()), Ns(due), 0});
+  }
+  void Sent(uint64_t id) {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = index_.find(id);
+    if (it != index_.end()) rows_[it->second][4] = Ns(Clock::now());
+  }
+  void Write(const std::string& path) {
+    std::lock_guard<std::mutex> lock(mu_);
+    FILE* f = std::fopen(path.c_str(), "w");
+    if (!f) return;
+    for (const auto& r : rows_) {
+      std::fprintf(f, "%lld %lld %lld %lld %lld\n",
+                   static_cast<long long>(r[0]), static_cast<long long>(r[1]),
+                   static_cast<long long>(r[2]), static_cast<long long>(r[3]),
+                   static_cast<long long>(r[4]));
+    }
+    std::fclose(f);
+  }
+
+ private:
+  std::mutex mu_;
+  std::vector<std::array<int64_t, 5>> rows_;
+  std::unordered_map<uint64_t, size_t> index_;
+};
+CallTrace* g_trace = nullptr;  // set by --call_trace
 
 // An answer waiting for its time: a unary call's reactor, or a stream's
 // response.
@@ -351,6 +396,7 @@ class StubStream : public grpc::ServerBidiReactor<v1::EvaluateRequest,
       if (finish) Finish(grpc::Status::OK);
       return;
     }
+    const Clock::time_point received = Clock::now();
     Due d;
     d.stream = this;
     d.response = std::make_shared<v1::EvaluateResponse>();
@@ -362,6 +408,7 @@ class StubStream : public grpc::ServerBidiReactor<v1::EvaluateRequest,
       d.response->set_error_message(st.error_message());
       d.at = Clock::now();
     }
+    if (g_trace) g_trace->Planned(in_.call_id(), received, d.at);
     in_.Clear();
     {
       std::lock_guard<std::mutex> lock(mu_);
@@ -372,6 +419,7 @@ class StubStream : public grpc::ServerBidiReactor<v1::EvaluateRequest,
   }
 
   void Send(std::shared_ptr<v1::EvaluateResponse> r) {
+    if (g_trace) g_trace->Sent(r->call_id());
     const v1::EvaluateResponse* next = nullptr;
     {
       std::lock_guard<std::mutex> lock(mu_);
@@ -460,6 +508,8 @@ int Main() {
                  cache_mb, 1 << 20);
     return 2;
   }
+  CallTrace trace;
+  if (!absl::GetFlag(FLAGS_call_trace).empty()) g_trace = &trace;
   StubService service(capacity, absl::GetFlag(FLAGS_delay_ms),
                       absl::GetFlag(FLAGS_random_fitness),
                       int64_t{cache_mb} << 20);
@@ -492,6 +542,7 @@ int Main() {
   server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
   rusage ru{};
   getrusage(RUSAGE_SELF, &ru);
+  if (g_trace) g_trace->Write(absl::GetFlag(FLAGS_call_trace));
   std::printf("stub_workers cpu_s %.3f (signal %d)\n",
               ru.ru_utime.tv_sec + ru.ru_utime.tv_usec * 1e-6 +
                   ru.ru_stime.tv_sec + ru.ru_stime.tv_usec * 1e-6,

@@ -88,6 +88,10 @@ ABSL_FLAG(int, max_jobs_per_call, 64,
 ABSL_FLAG(bool, worker_streams, true,
           "send batches over one EvaluateStream per worker that serves it "
           "(false: one Evaluate call per batch, as older coordinators do)");
+ABSL_FLAG(std::string, testonly_call_trace, "",
+          "benchmarks only (bench/coordinator_scale.py --trace): append one "
+          "line per answered worker call to this file (generation, stream "
+          "call id, sent and answered in CLOCK_MONOTONIC nanoseconds)");
 ABSL_FLAG(bool, testonly_unchecked_champion, false,
           "benchmarks only: rebuild the champion without checking its stored "
           "hash (the stub workers of bench/coordinator_scale.py report fake "
@@ -390,6 +394,7 @@ int Main() {
     o.min_deadline_s = absl::GetFlag(FLAGS_min_deadline_s);
     o.max_jobs_per_call = absl::GetFlag(FLAGS_max_jobs_per_call);
     o.use_streams = absl::GetFlag(FLAGS_worker_streams);
+    o.call_trace_path = absl::GetFlag(FLAGS_testonly_call_trace);
     o.local = LocalWorkerInfo(threads);
     LOG(INFO) << "coordinator " << NumericsDescription(o.local.numerics_hash())
               << ", " << o.local.isa()

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <numeric>
 
 #include "absl/container/inlined_vector.h"
@@ -1490,6 +1491,17 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
   }
   latencies_ms_.push_back(
       std::chrono::duration<double, std::milli>(t - c->started).count());
+  if (!options_.call_trace_path.empty()) {
+    auto ns = [](Clock::time_point p) {
+      return static_cast<int64_t>(
+          std::chrono::duration_cast<std::chrono::nanoseconds>(
+              p.time_since_epoch())
+              .count());
+    };
+    call_trace_.push_back({static_cast<int64_t>(epoch_),
+                           static_cast<int64_t>(c->call_id), ns(c->started),
+                           ns(t)});
+  }
   latency_.Add(std::chrono::duration<double>(t - c->started).count());
   w->consecutive_failures = 0;
   auto next_missing = missing.begin();
@@ -1637,6 +1649,19 @@ absl::Status RemoteEvaluator::EvaluateAll(
       }
     }
     if (done_now >= 0) report(done_now);
+  }
+  if (!call_trace_.empty()) {
+    // Benchmarks only, after the generation's calls: appended, so a write
+    // error costs the trace, never the run.
+    if (FILE* f = std::fopen(options_.call_trace_path.c_str(), "a")) {
+      for (const auto& e : call_trace_) {
+        std::fprintf(f, "%lld %lld %lld %lld\n", static_cast<long long>(e[0]),
+                     static_cast<long long>(e[1]), static_cast<long long>(e[2]),
+                     static_cast<long long>(e[3]));
+      }
+      std::fclose(f);
+    }
+    call_trace_.clear();
   }
   if (!latencies_ms_.empty()) {
     std::sort(latencies_ms_.begin(), latencies_ms_.end());

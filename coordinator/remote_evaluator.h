@@ -42,6 +42,7 @@
 #ifndef MLIN_COORDINATOR_REMOTE_EVALUATOR_H_
 #define MLIN_COORDINATOR_REMOTE_EVALUATOR_H_
 
+#include <array>
 #include <chrono>
 #include <deque>
 #include <memory>
@@ -90,6 +91,12 @@ class RemoteEvaluator : public PopulationEvaluator {
     // worker's stream (its other calls fail as a unary call's would, and the
     // worker is probed again).
     bool use_streams = true;
+    // Benchmarks (bench/coordinator_scale.py --trace): appends a line per
+    // answered call after each EvaluateAll: its EvaluateAll's number, its
+    // stream call id (0 on a unary call), and when it was sent and
+    // answered, in steady-clock nanoseconds (CLOCK_MONOTONIC: comparable
+    // with another process's on the same host).
+    std::string call_trace_path;
     v1::WorkerInfo local;  // the coordinator's own fingerprint
     LifetimeConfig lifetime;
   };
@@ -313,6 +320,7 @@ class RemoteEvaluator : public PopulationEvaluator {
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped
   // Latencies of the successful calls of the last EvaluateAll.
   std::vector<double> latencies_ms_;
+  std::vector<std::array<int64_t, 4>> call_trace_;  // Options::call_trace_path
 };
 
 }  // namespace mlin
