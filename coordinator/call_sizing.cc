@@ -32,11 +32,18 @@ int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call) {
   if (share <= 2 * static_cast<int64_t>(w.capacity)) {
     per_call = std::min(max_per_call, share);
   } else {
-    const int quarter = timed ? share / 4 / w.capacity * w.capacity : share / 4;
-    per_call = std::min(max_per_call, std::max(w.capacity, quarter));
+    // Timed: half of it in whole rounds (two calls carry it); by count,
+    // while the fleet's speed is unknown, a quarter.
+    const int part = timed ? share / 2 / w.capacity * w.capacity : share / 4;
+    per_call = std::min(max_per_call, std::max(w.capacity, part));
   }
+  // By count, two calls' worth at most; timed, `fill` already bounds what
+  // it holds to the estimated end, and its second call may go while the
+  // first (however large) computes.
   const int64_t room =
-      2 * static_cast<int64_t>(std::max(per_call, w.capacity)) - w.in_flight;
+      timed ? per_call
+            : 2 * static_cast<int64_t>(std::max(per_call, w.capacity)) -
+                  w.in_flight;
   return static_cast<int>(
       std::max<int64_t>(0, std::min<int64_t>({room, per_call, g.tickets})));
 }

@@ -54,9 +54,10 @@ void CountWorker(const WorkerLoad& w, GenerationLoad* g);
 // one; the rounding leans a quarter round down, so a few percent of error
 // in the timing does not cost a round): workers of any size and speed then
 // end together. Before that, its share of the tickets by count. A share that
-// fits the two-call window goes in one call; a larger one in calls of a
-// quarter of it (whole rounds of the worker's slots once timed), since a
-// call costs the coordinator far more than a genome does.
+// fits the two-call window goes in one call; a larger one, once timed, in
+// calls of half of it in whole rounds of the worker's slots (two calls
+// carry it; a call costs the coordinator far more than a genome does), and
+// by count, while the fleet's speed is unknown, in calls of a quarter.
 int SizeCall(const WorkerLoad& w, const GenerationLoad& g, int max_per_call);
 
 // Folds in an answered call that was sent while its worker held no other:

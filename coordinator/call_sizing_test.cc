@@ -92,6 +92,20 @@ TEST(SizeCallTest, WholeRoundsLeaningDown) {
   EXPECT_EQ(SizeCall(Worker(32, 32, 1, 1, 128), Timed(8602, 64 * 32), 64), 0);
 }
 
+TEST(SizeCallTest, ALargeTimedShareGoesInTwoCallsOfWholeRounds) {
+  // 256 workers of 8 slots, 10,000 genomes of a second: 4.9 rounds, so 5
+  // (40 genomes): a call of half of it in whole rounds (16), and while it
+  // computes a second of half of what is left (8 of 24); by count it
+  // would be calls of a quarter.
+  const GenerationLoad g = Timed(10000, 256 * 8);
+  EXPECT_EQ(SizeCall(Worker(8, 0, 0, 1), g, 64), 16);
+  EXPECT_EQ(SizeCall(Worker(8, 16, 1, 1, 16), g, 64), 8);
+  // Two calls out: nothing more until one comes back.
+  EXPECT_EQ(SizeCall(Worker(8, 24, 2, 1, 24), g, 64), 0);
+  // The first answered (8 in flight): the 16 left of its 40 in one call.
+  EXPECT_EQ(SizeCall(Worker(8, 8, 1, 1, 24), g, 64), 16);
+}
+
 TEST(SizeCallTest, RoomIsTwoCallsWorth) {
   // By count: a quarter of the share (39); two such calls (78) less the 60
   // it holds leave room for 18.
