@@ -25,6 +25,7 @@
 #include <cstdio>
 #include <deque>
 #include <fstream>
+#include <list>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -55,8 +56,9 @@ ABSL_FLAG(std::string, call_trace, "",
           "nanoseconds (bench/coordinator_scale.py --trace)");
 ABSL_FLAG(int, lineage_cache_mb, 64,
           "each simulated worker's lineage cache, as mlin_worker's: it holds "
-          "what fits of the genomes it answered (and their parents), oldest "
-          "out, and answers a job based on one it does not hold "
+          "what fits of the genomes it answered (and their parents), least "
+          "recently used out, and answers a job based on one it does not "
+          "hold "
           "base_missing");
 
 namespace mlin {
@@ -68,9 +70,10 @@ struct SimWorker {
   std::vector<Clock::time_point> slot_free;
   uint64_t instance = 0;
   // Its simulated lineage cache: the quality of each genome held, by
-  // lineage key, oldest first out.
-  std::unordered_map<uint64_t, double> held;
-  std::deque<uint64_t> held_order;
+  // lineage key, least recently used first out (as mlin_worker's).
+  std::list<uint64_t> held_order;  // most recent last
+  std::unordered_map<uint64_t, std::pair<double, std::list<uint64_t>::iterator>>
+      held;
 };
 
 class StubStream;
@@ -248,9 +251,15 @@ class StubService final : public v1::Worker::CallbackService {
 
   void Remember(SimWorker* w, uint64_t key, double quality) {
     if (cache_entries_ <= 0) return;
-    auto [it, fresh] = w->held.emplace(key, quality);
-    if (!fresh) return;
+    auto it = w->held.find(key);
+    if (it != w->held.end()) {
+      w->held_order.splice(w->held_order.end(), w->held_order,
+                           it->second.second);
+      return;
+    }
     w->held_order.push_back(key);
+    w->held.emplace(key,
+                    std::make_pair(quality, std::prev(w->held_order.end())));
     while (static_cast<int64_t>(w->held_order.size()) > cache_entries_) {
       w->held.erase(w->held_order.front());
       w->held_order.pop_front();
@@ -289,8 +298,10 @@ class StubService final : public v1::Worker::CallbackService {
           out->set_base_missing(true);
           return;
         }
+        w->held_order.splice(w->held_order.end(), w->held_order,
+                             it->second.second);  // used: most recent
         c.keys.assign(1, l.base_key);
-        c.quality.assign(1, it->second);
+        c.quality.assign(1, it->second.first);
       } else if (raw.lineage().prefix_job() > 0) {
         // Validated: an earlier whole lineage with at least this prefix.
         const Chain& e = (*chains)[raw.lineage().prefix_job() - 1];

@@ -211,15 +211,17 @@ int64_t GenomeCache::EntryBytes(int64_t params) {
   return params * 4 + 256;
 }
 
-std::shared_ptr<const Genome> GenomeCache::Find(uint64_t key) {
+std::shared_ptr<const Genome> GenomeCache::Find(uint64_t key, uint64_t* root) {
   absl::MutexLock lock(&mu_);
   auto it = index_.find(key);
   if (it == index_.end()) return nullptr;
   lru_.splice(lru_.begin(), lru_, it->second);
-  return it->second->second;
+  if (root) *root = it->second->root;
+  return it->second->genome;
 }
 
-void GenomeCache::Insert(uint64_t key, std::shared_ptr<const Genome> genome) {
+void GenomeCache::Insert(uint64_t key, std::shared_ptr<const Genome> genome,
+                         uint64_t root) {
   const int64_t cost = EntryBytes(static_cast<int64_t>(genome->params.size()));
   if (cost > max_bytes_) return;
   absl::MutexLock lock(&mu_);
@@ -230,11 +232,11 @@ void GenomeCache::Insert(uint64_t key, std::shared_ptr<const Genome> genome) {
   }
   while (bytes_ + cost > max_bytes_ && !lru_.empty()) {
     bytes_ -=
-        EntryBytes(static_cast<int64_t>(lru_.back().second->params.size()));
-    index_.erase(lru_.back().first);
+        EntryBytes(static_cast<int64_t>(lru_.back().genome->params.size()));
+    index_.erase(lru_.back().key);
     lru_.pop_back();
   }
-  lru_.emplace_front(key, std::move(genome));
+  lru_.push_front(Entry{key, root, std::move(genome)});
   index_[key] = lru_.begin();
   bytes_ += cost;
 }
@@ -273,9 +275,13 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
   // Depth of the first prefix this lineage names: its base's, or the init.
   const int b = lineage.has_base ? lineage.base_steps : 0;
   const int total = b + n;
+  // Every cached genome records the key of its init: a based lineage may
+  // only start from a genome of its own init (another's would be another
+  // genome, or another environment's layout, cached under a true key).
+  const uint64_t root = LineageKey(lineage.init);
   // keys[d]: the prefix of b + d steps.
   std::vector<uint64_t> keys(n + 1);
-  keys[0] = lineage.has_base ? lineage.base_key : LineageKey(lineage.init);
+  keys[0] = lineage.has_base ? lineage.base_key : root;
   for (int d = 1; d <= n; ++d)
     keys[d] = LineageKey(keys[d - 1], lineage.steps[d - 1]);
   auto check = [&](int d, const Genome& g) -> absl::Status {
@@ -295,8 +301,16 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
   int from = n;
   if (cache) {
     for (; from >= 0; --from) {
-      start = cache->Find(keys[from]);
-      if (start) break;
+      uint64_t start_root = 0;
+      start = cache->Find(keys[from], &start_root);
+      if (!start) continue;
+      if (start_root != root) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "lineage.base_key ", absl::Hex(lineage.base_key, absl::kZeroPad16),
+            ": the genome this worker holds there (or after it) comes from "
+            "another init than the lineage's init_* fields"));
+      }
+      break;
     }
   }
   if (stats) *stats = BuildStats{};
@@ -319,7 +333,9 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
     from = 0;
     *g = BuildInitial(lineage.init);
     if (absl::Status st = check(0, *g); !st.ok()) return st;
-    if (cache && n > 0) cache->Insert(keys[0], std::make_shared<Genome>(*g));
+    if (cache && n > 0) {
+      cache->Insert(keys[0], std::make_shared<Genome>(*g), root);
+    }
   }
   for (int d = from + 1; d <= n; ++d) {
     ApplyStep(lineage.steps[d - 1], lineage.init.config.initial_learning_rate,
@@ -327,10 +343,10 @@ absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
     if (stats) ++stats->replayed;
     if (absl::Status st = check(d, *g); !st.ok()) return st;
     if (cache && d < n && (d == n - 1 || (b + d) % 8 == 0)) {
-      cache->Insert(keys[d], std::make_shared<Genome>(*g));
+      cache->Insert(keys[d], std::make_shared<Genome>(*g), root);
     }
   }
-  if (cache) cache->Insert(keys[n], g);
+  if (cache) cache->Insert(keys[n], g, root);
   return std::shared_ptr<const Genome>(std::move(g));
 }
 

@@ -115,13 +115,14 @@ std::vector<std::shared_ptr<const LineageNode>> NextLineages(
     const std::vector<std::shared_ptr<const LineageNode>>& parents,
     std::vector<int>* picks = nullptr);
 
-// Rebuilt genomes by lineage key, bounded in bytes, least recently used out.
-// Thread-safe.
+// Rebuilt genomes by lineage key, bounded in bytes, least recently used out,
+// each with the key of its lineage's init (`root`). Thread-safe.
 class GenomeCache {
  public:
   explicit GenomeCache(int64_t max_bytes);
-  std::shared_ptr<const Genome> Find(uint64_t key);
-  void Insert(uint64_t key, std::shared_ptr<const Genome> genome);
+  std::shared_ptr<const Genome> Find(uint64_t key, uint64_t* root = nullptr);
+  void Insert(uint64_t key, std::shared_ptr<const Genome> genome,
+              uint64_t root = 0);
   int64_t bytes() const;
   int64_t max_bytes() const { return max_bytes_; }
   int size() const;
@@ -132,8 +133,12 @@ class GenomeCache {
  private:
   const int64_t max_bytes_;
   mutable absl::Mutex mu_;
-  std::list<std::pair<uint64_t, std::shared_ptr<const Genome>>> lru_
-      ABSL_GUARDED_BY(mu_);  // most recent first
+  struct Entry {
+    uint64_t key;
+    uint64_t root;
+    std::shared_ptr<const Genome> genome;
+  };
+  std::list<Entry> lru_ ABSL_GUARDED_BY(mu_);  // most recent first
   std::unordered_map<uint64_t, decltype(lru_)::iterator> index_
       ABSL_GUARDED_BY(mu_);
   int64_t bytes_ ABSL_GUARDED_BY(mu_) = 0;
@@ -165,7 +170,8 @@ struct BuildStats {
 // the stored hashes it passes (DataLoss on a mismatch, naming the step), and
 // caches the result, its parent and every 8th ancestor on the way. A based
 // lineage whose base (and every later prefix) is not cached is NOT_FOUND:
-// it cannot start from the init.
+// it cannot start from the init; one whose cached start comes from another
+// init is INVALID_ARGUMENT naming base_key.
 absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
     const FlatLineage& lineage, GenomeCache* cache, BuildStats* stats);
 

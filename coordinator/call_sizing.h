@@ -45,8 +45,9 @@ void CountWorker(const WorkerLoad& w, GenerationLoad* g);
 // so dispatch stalls only where no worker may take the genomes left, which
 // is FindStranded's to resolve.
 //
-// A worker holds at most two calls and two rounds of its slots (or two
-// calls' worth where calls carry more). Once genomes have been timed, a
+// A worker holds at most two calls: by count, two rounds of its slots (or
+// two calls' worth where calls carry more); once timed, what `fill` allows
+// up to the estimated end of the generation. Once genomes have been timed, a
 // worker gets what fills it up to when the generation would end were the
 // work left spread evenly over every slot ((held + tickets) / rate),
 // rounded to a whole number of its rounds

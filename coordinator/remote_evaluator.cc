@@ -171,6 +171,7 @@ struct RemoteEvaluator::Generation {
     const LineageNode* base = nullptr;
     const Worker* base_on = nullptr;
     uint64_t base_instance = 0;
+    int64_t base_at = 0;  // base_on's answers when it answered `base`
     bool whole = false;
     // The coordinator also computes it, after the workers agree (one
     // replicated job per generation, and every NaN).
@@ -424,11 +425,15 @@ absl::Status RemoteEvaluator::StartCall(Worker* w, std::vector<int> batch,
   // Not validated here: the worker validates, and a refusal is checked
   // against the coordinator's own validation then (ValidateOwnRequest).
   std::vector<const LineageNode*> bases;
-  if (w->cache_bytes > 0) {
+  if (w->cache_genomes > 1) {
     for (size_t k = 0; k < batch.size(); ++k) {
       const Generation::Job& s = gen->jobs[batch[k]];
+      // Only while the worker is likely to hold it still: it has answered
+      // (or holds) fewer genomes since than half its cache (each rebuild
+      // caches a genome and often its parent).
       if (!s.base || s.whole || s.base_on != w ||
-          s.base_instance != w->instance) {
+          s.base_instance != w->instance ||
+          w->evaluations + w->in_flight - s.base_at >= w->cache_genomes / 2) {
         continue;
       }
       if (bases.empty()) bases.resize(batch.size(), nullptr);
@@ -1017,11 +1022,12 @@ void RemoteEvaluator::StartGeneration(const std::vector<EvalJob>& jobs,
       for (const LineageNode* k : {n, n->parent.get()}) {
         if (!k) continue;
         auto it = holders_.find(k->key);
-        if (it != holders_.end() && it->second->state == State::kUp) {
-          holder = it->second;
+        if (it != holders_.end() && it->second.worker->state == State::kUp) {
+          holder = it->second.worker;
           s.base = k;
           s.base_on = holder;
           s.base_instance = holder->instance;
+          s.base_at = it->second.evaluations;
           break;
         }
       }
@@ -1313,11 +1319,15 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
   if (w->instance != 0 && w->instance != c->info.instance()) {
     // Another process at the same address: its cache is not the old one's,
     // nor its speed.
-    absl::erase_if(holders_, [w](const auto& kv) { return kv.second == w; });
+    absl::erase_if(holders_,
+                   [w](const auto& kv) { return kv.second.worker == w; });
     w->job_seconds = 0;
   }
   w->instance = c->info.instance();
   w->cache_bytes = std::max<int64_t>(0, c->info.lineage_cache_bytes());
+  w->cache_genomes =
+      w->cache_bytes /
+      GenomeCache::EntryBytes(options_.lifetime.genome_layout().genome_size);
   w->streams = c->info.streams() && !w->stream_unimplemented;
   w->next_check =
       t + std::chrono::duration_cast<Clock::duration>(
@@ -1512,12 +1522,16 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
       // fault; it goes again, whole, to whoever takes it next.
       ++next_missing;
       ++base_misses_;
+      // It took no slot: the worker's fill since it became busy is less.
+      w->busy_jobs = std::max(0, w->busy_jobs - 1);
       gen->jobs[j].whole = true;
       Refill(gen, j);
       continue;
     }
     ++w->evaluations;
-    if (jobs[j].lineage) holders_[jobs[j].lineage->key] = w;
+    if (jobs[j].lineage) {
+      holders_[jobs[j].lineage->key] = Holder{w, w->evaluations};
+    }
     absl::Status st = Accept(w, j, std::move(answers[k]), jobs, gen);
     if (!st.ok()) return st;
     if (w->state == State::kQuarantined) break;  // the audit caught it

@@ -146,6 +146,7 @@ class RemoteEvaluator : public PopulationEvaluator {
     bool probe_in_flight = false;
     uint64_t instance = 0;         // its process's id (WorkerInfo.instance)
     int64_t cache_bytes = 0;       // its lineage cache (0: send lineages whole)
+    int64_t cache_genomes = 0;     // genomes that cache holds
     uint64_t dispatch_serial = 0;  // the Dispatch that last listed it first
     int64_t evaluations_before = 0;  // its answers before this EvaluateAll
     std::string note;
@@ -299,7 +300,12 @@ class RemoteEvaluator : public PopulationEvaluator {
   std::string warning_ ABSL_GUARDED_BY(mu_);  // the latest run-level warning
   Clock::time_point last_none_log_ ABSL_GUARDED_BY(mu_){};
   // Which worker last evaluated each lineage (by key): it caches it.
-  absl::flat_hash_map<uint64_t, Worker*> holders_ ABSL_GUARDED_BY(mu_);
+  // and its answers then (what it has cached since is counted from there).
+  struct Holder {
+    Worker* worker;
+    int64_t evaluations;
+  };
+  absl::flat_hash_map<uint64_t, Holder> holders_ ABSL_GUARDED_BY(mu_);
   int64_t replayed_ ABSL_GUARDED_BY(mu_) = 0;      // mutations, all jobs
   int64_t lineage_jobs_ ABSL_GUARDED_BY(mu_) = 0;  // answers to lineage jobs
   int64_t replayed_logged_ ABSL_GUARDED_BY(mu_) = 0;

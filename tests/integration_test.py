@@ -588,9 +588,10 @@ class IntegrationTest(unittest.TestCase):
                 calls[case] = per_gen
         print("calls per generation: %s" % calls, file=sys.stderr)
         self.assertEqual(calls["capacity"], [48] * 5)
-        # 12-15 calls a generation when quiet. On one 1-slot worker the
+        # 5-10 calls a generation when quiet since timed calls carry half
+        # of a large share (12-15 with a quarter). On one 1-slot worker the
         # split follows when answers come back: under two cores of load it
-        # took 14-18 with sizing by time and 14-15 with sizing by count
+        # took 14-18 with quarters by time and 14-15 with sizing by count
         # (the simulated fleets of call_sizing_test compare the two
         # exactly).
         self.assertLessEqual(max(calls["batched"]), 20, calls)

@@ -540,8 +540,8 @@ void WriteSteps(const LineageNode& lineage, int from, bool based,
   }
   if (lineage.built) l->set_hash(lineage.param_hash);
   // The parent's hash is checked where the rebuild makes the parent: never
-  // inside a base.
-  if ((n > 0 || !based) && lineage.parent && lineage.parent->built) {
+  // inside a base, nor the base itself (a cached genome).
+  if ((n > 1 || !based) && lineage.parent && lineage.parent->built) {
     l->set_parent_hash(lineage.parent->param_hash);
   }
   for (const TaskSpec& t : tasks) {

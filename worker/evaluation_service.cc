@@ -41,6 +41,20 @@ absl::Status EvaluationService::EvaluateJob(
     const ValidatedRequest& req, int index, v1::GenomeResult* out,
     const std::function<bool()>& cancelled) {
   const ValidatedRequest::Job& job = req.jobs[index];
+  auto base_missing = [&] {
+    // Not a failure: the coordinator sends the whole lineage again.
+    out->set_id(job.id);
+    out->set_base_missing(true);
+    absl::MutexLock lock(&mu_);
+    ++base_misses_;
+    return absl::OkStatus();
+  };
+  // A base it does not hold is answered at once, without waiting for a
+  // slot (the call's other jobs may be long).
+  if (job.has_lineage && job.lineage.has_base &&
+      (cache_.max_bytes() == 0 || !cache_.Find(job.lineage.base_key))) {
+    return base_missing();
+  }
   Slot* slot = Acquire();
   if (cancelled && cancelled()) {
     Release(slot);
@@ -53,13 +67,8 @@ absl::Status EvaluationService::EvaluateJob(
         job.lineage, cache_.max_bytes() > 0 ? &cache_ : nullptr, &stats);
     if (!built.ok() && job.lineage.has_base &&
         absl::IsNotFound(built.status())) {
-      // Not a failure: the coordinator sends the whole lineage again.
-      Release(slot);
-      out->set_id(job.id);
-      out->set_base_missing(true);
-      absl::MutexLock lock(&mu_);
-      ++base_misses_;
-      return absl::OkStatus();
+      Release(slot);  // evicted since the check above
+      return base_missing();
     }
     if (!built.ok()) {
       Release(slot);

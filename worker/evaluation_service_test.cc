@@ -484,6 +484,25 @@ TEST(LineageJobTest, BasedJobsStartFromTheCacheOrSayTheBaseIsMissing) {
   }
   EXPECT_EQ(service.base_misses(), 1);
 
+  // A base from another init (here another initial learning rate, which the
+  // learning-rate rules read) would be another genome cached under a true
+  // key: refused, naming the field, and nothing is cached for it.
+  v1::EvaluateRequest foreign = based(*child, *c.node);
+  foreign.mutable_jobs(0)->mutable_lineage()->set_init_learning_rate(0.5);
+  auto refused = service.Evaluate(foreign);
+  EXPECT_EQ(refused.status().code(), absl::StatusCode::kInvalidArgument)
+      << refused.status();
+  EXPECT_NE(refused.status().message().find("jobs[0].lineage.base_key"),
+            std::string::npos)
+      << refused.status();
+  auto again = service.Evaluate(based(*child, *c.node));
+  ASSERT_TRUE(again.ok());
+  v1::GenomeResult same_again = again->results(0);
+  same_again.clear_mutations_replayed();
+  v1::GenomeResult whole_child = want_child->results(0);
+  whole_child.clear_mutations_replayed();
+  EXPECT_EQ(same_again.SerializeAsString(), whole_child.SerializeAsString());
+
   // A worker without a cache holds nothing.
   EvaluationService uncached(1, 0);
   auto none = uncached.Evaluate(based(*child, *c.node));
