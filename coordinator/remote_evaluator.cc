@@ -1324,9 +1324,8 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
     w->job_seconds = 0;
   }
   w->instance = c->info.instance();
-  w->cache_bytes = std::max<int64_t>(0, c->info.lineage_cache_bytes());
   w->cache_genomes =
-      w->cache_bytes /
+      std::max<int64_t>(0, c->info.lineage_cache_bytes()) /
       GenomeCache::EntryBytes(options_.lifetime.genome_layout().genome_size);
   w->streams = c->info.streams() && !w->stream_unimplemented;
   w->next_check =
@@ -1341,8 +1340,7 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
 
 absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
                                            const std::vector<EvalJob>& jobs,
-                                           std::vector<GenomeResult>* out,
-                                           std::vector<int>* missing) {
+                                           std::vector<GenomeResult>* out) {
   const int n = static_cast<int>(c.jobs.size());
   if (c.response->results_size() != n) {
     return absl::DataLossError(
@@ -1365,7 +1363,6 @@ absl::Status RemoteEvaluator::CheckAnswers(const Call& c,
             "malformed response: result ", k, " (genome ", j,
             ") says its base is not cached, but its lineage went whole"));
       }
-      missing->push_back(k);
       continue;
     }
     GenomeResult& r = (*out)[k];
@@ -1492,9 +1489,7 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
     return absl::OkStatus();
   }
   std::vector<GenomeResult> answers;
-  std::vector<int> missing;  // results k that said base_missing
-  if (absl::Status fault = CheckAnswers(*c, jobs, &answers, &missing);
-      !fault.ok()) {
+  if (absl::Status fault = CheckAnswers(*c, jobs, &answers); !fault.ok()) {
     Quarantine(w, std::string(fault.message()), gen);
     refill_all();
     return absl::OkStatus();
@@ -1514,13 +1509,14 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
   }
   latency_.Add(std::chrono::duration<double>(t - c->started).count());
   w->consecutive_failures = 0;
-  auto next_missing = missing.begin();
+  int missed = 0;
   for (size_t k = 0; k < c->jobs.size(); ++k) {
     const int j = c->jobs[k];
-    if (next_missing != missing.end() && *next_missing == static_cast<int>(k)) {
+    if (c->response->results(static_cast<int>(k)).base_missing()) {
       // Its worker no longer holds the base (evicted, or restarted): not a
-      // fault; it goes again, whole, to whoever takes it next.
-      ++next_missing;
+      // fault (CheckAnswers allowed it); it goes again, whole, to whoever
+      // takes it next.
+      ++missed;
       ++base_misses_;
       // It took no slot: the worker's fill since it became busy is less.
       w->busy_jobs = std::max(0, w->busy_jobs - 1);
@@ -1538,7 +1534,7 @@ absl::Status RemoteEvaluator::HandleEvaluate(Call* c,
   }
   // Its timing, once its answers are believed (a liar's is not wanted), and
   // only if it computed every job it carried.
-  if (c->sent_idle && missing.empty() && w->state != State::kQuarantined) {
+  if (c->sent_idle && missed == 0 && w->state != State::kQuarantined) {
     RecordIdleCall(std::chrono::duration<double>(t - c->started).count(),
                    static_cast<int>(c->jobs.size()), c->capacity,
                    &w->job_seconds, &mean_job_seconds_);

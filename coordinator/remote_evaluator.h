@@ -144,10 +144,11 @@ class RemoteEvaluator : public PopulationEvaluator {
     Clock::time_point next_probe{};  // kDown / kRefused: when to probe again
     Clock::time_point next_check{};  // kUp: when to re-check its numerics
     bool probe_in_flight = false;
-    uint64_t instance = 0;         // its process's id (WorkerInfo.instance)
-    int64_t cache_bytes = 0;       // its lineage cache (0: send lineages whole)
-    int64_t cache_genomes = 0;     // genomes that cache holds
-    uint64_t dispatch_serial = 0;  // the Dispatch that last listed it first
+    uint64_t instance = 0;  // its process's id (WorkerInfo.instance)
+    // Genomes its lineage cache holds (WorkerInfo.lineage_cache_bytes; 0:
+    // lineages go whole).
+    int64_t cache_genomes = 0;
+    uint64_t dispatch_serial = 0;    // the Dispatch that last listed it first
     int64_t evaluations_before = 0;  // its answers before this EvaluateAll
     std::string note;
     std::shared_ptr<grpc::Channel> channel;
@@ -208,10 +209,9 @@ class RemoteEvaluator : public PopulationEvaluator {
   // The results of a successful call, each checked (one per job, in order,
   // plausible, of the genome asked for where it is known); DataLoss names
   // the fault. A job sent from a base that the worker says it no longer
-  // holds goes into `missing` (its index in the call), not `out`.
+  // holds (base_missing) is left default in `out`.
   absl::Status CheckAnswers(const Call& c, const std::vector<EvalJob>& jobs,
-                            std::vector<GenomeResult>* out,
-                            std::vector<int>* missing)
+                            std::vector<GenomeResult>* out)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void MarkFailed(Worker* w, const std::string& why, Clock::time_point now)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

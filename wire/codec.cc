@@ -181,14 +181,16 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
       out->has_base = true;
       out->base_key = l.base_key();
       out->base_steps = l.base_steps();
-      prefix = l.base_steps();  // for the length bound only
     } else if (l.base_steps() != 0) {
       return absl::InvalidArgumentError(
           absl::StrCat(f, ".base_steps is set without base_key"));
     }
   }
   const int n = l.step_seed_size();
-  if (n > kMaxLineageSteps - prefix) {
+  // The steps before its own columns: its prefix's (copied into `steps`)
+  // or its base's (held by the worker).
+  const int before = out->has_base ? out->base_steps : prefix;
+  if (n > kMaxLineageSteps - before) {
     return absl::InvalidArgumentError(
         absl::StrCat(f, ".step_seed has ", n, " entries",
                      out->has_base ? " after the base"
@@ -197,7 +199,6 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
                      "; allowed at most ", kMaxLineageSteps,
                      " steps (evolution.generations' bound)"));
   }
-  if (out->has_base) prefix = 0;  // its own steps are all it holds
   struct Column {
     const char* name;
     int size;

@@ -52,7 +52,7 @@ absl::Status EvaluationService::EvaluateJob(
   // A base it does not hold is answered at once, without waiting for a
   // slot (the call's other jobs may be long).
   if (job.has_lineage && job.lineage.has_base &&
-      (cache_.max_bytes() == 0 || !cache_.Find(job.lineage.base_key))) {
+      !cache_.Find(job.lineage.base_key)) {
     return base_missing();
   }
   Slot* slot = Acquire();

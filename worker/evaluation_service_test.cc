@@ -452,6 +452,14 @@ TEST(LineageJobTest, BasedJobsStartFromTheCacheOrSayTheBaseIsMissing) {
     ToProtoBased(node, base, TasksFor(ga, 1, 0, 0), 78, req.add_jobs());
     return req;
   };
+  // The same answer but for the steps replayed, which the cache decides.
+  auto expect_same = [](const v1::GenomeResult& got,
+                        const v1::GenomeResult& want) {
+    v1::GenomeResult a = got, b = want;
+    a.clear_mutations_replayed();
+    b.clear_mutations_replayed();
+    EXPECT_EQ(a.SerializeAsString(), b.SerializeAsString());
+  };
   EvaluationService reference(1, 0);
   auto want_child = reference.Evaluate(LineageRequest(*child));
   auto want_parent = reference.Evaluate(LineageRequest(*c.node));
@@ -476,11 +484,7 @@ TEST(LineageJobTest, BasedJobsStartFromTheCacheOrSayTheBaseIsMissing) {
     ASSERT_TRUE(got.ok()) << got.status();
     EXPECT_FALSE(got->results(0).base_missing());
     EXPECT_EQ(got->results(0).mutations_replayed(), replayed);
-    v1::GenomeResult same = got->results(0);
-    same.clear_mutations_replayed();
-    v1::GenomeResult whole = want->results(0);
-    whole.clear_mutations_replayed();
-    EXPECT_EQ(same.SerializeAsString(), whole.SerializeAsString());
+    expect_same(got->results(0), want->results(0));
   }
   EXPECT_EQ(service.base_misses(), 1);
 
@@ -497,11 +501,7 @@ TEST(LineageJobTest, BasedJobsStartFromTheCacheOrSayTheBaseIsMissing) {
       << refused.status();
   auto again = service.Evaluate(based(*child, *c.node));
   ASSERT_TRUE(again.ok());
-  v1::GenomeResult same_again = again->results(0);
-  same_again.clear_mutations_replayed();
-  v1::GenomeResult whole_child = want_child->results(0);
-  whole_child.clear_mutations_replayed();
-  EXPECT_EQ(same_again.SerializeAsString(), whole_child.SerializeAsString());
+  expect_same(again->results(0), want_child->results(0));
 
   // A worker without a cache holds nothing.
   EvaluationService uncached(1, 0);
