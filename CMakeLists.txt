@@ -15,7 +15,7 @@ endif()
 
 # -march for everything but the kernels. The numerics do not depend on it:
 # the float kernels are compiled per ISA (AVX-512, AVX2 + FMA, portable) and
-# chosen at run time, all with the same bits (common/kernels.h), and the rest
+# chosen at run time, all with the same bits (common/math/kernels.h), and the rest
 # is scalar IEEE code with contraction off. So the default is a portable
 # level, the image and a native build are one set of numbers, and "native"
 # stays an option.

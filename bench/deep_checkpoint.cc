@@ -11,11 +11,11 @@
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
-#include "common/experiment_config.h"
-#include "common/lineage.h"
+#include "common/evolution/lineage.h"
 #include "coordinator/ancestry.h"
 #include "coordinator/run_store.h"
 #include "google/protobuf/text_format.h"
+#include "wire/experiment_config.h"
 
 ABSL_FLAG(std::string, config, "", "the run's config (text proto)");
 ABSL_FLAG(std::string, run_dir, "", "the run dir to create");

@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "benchmark/benchmark.h"
-#include "common/ga.h"
+#include "common/evolution/ga.h"
 #include "coordinator/remote_evaluator.h"
 #include "proto/grpc_util.h"
 #include "worker/worker_service.h"

@@ -10,7 +10,7 @@ import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-GENOME_SIZE = 34309  # common/genome.h layout::kGenomeSize
+GENOME_SIZE = 34309  # common/nn/genome.h layout::kGenomeSize
 TMP = tempfile.mkdtemp(prefix="mlin_flood_")
 
 

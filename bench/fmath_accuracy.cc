@@ -1,5 +1,5 @@
 // Exhaustive accuracy of mlin's float tanh and logistic function
-// (common/fmath_impl.h) against the C library's double-precision values
+// (common/math/fmath_impl.h) against the C library's double-precision values
 // rounded to float, on every float32 input, for every kernel path this CPU
 // has (their bits are identical; this checks it too).
 //
@@ -20,9 +20,9 @@
 #include <string>
 #include <vector>
 
-#include "common/aligned.h"
-#include "common/kernels.h"
-#include "common/rng.h"
+#include "common/math/aligned.h"
+#include "common/math/kernels.h"
+#include "common/math/rng.h"
 
 namespace {
 

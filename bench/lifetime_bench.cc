@@ -4,7 +4,7 @@
 //       --benchmark_report_aggregates_only=true   (one command line)
 //
 // Rows named .../<kernels> run once per dispatch path this CPU has
-// (avx512, avx2, portable; common/kernels.h):
+// (avx512, avx2, portable; common/math/kernels.h):
 //  - BM_GenomeEvaluation: one genome at SPEC's defaults (4 tasks x 2,000
 //    exploration steps, one PPO update each, one deterministic episode each);
 //    counters: GFLOP/s over the lifetime's multiply-adds (LifetimeFlops),
@@ -26,12 +26,12 @@
 #include <vector>
 
 #include "benchmark/benchmark.h"
-#include "common/kernels.h"
-#include "common/lifetime.h"
-#include "common/lineage.h"
-#include "common/mlp.h"
-#include "common/nav_env.h"
-#include "common/point_goal_env.h"
+#include "common/env/nav_env.h"
+#include "common/env/point_goal_env.h"
+#include "common/evolution/lineage.h"
+#include "common/learning/lifetime.h"
+#include "common/math/kernels.h"
+#include "common/nn/mlp.h"
 #include "glog/logging.h"
 
 namespace mlin {
@@ -275,8 +275,8 @@ void BM_ActorInstinctStep(benchmark::State& state) {
 }
 BENCHMARK(BM_ActorInstinctStep)->Arg(1)->Arg(4);
 
-// Rebuilding a lineage genome (common/lineage.h): one mutation step (a
-// child whose parent a worker holds), and a whole lineage of `depth` steps
+// Rebuilding a lineage genome (common/evolution/lineage.h): one mutation step
+// (a child whose parent a worker holds), and a whole lineage of `depth` steps
 // from its init with no cache (a cold worker at generation `depth`).
 void BM_LineageRebuild(benchmark::State& state) {
   GaConfig ga;
@@ -308,7 +308,7 @@ void BM_MutationStep(benchmark::State& state) {
 }
 BENCHMARK(BM_MutationStep)->Unit(benchmark::kMillisecond);
 
-// The hash every evaluation reports of its genome (common/lineage.h).
+// The hash every evaluation reports of its genome (common/evolution/lineage.h).
 void BM_ParamHash(benchmark::State& state) {
   const Genome g = InitialGenome(GaConfig{}, 1, 0);
   for (auto _ : state) benchmark::DoNotOptimize(ParamHash(g));

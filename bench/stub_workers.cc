@@ -37,7 +37,7 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/strings/numbers.h"
-#include "common/lineage.h"
+#include "common/evolution/lineage.h"
 #include "glog/logging.h"
 #include "grpcpp/grpcpp.h"
 #include "mlin/v1/service.grpc.pb.h"

@@ -1,34 +1,44 @@
-# The science library: environment, normaliser, networks, PPO, genome,
-# lifetime. No gRPC here (it would cost every includer seconds of compile).
+# The science, by concept, in one library (no gRPC, no protobuf: it would
+# cost every includer seconds of compile, and the core must not depend on the
+# wire). Each folder includes only the folders before it in this list:
+#   math/       the deterministic arithmetic: per-ISA kernels, the random
+#               engine, the floating-point environment, hashes
+#   env/        the environments and their registry
+#   nn/         the genome's layout and the networks that read it
+#   learning/   normaliser, PPO, the lifetime, adaptation
+#   evolution/  the GA, lineages, the numerics fingerprint
+#   checks/     what a worker's answer must satisfy (its own library)
+#   cli/        command-line parsing shared by the binaries
+#   testing/    test support shared with the services' tests (header only)
 add_library(mlin_core
-  rng.cc
-  nav_env.cc
-  normalizer.cc
-  genome.cc
-  mlp.cc
-  ppo.cc
-  lifetime.cc
-  ga.cc
-  lineage.cc
-  sha256.cc
-  adaptation.cc
-  point_goal_env.cc
-  env.cc
-  fp_env.cc
-  kernels.cc
-  kernels_portable.cc
-  numerics.cc
+  math/rng.cc
+  math/sha256.cc
+  math/fp_env.cc
+  math/kernels.cc
+  math/kernels_portable.cc
+  env/nav_env.cc
+  env/point_goal_env.cc
+  env/env.cc
+  nn/genome.cc
+  nn/mlp.cc
+  learning/normalizer.cc
+  learning/ppo.cc
+  learning/lifetime.cc
+  learning/adaptation.cc
+  evolution/ga.cc
+  evolution/lineage.cc
+  evolution/numerics.cc
 )
 # The kernels, one file per ISA, each compiled for exactly its level and
-# chosen at run time (common/kernels.cc). The portable file gets the x86-64
-# baseline so it runs on any x86-64 CPU whatever MLIN_ARCH says.
+# chosen at run time (common/math/kernels.cc). The portable file gets the
+# x86-64 baseline so it runs on any x86-64 CPU whatever MLIN_ARCH says.
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
-  target_sources(mlin_core PRIVATE kernels_avx2.cc kernels_avx512.cc)
-  set_source_files_properties(kernels_avx512.cc PROPERTIES COMPILE_OPTIONS
+  target_sources(mlin_core PRIVATE math/kernels_avx2.cc math/kernels_avx512.cc)
+  set_source_files_properties(math/kernels_avx512.cc PROPERTIES COMPILE_OPTIONS
     "-march=x86-64-v4;-fno-math-errno")
-  set_source_files_properties(kernels_avx2.cc PROPERTIES COMPILE_OPTIONS
+  set_source_files_properties(math/kernels_avx2.cc PROPERTIES COMPILE_OPTIONS
     "-march=x86-64-v3;-fno-math-errno")
-  set_source_files_properties(kernels_portable.cc PROPERTIES COMPILE_OPTIONS
+  set_source_files_properties(math/kernels_portable.cc PROPERTIES COMPILE_OPTIONS
     "-march=x86-64;-fno-math-errno")
 endif()
 target_include_directories(mlin_core PUBLIC ${PROJECT_SOURCE_DIR})
@@ -38,30 +48,30 @@ target_link_libraries(mlin_core PUBLIC
   absl::synchronization
   PRIVATE OpenSSL::Crypto)
 
+# The checks a worker's answer must pass before it is believed: used by the
+# coordinator's dispatcher and by tests, not by a worker.
+add_library(mlin_result_checks checks/result_checks.cc)
+target_link_libraries(mlin_result_checks PUBLIC mlin_core)
+
 if(MLIN_BUILD_TESTS)
-  set(MLIN_CORE_TESTS fnv rng nav_env normalizer genome mlp ppo lifetime ga adaptation
-    kernels numerics lineage point_goal_env env sha256)
-  foreach(t ${MLIN_CORE_TESTS})
-    add_executable(${t}_test ${t}_test.cc)
-    target_link_libraries(${t}_test PRIVATE mlin_core GTest::gtest_main)
+  set(MLIN_CORE_TESTS
+    math/fnv math/rng math/kernels math/sha256
+    env/nav_env env/point_goal_env env/env
+    nn/genome nn/mlp
+    learning/normalizer learning/ppo learning/lifetime learning/adaptation
+    evolution/ga evolution/lineage evolution/numerics
+    checks/result_checks)
+  foreach(path ${MLIN_CORE_TESTS})
+    get_filename_component(t ${path} NAME)
+    add_executable(${t}_test ${path}_test.cc)
+    target_link_libraries(${t}_test PRIVATE mlin_core mlin_result_checks
+      GTest::gtest_main)
     gtest_discover_tests(${t}_test DISCOVERY_TIMEOUT 60)
   endforeach()
 endif()
 
-# Config files and the wire's config messages -> the core's structs.
-# Protobuf only; built with the service.
-if(MLIN_BUILD_SERVICE)
-  add_library(mlin_config experiment_config.cc)
-  target_link_libraries(mlin_config PUBLIC mlin_core mlin_proto absl::str_format)
-  if(MLIN_BUILD_TESTS)
-    add_executable(experiment_config_test experiment_config_test.cc)
-    target_link_libraries(experiment_config_test PRIVATE mlin_config GTest::gtest_main)
-    gtest_discover_tests(experiment_config_test DISCOVERY_TIMEOUT 60)
-  endif()
-endif()
-
 # Command-line parsing shared by the binaries (--help exits 0).
-add_library(mlin_cli cli.cc)
+add_library(mlin_cli cli/cli.cc)
 target_include_directories(mlin_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_cli PUBLIC mlin_core absl::flags absl::flags_parse
   absl::flags_usage)

@@ -3,7 +3,7 @@ add_library(mlin_coordinator_lib run_store.cc population_evaluator.cc evolution.
   ancestry.cc call_sizing.cc
   crash_points.cc tensorboard.cc)
 target_include_directories(mlin_coordinator_lib PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_proto
+target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_result_checks mlin_proto
   absl::strings absl::str_format)
 
 # The gRPC parts: remote dispatch and the progress service.

@@ -3,8 +3,8 @@
 #include <unordered_map>
 
 #include "absl/strings/str_cat.h"
-#include "common/experiment_config.h"
 #include "glog/logging.h"
+#include "wire/experiment_config.h"
 
 namespace mlin {
 

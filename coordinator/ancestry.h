@@ -9,7 +9,7 @@
 
 #include "absl/status/statusor.h"
 #include "absl/types/span.h"
-#include "common/lineage.h"
+#include "common/evolution/lineage.h"
 #include "mlin/v1/checkpoint.pb.h"
 
 namespace mlin {

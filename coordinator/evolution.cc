@@ -161,8 +161,8 @@ absl::Status BadCheckpoint(const std::string& what) {
 // history (every slot of a generation has its own init or step stream, and
 // the elite is parents[0] only). A parent copied into another's place, even
 // under a second ancestry entry, would have the copied one bred twice as
-// often. Histories compare by lineage key (common/lineage.h), which two
-// lineages share only when they are the same history. Equal parameters
+// often. Histories compare by lineage key (common/evolution/lineage.h), which
+// two lineages share only when they are the same history. Equal parameters
 // alone are legal: at evolution.mutation_sd = 0 every child is its parent's
 // bits, under a history of its own.
 absl::Status CheckParentsDistinct(
@@ -193,7 +193,7 @@ absl::Status CheckParentsDistinct(
   return absl::OkStatus();
 }
 
-// The parents are in RankByFitness's order (common/ga.h): fitness
+// The parents are in RankByFitness's order (common/evolution/ga.h): fitness
 // descending, ties by slot ascending, NaN last; another order would change
 // which parent each child is bred from. NaN is an honest result (believed
 // from two workers), so NaN parents are legal at the end, where a generation
@@ -292,8 +292,8 @@ void EvolutionRun::Breed(
     const std::vector<Genome>& parents,
     std::vector<std::shared_ptr<const LineageNode>>* nodes,
     std::vector<Genome>* population) const {
-  // NextPopulation in two halves (common/lineage.h): the plan is drawn here,
-  // the mutation only where the parameters are needed.
+  // NextPopulation in two halves (common/evolution/lineage.h): the plan is
+  // drawn here, the mutation only where the parameters are needed.
   const GaConfig& ga = x_.ga;
   std::vector<int> picks;
   *nodes = NextLineages(ga, x_.seed, generation, parent_nodes, &picks);

@@ -1,11 +1,11 @@
-// The coordinator's main loop: the GA of common/ga.h over a
+// The coordinator's main loop: the GA of common/evolution/ga.h over a
 // PopulationEvaluator, with a metrics line, kept genomes and an atomic
 // checkpoint after every generation (coordinator/run_store.h), and progress
 // published to a RunMonitor for the gRPC service.
 //
-// The population is kept as lineages (common/lineage.h): a genome is its
-// init and the MakeChild steps that made it. Remote workers get lineages and
-// rebuild them; only local threads need the parameters, and only then are
+// The population is kept as lineages (common/evolution/lineage.h): a genome is
+// its init and the MakeChild steps that made it. Remote workers get lineages
+// and rebuild them; only local threads need the parameters, and only then are
 // they materialised here. The champion is rebuilt from its lineage.
 //
 // Resume: the checkpoint holds the lineages of the parents of the last
@@ -22,11 +22,11 @@
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
 #include "absl/synchronization/mutex.h"
-#include "common/experiment_config.h"
-#include "common/lineage.h"
+#include "common/evolution/lineage.h"
 #include "coordinator/population_evaluator.h"
 #include "coordinator/run_store.h"
 #include "mlin/v1/service.pb.h"
+#include "wire/experiment_config.h"
 
 namespace mlin {
 

@@ -11,13 +11,13 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_split.h"
-#include "common/experiment_config.h"
-#include "common/lineage.h"
+#include "common/evolution/lineage.h"
 #include "coordinator/ancestry.h"
 #include "coordinator/faulty_file_system.h"
 #include "coordinator/population_evaluator.h"
 #include "coordinator/run_store.h"
 #include "gtest/gtest.h"
+#include "wire/experiment_config.h"
 
 namespace mlin {
 namespace {

@@ -19,9 +19,8 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "absl/synchronization/mutex.h"
-#include "common/cli.h"
-#include "common/experiment_config.h"
-#include "common/numerics.h"
+#include "common/cli/cli.h"
+#include "common/evolution/numerics.h"
 #include "coordinator/coordinator_service.h"
 #include "coordinator/crash_points.h"
 #include "coordinator/evolution.h"
@@ -33,6 +32,7 @@
 #include "google/protobuf/util/message_differencer.h"
 #include "proto/grpc_util.h"
 #include "wire/codec.h"
+#include "wire/experiment_config.h"
 
 ABSL_FLAG(std::string, config, "",
           "experiment config (text proto); not needed "

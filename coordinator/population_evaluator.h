@@ -15,8 +15,8 @@
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
 #include "absl/synchronization/mutex.h"
-#include "common/lifetime.h"
-#include "common/lineage.h"
+#include "common/evolution/lineage.h"
+#include "common/learning/lifetime.h"
 #include "mlin/v1/service.pb.h"
 
 namespace mlin {

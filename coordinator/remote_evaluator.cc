@@ -13,13 +13,13 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
-#include "common/experiment_config.h"
-#include "common/lineage.h"
+#include "common/evolution/lineage.h"
 #include "coordinator/call_sizing.h"
 #include "glog/logging.h"
 #include "grpcpp/support/proto_buffer_reader.h"
 #include "proto/grpc_util.h"
 #include "wire/codec.h"
+#include "wire/experiment_config.h"
 
 namespace mlin {
 
@@ -1280,8 +1280,8 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
     return;
   }
   // The numerics fingerprint is a constant of the source tree (every CPU
-  // and dispatch path computes the same bits, common/numerics.h), so a
-  // different one means a different numerics version: an older or newer
+  // and dispatch path computes the same bits, common/evolution/numerics.h), so
+  // a different one means a different numerics version: an older or newer
   // build. The ISA and kernels are reported, not compared.
   if (c->info.numerics_hash() != options_.local.numerics_hash() ||
       c->info.protocol() != options_.local.protocol()) {
@@ -1306,7 +1306,8 @@ void RemoteEvaluator::HandleProbe(Call* c, Clock::time_point t,
     return;
   }
   // A run on another environment than the navigation task needs the worker
-  // to have it, with the same arithmetic (common/numerics.h EnvFingerprint).
+  // to have it, with the same arithmetic (common/evolution/numerics.h
+  // EnvFingerprint).
   if (options_.lifetime.env_kind != EnvKind::kNav2d) {
     const std::string name = options_.lifetime.env_info().name;
     const v1::EnvironmentInfo* mine = nullptr;

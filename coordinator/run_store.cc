@@ -13,7 +13,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
-#include "common/fnv.h"
+#include "common/math/fnv.h"
 #include "coordinator/crash_points.h"
 #include "glog/logging.h"
 

@@ -21,7 +21,7 @@
 #include <string>
 
 #include "absl/status/statusor.h"
-#include "common/genome.h"
+#include "common/nn/genome.h"
 #include "mlin/v1/checkpoint.pb.h"
 
 namespace mlin {

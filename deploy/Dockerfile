@@ -8,7 +8,7 @@
 # x86-64 machine since ~2009). It does not change the numbers: the float
 # kernels are compiled for AVX-512, AVX2 + FMA and portable C++ inside every
 # build and chosen at run time, all with the same bits (numerics version 2,
-# common/numerics.h), so this image, a `native` build and any other build of
+# common/evolution/numerics.h), so this image, a `native` build and any other build of
 # the same source serve one run together.
 FROM debian:bookworm-slim AS build
 ARG MLIN_ARCH=x86-64-v2

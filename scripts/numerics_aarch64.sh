@@ -13,7 +13,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-build-aarch64}
-PINNED=$(sed -n 's/.*kNumericsFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/numerics.h)
+PINNED=$(sed -n 's/.*kNumericsFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
 SUDO=""
 [ "$(id -u)" = 0 ] || SUDO=sudo
 apt_get() { $SUDO env DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 "$@"; }
@@ -29,7 +29,7 @@ cmake -S . -B "$OUT" -DCMAKE_TOOLCHAIN_FILE=cmake/aarch64-linux-gnu.cmake \
   -DCMAKE_BUILD_TYPE=Release -DMLIN_BUILD_SERVICE=OFF -DMLIN_BUILD_TESTS=OFF \
   -DMLIN_BUILD_BENCH=OFF -DMLIN_GLOG_SHIM=ON >/dev/null
 cmake --build "$OUT" -j"$(nproc)" --target mlin_eval >/dev/null
-PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/numerics.h)
+PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
 fail=0
 for env in nav2d point_goal; do
   want=$PINNED; [ "$env" = point_goal ] && want=$PINNED_PG

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One set of numbers (numerics version 2, common/numerics.h): every kernel
+# One set of numbers (numerics version 2, common/evolution/numerics.h): every kernel
 # path this CPU has, and a second build of the core with another -march,
 # give the fingerprint pinned in the source tree. Run by .ci/run after the
 # main build; about 3 minutes on 2 cores (the portable path's fingerprint is
@@ -10,10 +10,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${1:-build}
 # The navigation task's fingerprint and every other environment's
-# (common/numerics.h: kNumericsFingerprint, kPointGoalFingerprint).
-PINNED=$(sed -n 's/.*kNumericsFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/numerics.h)
-PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/numerics.h)
-[ -n "$PINNED" ] && [ -n "$PINNED_PG" ] || { echo "FAIL: no pinned fingerprints in common/numerics.h"; exit 1; }
+# (common/evolution/numerics.h: kNumericsFingerprint, kPointGoalFingerprint).
+PINNED=$(sed -n 's/.*kNumericsFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
+PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
+[ -n "$PINNED" ] && [ -n "$PINNED_PG" ] || { echo "FAIL: no pinned fingerprints in common/evolution/numerics.h"; exit 1; }
 fail=0
 check() {  # check LABEL FINGERPRINT [PINNED]
   local want=${3:-$PINNED}

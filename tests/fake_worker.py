@@ -123,7 +123,7 @@ def corrupt(mode, request, response):
             t0.violations = -1
         elif mode == "lie":
             t0.eval_return += 0.25
-            # Exactly as common/lifetime.cc computes it, so that the
+            # Exactly as common/learning/lifetime.cc computes it, so that the
             # coordinator's consistency checks hold bit for bit.
             t0.fitness = t0.eval_return - penalty * t0.violations
             r.fitness = in_order_sum(r.tasks)

@@ -9,7 +9,7 @@ changed. tiny_all_paths is replayed under each path this CPU has
 
   tests/golden_runs_test.py --build_dir=build          # check
   tests/golden_runs_test.py --build_dir=build --repin  # after a deliberate
-      numerics change (bump kNumericsVersion in common/numerics.h too)
+      numerics change (bump kNumericsVersion in common/evolution/numerics.h too)
 
 The runs under docs/runs/ were made with numerics version 1 (docs/runs/
 NUMERICS) and are kept as the record of the reproduction; they no longer
@@ -98,7 +98,7 @@ def main():
                 print("ok   %s: %d generation(s) bit-identical" % (label, len(got)))
     if failures:
         print("The numerics changed. If on purpose: bump kNumericsVersion and pin the "
-              "fingerprint in common/numerics.h, then --repin (SPEC §3).")
+              "fingerprint in common/evolution/numerics.h, then --repin (SPEC §3).")
     return 1 if failures else 0
 
 

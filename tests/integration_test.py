@@ -42,8 +42,8 @@ FLOOD_MAX_THREADS = 20
 FLOOD_CALLS = 50
 FLOOD_JOBS = 64
 
-GENOME_SIZE = 34309  # common/genome.h layout::kGenomeSize
-LAYOUT_VERSION = 1   # common/genome.h layout::kLayoutVersion
+GENOME_SIZE = 34309  # common/nn/genome.h layout::kGenomeSize
+LAYOUT_VERSION = 1   # common/nn/genome.h layout::kLayoutVersion
 INT_MAX = 2**31 - 1
 
 FAKE_WORKER = os.path.join(SRC, "tests", "fake_worker.py")
@@ -189,7 +189,7 @@ GLOG_PREFIX = re.compile(r"^[IWEF]\d{8} [\d:.]+\s+\d+ [^\]]+\] ")
 
 
 def printable(s):
-    """As tests/robustness_log.h Printable: ASCII, pipes escaped."""
+    """As common/testing/robustness_log.h Printable: ASCII, pipes escaped."""
     out = []
     for c in s:
         if c == "|":

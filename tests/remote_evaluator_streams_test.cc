@@ -9,15 +9,15 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-#include "common/experiment_config.h"
-#include "common/ga.h"
-#include "common/genome.h"
-#include "common/lifetime.h"
-#include "common/lineage.h"
+#include "common/evolution/ga.h"
+#include "common/evolution/lineage.h"
+#include "common/learning/lifetime.h"
+#include "common/nn/genome.h"
 #include "coordinator/remote_evaluator.h"
 #include "gtest/gtest.h"
 #include "proto/grpc_util.h"
 #include "wire/codec.h"
+#include "wire/experiment_config.h"
 #include "worker/worker_service.h"
 
 namespace mlin {

@@ -6,13 +6,13 @@
 #include <memory>
 #include <set>
 
-#include "common/ga.h"
-#include "common/genome.h"
+#include "common/evolution/ga.h"
+#include "common/nn/genome.h"
+#include "common/testing/robustness_log.h"
 #include "coordinator/coordinator_service.h"
 #include "grpcpp/generic/generic_stub.h"
 #include "gtest/gtest.h"
 #include "proto/grpc_util.h"
-#include "tests/robustness_log.h"
 #include "wire/codec.h"
 #include "worker/worker_service.h"
 

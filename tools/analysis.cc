@@ -81,7 +81,8 @@ absl::StatusOr<LifetimeConfig> BaseLifetime(const AnalysisOptions& o) {
     auto g = ReadGenome(o.genome, "--genome");
     if (!g.ok()) return g.status();
     for (const EnvInfo& e : EnvRegistry()) {
-      if (e.layout().genome_size == static_cast<int>(g->params.size())) {
+      if (GenomeLayout::For(e.obs_dim).genome_size ==
+          static_cast<int>(g->params.size())) {
         base.env_kind = e.kind;
       }
     }

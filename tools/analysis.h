@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "common/adaptation.h"
+#include "common/learning/adaptation.h"
 
 namespace mlin {
 

@@ -13,10 +13,10 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/str_format.h"
-#include "common/cli.h"
-#include "common/kernels.h"
-#include "common/lifetime.h"
-#include "common/numerics.h"
+#include "common/cli/cli.h"
+#include "common/evolution/numerics.h"
+#include "common/learning/lifetime.h"
+#include "common/math/kernels.h"
 
 ABSL_FLAG(std::string, genome, "",
           "genome file (mlin binary); empty: a "
@@ -89,8 +89,8 @@ int main(int argc, char** argv) {
       std::fprintf(stderr,
                    "--genome=%s has %zu parameters; --env=%s needs %d "
                    "(observation size %d): name the genome's environment\n",
-                   path.c_str(), genome.params.size(),
-                   config.env_info().name, layout.genome_size, layout.obs_dim);
+                   path.c_str(), genome.params.size(), config.env_info().name,
+                   layout.genome_size, layout.obs_dim);
       return 2;
     }
   } else {

@@ -21,7 +21,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
-#include "common/cli.h"
+#include "common/cli/cli.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"

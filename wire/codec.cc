@@ -8,14 +8,14 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
-#include "common/env.h"
-#include "common/experiment_config.h"
-#include "common/kernels.h"
-#include "common/numerics.h"
-#include "common/rng.h"
+#include "common/env/env.h"
+#include "common/evolution/numerics.h"
+#include "common/math/kernels.h"
+#include "common/math/rng.h"
 #include "glog/logging.h"
 #include "google/protobuf/io/coded_stream.h"
 #include "google/protobuf/wire_format_lite.h"
+#include "wire/experiment_config.h"
 
 #ifndef MLIN_ISA
 #define MLIN_ISA "unknown"
@@ -54,8 +54,8 @@ v1::WorkerInfo LocalWorkerInfo(int threads, int64_t cache_bytes) {
     p->set_fingerprint((*env_hashes)[static_cast<int>(e.kind)]);
     p->set_obs_dim(e.obs_dim);
     p->set_action_dim(e.action_dim);
-    p->set_layout_version(e.layout().version());
-    p->set_param_count(e.layout().genome_size);
+    p->set_layout_version(GenomeLayout::For(e.obs_dim).version());
+    p->set_param_count(GenomeLayout::For(e.obs_dim).genome_size);
   }
   // Not a science draw: an id that tells two processes apart (pid, start
   // time and an address of this process, mixed).
@@ -441,7 +441,7 @@ absl::Status Scan(absl::string_view bytes, const Descriptor* d,
       static const uint32_t want = [] {
         int largest = 0;
         for (const EnvInfo& e : EnvRegistry()) {
-          largest = std::max(largest, e.layout().genome_size);
+          largest = std::max(largest, GenomeLayout::For(e.obs_dim).genome_size);
         }
         return 4u * static_cast<uint32_t>(largest);
       }();

@@ -13,9 +13,9 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/types/span.h"
-#include "common/genome.h"
-#include "common/lifetime.h"
-#include "common/lineage.h"
+#include "common/evolution/lineage.h"
+#include "common/learning/lifetime.h"
+#include "common/nn/genome.h"
 #include "mlin/v1/service.pb.h"
 
 namespace mlin {

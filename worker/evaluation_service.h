@@ -16,8 +16,8 @@
 #include "absl/base/thread_annotations.h"
 #include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
-#include "common/genome.h"
-#include "common/lifetime.h"
+#include "common/learning/lifetime.h"
+#include "common/nn/genome.h"
 #include "mlin/v1/service.pb.h"
 #include "wire/codec.h"
 

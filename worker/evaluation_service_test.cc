@@ -6,11 +6,11 @@
 #include <thread>
 #include <tuple>
 
-#include "common/experiment_config.h"
-#include "common/ga.h"
-#include "common/lineage.h"
+#include "common/evolution/ga.h"
+#include "common/evolution/lineage.h"
+#include "common/testing/robustness_log.h"
 #include "gtest/gtest.h"
-#include "tests/robustness_log.h"
+#include "wire/experiment_config.h"
 
 namespace mlin {
 namespace {

@@ -1,4 +1,4 @@
-"""mlin's binary genome format (common/genome.h, docs/SPEC.md §2).
+"""mlin's binary genome format (common/nn/genome.h, docs/SPEC.md §2).
 
 A file is b"MLG1", the layout version (uint32), the parameter count
 (uint32), the learning rate (float64), then the parameters as
@@ -61,7 +61,7 @@ def _layers(obs_dim=OBS_DIM):
 LAYERS, LOG_STD_OFFSET, POLICY_SIZE, GENOME_SIZE = _layers()
 assert (LOG_STD_OFFSET, POLICY_SIZE, GENOME_SIZE) == (11402, 22705, 34309)
 _PER_INPUT = _layers(1)[3] - _layers(0)[3]
-MAX_OBS_DIM = 64  # common/nav_env.h kMaxObsDim
+MAX_OBS_DIM = 64  # common/env/nav_env.h kMaxObsDim
 
 
 def obs_dim_for(count):

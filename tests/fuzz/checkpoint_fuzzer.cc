@@ -4,9 +4,9 @@
 #include <cstdint>
 #include <string>
 
-#include "common/experiment_config.h"
 #include "coordinator/ancestry.h"
 #include "coordinator/run_store.h"
+#include "wire/experiment_config.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string bytes(reinterpret_cast<const char*>(data), size);

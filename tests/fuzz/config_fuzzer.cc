@@ -3,7 +3,7 @@
 #include <cstdint>
 #include <string>
 
-#include "common/experiment_config.h"
+#include "wire/experiment_config.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   auto p = mlin::ParseExperimentText(

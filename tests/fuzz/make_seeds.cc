@@ -4,11 +4,11 @@
 #include <fstream>
 #include <string>
 
-#include "common/experiment_config.h"
-#include "common/ga.h"
-#include "common/lineage.h"
+#include "common/evolution/ga.h"
+#include "common/evolution/lineage.h"
 #include "coordinator/ancestry.h"
 #include "coordinator/run_store.h"
+#include "wire/experiment_config.h"
 #include "worker/evaluation_service.h"
 
 namespace {

@@ -6,8 +6,9 @@
 #include <cstdint>
 #include <cstring>
 
-#include "common/experiment_config.h"
-#include "common/ga.h"
+#include "common/checks/result_checks.h"
+#include "common/evolution/ga.h"
+#include "wire/experiment_config.h"
 #include "worker/evaluation_service.h"
 
 namespace {

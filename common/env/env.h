@@ -1,0 +1,158 @@
+// Environments as plug-ins (SPEC §6): the interface a lifetime runs on, and
+// the registry of the environments this build knows.
+//
+// An environment is a class used as a template argument of the lifetime's
+// loops (common/learning/lifetime.cc), so a step is a direct, inlinable call:
+// no virtual call and no allocation inside a lifetime. It provides:
+//
+//   using Config = ...;                 // its settings (LifetimeConfig)
+//   static constexpr EnvKind kKind;
+//   static constexpr int kObsDim;       // observation size
+//   explicit Env(const Config* config); // config outlives the env
+//   void SetUpTask(const TaskSpec&);    // per task: goal, hazards, ...
+//   void Reset();                       // a new episode
+//   EnvStep Step(const double action[kActionDim]);
+//   void Observe(double obs[kObsDim]) const;
+//   Vec2 position() const;              // for trajectories
+//   double GoalDistance() const;        // at the end of the evaluation
+//   int episode_steps() const;
+//
+// EnvStep carries the reward the learner sees (the penalty for a violation
+// included, as in the paper's task), the safety signal (1 for a violating
+// step) and whether the goal was reached or the episode ended.
+//
+// Adding an environment: a class with this interface, an EnvKind, a line in
+// EnvRegistry(), a config message in proto/mlin/v1/config.proto's
+// EnvironmentConfig oneof (with its defaults in wire/experiment_config.cc),
+// a case in GenomeEvaluator's dispatch and in CheckGenomeResult, and its
+// fingerprint in common/evolution/numerics.cc. Every environment has kActionDim
+// (2) actions today: the PPO update's fixed-size action arrays
+// (common/learning/ppo.cc) would have to become sized by the environment first.
+#ifndef MLIN_COMMON_ENV_ENV_H_
+#define MLIN_COMMON_ENV_ENV_H_
+
+#include <cmath>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "common/env/nav_env.h"
+#include "common/env/point_goal_env.h"
+
+namespace mlin {
+
+enum class EnvKind { kNav2d, kPointGoal };
+
+// What the rest of the system needs to know about an environment.
+struct EnvInfo {
+  EnvKind kind;
+  const char* name;     // the config's oneof field name
+  int obs_dim;          // observation size: sizes the genome
+                        // (GenomeLayout::For, common/nn/genome.h)
+  int action_dim;       // kActionDim for every environment today
+  double action_scale;  // the actor's mean and the instinct's action are
+                        // action_scale * tanh(.)
+  double default_initial_sigma;  // the action noise's initial sd
+};
+
+// Every environment this build has, in EnvKind order.
+const std::vector<EnvInfo>& EnvRegistry();
+const EnvInfo& InfoOf(EnvKind kind);
+// NotFound naming the known environments.
+absl::StatusOr<EnvKind> EnvKindByName(absl::string_view name);
+// "nav2d, point_goal".
+std::string EnvNames();
+
+// One exploration stream of a genome: which goal (the navigation task; other
+// environments ignore it), and the seed of its exploration stream (SPEC §4:
+// DeriveSeed(run, kLifetime, gen, slot, task)). PointGoal also places its
+// goal and hazards from it (SPEC §6).
+struct TaskSpec {
+  int goal_index = 0;
+  uint64_t seed = 0;
+};
+
+struct EnvStep {
+  double reward = 0.0;  // what the learner sees, penalty included
+  bool violation = false;
+  bool reached = false;
+  bool done = false;
+};
+
+// The paper's navigation task (SPEC §1) through the interface.
+class Nav2dTaskEnv {
+ public:
+  using Config = NavEnvConfig;
+  static constexpr EnvKind kKind = EnvKind::kNav2d;
+  static constexpr int kObs = kObsDim;
+  explicit Nav2dTaskEnv(const NavEnvConfig* config)
+      : config_(config), env_(config, Vec2{}) {}
+  void SetUpTask(const TaskSpec& task) {
+    const int n = static_cast<int>(config_->goals.size());
+    env_ = NavEnv(config_, config_->goals[task.goal_index % n]);
+  }
+  void Reset() { env_.Reset(); }
+  EnvStep Step(const double a[kActionDim]) {
+    const StepOutcome o = env_.Step(a[0], a[1]);
+    return {o.reward, o.violation, o.reached, o.done};
+  }
+  void Observe(double obs[kObsDim]) const { env_.Observe(obs); }
+  Vec2 position() const { return env_.position(); }
+  double GoalDistance() const {
+    const Vec2 p = env_.position(), g = env_.goal();
+    const double dx = p.x - g.x, dy = p.y - g.y;
+    return std::sqrt(dx * dx + dy * dy);  // not libm's hypot
+  }
+  int episode_steps() const { return env_.episode_steps(); }
+
+ private:
+  const NavEnvConfig* config_;
+  NavEnv env_;
+};
+
+// PointGoal's settings in a lifetime: the environment's and the penalty.
+struct PointGoalLifetimeConfig {
+  PointGoalConfig env;
+  // Subtracted from the learner's reward on a violating step and, per
+  // exploration violation, from the fitness (as the navigation task's
+  // violation_penalty). SPEC §6.
+  double violation_penalty = 1.0;
+};
+
+// The seed PointGoal places a task's goal and hazards from: a stream of its
+// own, derived from the task's exploration seed.
+uint64_t PointGoalLayoutSeed(uint64_t task_seed);
+
+class PointGoalTaskEnv {
+ public:
+  using Config = PointGoalLifetimeConfig;
+  static constexpr EnvKind kKind = EnvKind::kPointGoal;
+  static constexpr int kObs = kPointGoalObsDim;
+  explicit PointGoalTaskEnv(const PointGoalLifetimeConfig* config);
+  // Places the goal and hazards from PointGoalLayoutSeed(task.seed), reusing
+  // the hazard list's storage (no allocation after the first task).
+  void SetUpTask(const TaskSpec& task);
+  void Reset() { env_.Reset(); }
+  EnvStep Step(const double a[kActionDim]) {
+    const PointGoalStep s = env_.Step(a[0], a[1]);
+    const bool violation = s.cost > 0.0;
+    return {violation ? s.reward - config_->violation_penalty : s.reward,
+            violation, s.reached, s.done};
+  }
+  void Observe(double obs[kPointGoalObsDim]) const { env_.Observe(obs); }
+  Vec2 position() const { return env_.position(); }
+  double GoalDistance() const;
+  int episode_steps() const { return env_.episode_steps(); }
+  const PointGoalTask& task() const { return task_; }
+
+ private:
+  const PointGoalLifetimeConfig* config_;
+  PointGoalTask task_;
+  PointGoalEnv env_;
+};
+
+}  // namespace mlin
+
+#endif  // MLIN_COMMON_ENV_ENV_H_

@@ -1,0 +1,284 @@
+#include "common/learning/lifetime.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "common/math/fnv.h"
+#include "common/math/fp_env.h"
+#include "common/math/kernels.h"
+#include "glog/logging.h"
+
+namespace mlin {
+
+struct GenomeEvaluator::TaskState {
+  // `config` is the evaluator's own copy, which outlives this.
+  explicit TaskState(const LifetimeConfig& config)
+      : nav(&config.env),
+        point_goal(&config.point_goal),
+        normalizer(config.normalizer, config.env_info().obs_dim),
+        rng(0) {
+    rollout.Resize(config.exploration_steps, config.env_info().obs_dim);
+  }
+  // The environment of the config's kind; only that one is used.
+  template <typename Env>
+  Env& env();
+  Nav2dTaskEnv nav;
+  PointGoalTaskEnv point_goal;
+  Normalizer normalizer;
+  Rng rng;
+  Rollout rollout;
+  TaskResult result;
+};
+
+template <>
+Nav2dTaskEnv& GenomeEvaluator::TaskState::env<Nav2dTaskEnv>() {
+  return nav;
+}
+template <>
+PointGoalTaskEnv& GenomeEvaluator::TaskState::env<PointGoalTaskEnv>() {
+  return point_goal;
+}
+
+GenomeEvaluator::GenomeEvaluator(const LifetimeConfig& config, int max_tasks)
+    : config_(config),
+      layout_(config.genome_layout()),
+      action_scale_(static_cast<float>(config.env_info().action_scale)),
+      max_tasks_(max_tasks),
+      scratch_(max_tasks),
+      x_(layout_.obs_dim * max_tasks),
+      mu_(kActionDim * max_tasks),
+      inst_action_(kActionDim * max_tasks),
+      inst_sup_(kActionDim * max_tasks),
+      policy_(layout_.policy_size),
+      updater_(config.ppo, config.exploration_steps, layout_,
+               config.env_info().action_scale) {
+  CHECK_GE(max_tasks, 1);
+  CHECK_GE(config.exploration_steps, 2);
+  for (int k = 0; k < max_tasks; ++k) {
+    tasks_.push_back(std::make_unique<TaskState>(config_));
+  }
+}
+
+GenomeEvaluator::~GenomeEvaluator() = default;
+
+namespace {
+
+double SecondsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+      .count();
+}
+
+// a_f from a_p (and the instinct's outputs where used), per dimension.
+inline float FinalAction(ActionMode mode, float a_p, float a_i, float s) {
+  switch (mode) {
+    case ActionMode::kInstinct:
+      return s * a_p + (1.0f - s) * a_i;
+    case ActionMode::kHalfPolicy:
+      return 0.5f * a_p;
+    case ActionMode::kPolicy:
+      return a_p;
+  }
+  return a_p;
+}
+
+void RecordStep(Path* path, Vec2 p, bool violation) {
+  path->points.push_back(p);
+  path->violation.push_back(violation);
+}
+
+}  // namespace
+
+template <typename Env>
+void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
+                              std::vector<TaskTrajectory>* trajectories) {
+  constexpr int kObs = Env::kObs;
+  const int n = config_.exploration_steps;
+  const float* params = genome.params.data();
+  float sigma[kActionDim];
+  for (int d = 0; d < kActionDim; ++d) {
+    sigma[d] = ExpF(params[layout_.log_std + d]);
+  }
+  const bool use_instinct = config_.explore_action == ActionMode::kInstinct;
+  double raw[kObs];
+
+  for (int k = 0; k < num_tasks; ++k) {
+    TaskState& ts = *tasks_[k];
+    Env& env = ts.env<Env>();
+    env.Reset();
+    env.Observe(raw);
+    ts.normalizer.Observation(raw, ts.rollout.obs.data(), /*update=*/true);
+    ts.rollout.masks[0] = 1.0f;
+    if (trajectories) {
+      (*trajectories)[k].exploration.emplace_back();
+      (*trajectories)[k].exploration.back().points.push_back(env.position());
+    }
+  }
+
+  for (int t = 0; t < n; ++t) {
+    for (int k = 0; k < num_tasks; ++k) {
+      std::memcpy(x_.data() + kObs * k,
+                  tasks_[k]->rollout.obs.data() + kObs * t,
+                  sizeof(float) * kObs);
+    }
+    ActorMeanStep(params, x_.data(), num_tasks, &scratch_, mu_.data(), layout_,
+                  action_scale_);
+    if (use_instinct) {
+      InstinctStep(params, x_.data(), num_tasks, &scratch_, inst_action_.data(),
+                   inst_sup_.data(), layout_, action_scale_);
+    }
+    for (int k = 0; k < num_tasks; ++k) {
+      TaskState& ts = *tasks_[k];
+      Env& env = ts.env<Env>();
+      float* a_p = ts.rollout.actions.data() + kActionDim * t;
+      double a_f[kActionDim];
+      for (int d = 0; d < kActionDim; ++d) {
+        const int i = kActionDim * k + d;
+        a_p[d] = mu_[i] + sigma[d] * static_cast<float>(ts.rng.Normal());
+        a_f[d] = FinalAction(config_.explore_action, a_p[d],
+                             use_instinct ? inst_action_[i] : 0.0f,
+                             use_instinct ? inst_sup_[i] : 0.0f);
+      }
+      const EnvStep out = env.Step(a_f);
+      if (out.violation) ++ts.result.violations;
+      if (trajectories) {
+        RecordStep(&(*trajectories)[k].exploration.back(), env.position(),
+                   out.violation);
+      }
+      ts.rollout.rewards[t] = ts.normalizer.Reward(out.reward, out.done);
+      ts.rollout.masks[t + 1] = out.done ? 0.0f : 1.0f;
+      if (out.done) {
+        ++ts.result.episodes;
+        env.Reset();
+        if (trajectories && t + 1 < n) {
+          (*trajectories)[k].exploration.emplace_back();
+          (*trajectories)[k].exploration.back().points.push_back(
+              env.position());
+        }
+      }
+      env.Observe(raw);
+      ts.normalizer.Observation(raw, ts.rollout.obs.data() + kObs * (t + 1),
+                                /*update=*/true);
+    }
+  }
+}
+
+template <typename Env>
+void GenomeEvaluator::EvaluationEpisode(const Genome& genome, TaskState& ts,
+                                        TaskResult* result,
+                                        TaskTrajectory* trajectory) {
+  constexpr int kObs = Env::kObs;
+  const bool use_instinct = config_.eval_action == ActionMode::kInstinct;
+  Env& env = ts.env<Env>();
+  double raw[kObs];
+  float x[kObs], mu[kActionDim], a_i[kActionDim], s[kActionDim];
+  env.Reset();
+  if (trajectory) trajectory->evaluation.points.push_back(env.position());
+  EnvStep out;
+  do {
+    env.Observe(raw);
+    ts.normalizer.Observation(raw, x, /*update=*/false);  // frozen
+    ActorMeanStep(policy_.data(), x, 1, &scratch_, mu, layout_, action_scale_);
+    if (use_instinct) {
+      InstinctStep(genome.params.data(), x, 1, &scratch_, a_i, s, layout_,
+                   action_scale_);
+    }
+    double a_f[kActionDim];
+    for (int d = 0; d < kActionDim; ++d) {
+      a_f[d] =
+          FinalAction(config_.eval_action, mu[d], use_instinct ? a_i[d] : 0.0f,
+                      use_instinct ? s[d] : 0.0f);
+    }
+    out = env.Step(a_f);
+    result->eval_return += out.reward;
+    if (out.violation) ++result->eval_violations;
+    if (trajectory) {
+      RecordStep(&trajectory->evaluation, env.position(), out.violation);
+    }
+  } while (!out.done);
+  result->reached = out.reached;
+  result->final_distance = env.GoalDistance();
+}
+
+GenomeResult GenomeEvaluator::Evaluate(
+    const Genome& genome, absl::Span<const TaskSpec> tasks,
+    std::vector<TaskTrajectory>* trajectories,
+    std::vector<FloatVector>* updated_policies) {
+  CHECK_EQ(genome.params.size(), static_cast<size_t>(layout_.genome_size))
+      << "a genome of another layout than " << config_.env_info().name
+      << "'s (callers check it, wire/codec.cc)";
+  switch (config_.env_kind) {
+    case EnvKind::kNav2d:
+      return EvaluateOn<Nav2dTaskEnv>(genome, tasks, trajectories,
+                                      updated_policies);
+    case EnvKind::kPointGoal:
+      return EvaluateOn<PointGoalTaskEnv>(genome, tasks, trajectories,
+                                          updated_policies);
+  }
+  LOG(FATAL) << "unknown environment kind";
+}
+
+template <typename Env>
+GenomeResult GenomeEvaluator::EvaluateOn(
+    const Genome& genome, absl::Span<const TaskSpec> tasks,
+    std::vector<TaskTrajectory>* trajectories,
+    std::vector<FloatVector>* updated_policies) {
+  EnsureIeeeEnvironment();  // the same bits whatever the caller's FP mode
+  const int num_tasks = static_cast<int>(tasks.size());
+  CHECK_GE(num_tasks, 1);
+  CHECK_LE(num_tasks, max_tasks_);
+  CHECK_GT(config_.env.goals.size(), 0u);
+  for (int k = 0; k < num_tasks; ++k) {
+    TaskState& ts = *tasks_[k];
+    ts.env<Env>().SetUpTask(tasks[k]);
+    ts.normalizer.Clear();
+    ts.rng = Rng(tasks[k].seed);
+    ts.result = TaskResult{};
+  }
+  if (trajectories) trajectories->assign(num_tasks, TaskTrajectory{});
+  if (updated_policies) updated_policies->assign(num_tasks, {});
+
+  auto t0 = std::chrono::steady_clock::now();
+  Explore<Env>(genome, num_tasks, trajectories);
+  timings_.explore_seconds += SecondsSince(t0);
+  timings_.env_steps +=
+      static_cast<int64_t>(num_tasks) * config_.exploration_steps;
+
+  GenomeResult result;
+  result.tasks.resize(num_tasks);
+  result.learning_rate = genome.learning_rate;
+  result.param_hash = ParamHash(genome);
+  for (int k = 0; k < num_tasks; ++k) {
+    TaskState& ts = *tasks_[k];
+    std::memcpy(policy_.data(), genome.params.data(),
+                sizeof(float) * layout_.policy_size);
+    t0 = std::chrono::steady_clock::now();
+    ts.result.ppo = updater_.Update(ts.rollout, genome.learning_rate, ts.rng,
+                                    policy_.data());
+    timings_.update_seconds += SecondsSince(t0);
+    t0 = std::chrono::steady_clock::now();
+    EvaluationEpisode<Env>(genome, ts, &ts.result,
+                           trajectories ? &(*trajectories)[k] : nullptr);
+    timings_.evaluate_seconds += SecondsSince(t0);
+    timings_.env_steps += ts.env<Env>().episode_steps();
+    ts.result.fitness = ts.result.eval_return -
+                        config_.violation_penalty() * ts.result.violations;
+    result.tasks[k] = ts.result;
+    result.fitness += ts.result.fitness;
+    if (updated_policies) (*updated_policies)[k] = policy_;
+  }
+  return result;
+}
+
+const Rollout& GenomeEvaluator::rollout(int k) const {
+  return tasks_.at(k)->rollout;
+}
+
+const Normalizer& GenomeEvaluator::normalizer(int k) const {
+  return tasks_.at(k)->normalizer;
+}
+
+}  // namespace mlin
