@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The docker-compose cluster, tested for real (issue 5):
+# The docker-compose cluster, tested for real:
 #  1. a Docker daemon (started here if none runs) and a local
 #     debian:bookworm-slim (pulled, or debootstrapped + imported, cached);
 #  2. the image from deploy/Dockerfile;

@@ -95,7 +95,7 @@ struct GenomeLayout {
     return g;
   }
   // The wire's and checkpoints' layout version: 1 for the navigation task's
-  // sizes (every genome before issue 15), 2 for any other observation size
+  // sizes (every navigation genome), 2 for any other observation size
   // (the sizes then travel beside it).
   constexpr uint32_t version() const { return obs_dim == kObsDim ? 1 : 2; }
 };
