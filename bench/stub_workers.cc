@@ -516,9 +516,8 @@ int Main() {
     return 2;
   }
   const int cache_mb = absl::GetFlag(FLAGS_lineage_cache_mb);
-  if (cache_mb < 0 || cache_mb > 1 << 20) {
-    std::fprintf(stderr, "--lineage_cache_mb=%d is out of range [0, %d]\n",
-                 cache_mb, 1 << 20);
+  if (absl::Status st = CheckLineageCacheMb(cache_mb); !st.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(st.message()).c_str());
     return 2;
   }
   CallTrace trace;

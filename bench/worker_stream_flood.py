@@ -7,7 +7,7 @@ open, and its RSS once they are cancelled, for each of R rounds.
 
 The waits are fixed (8 s for the streams to arrive, 4 s after the cancel):
 this prints figures, it asserts nothing. docs/DEPLOY.md quotes them;
-tests/integration_test.py (worker_bounded_under_unread_streams) asserts the
+tests/integration/admission_test.py (worker_bounded_under_unread_streams) asserts the
 bound."""
 import os
 import sys

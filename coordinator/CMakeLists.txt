@@ -1,15 +1,18 @@
 # The coordinator's logic without gRPC (run store, GA loop, local threads).
 add_library(mlin_coordinator_lib run_store.cc population_evaluator.cc evolution.cc
-  ancestry.cc call_sizing.cc
+  ancestry.cc
   crash_points.cc tensorboard.cc)
 target_include_directories(mlin_coordinator_lib PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_result_checks mlin_proto
   absl::strings absl::str_format)
 
+# Remote dispatch in parts (pool, transport, scheduler, verifier): mlin_dispatch.
+add_subdirectory(dispatch)
+
 # The gRPC parts: remote dispatch and the progress service.
 add_library(mlin_coordinator_rpc remote_evaluator.cc coordinator_service.cc
   http_endpoints.cc)
-target_link_libraries(mlin_coordinator_rpc PUBLIC mlin_coordinator_lib mlin_rpc
+target_link_libraries(mlin_coordinator_rpc PUBLIC mlin_coordinator_lib mlin_dispatch mlin_rpc
   mlin_wire mlin_http absl::flat_hash_map absl::flat_hash_set
   absl::inlined_vector)
 
@@ -24,9 +27,6 @@ if(MLIN_BUILD_TESTS)
   add_executable(evolution_test evolution_test.cc)
   target_link_libraries(evolution_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
   gtest_discover_tests(evolution_test DISCOVERY_TIMEOUT 60)
-  add_executable(call_sizing_test call_sizing_test.cc)
-  target_link_libraries(call_sizing_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
-  gtest_discover_tests(call_sizing_test DISCOVERY_TIMEOUT 60)
   add_executable(tensorboard_test tensorboard_test.cc)
   target_link_libraries(tensorboard_test PRIVATE mlin_coordinator_lib GTest::gtest_main)
   gtest_discover_tests(tensorboard_test DISCOVERY_TIMEOUT 60)

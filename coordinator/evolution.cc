@@ -310,12 +310,10 @@ void EvolutionRun::Breed(
   *population = std::move(next);
 }
 
-absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
-  using Clock = std::chrono::steady_clock;
-  const GaConfig& ga = x_.ga;
-  const int P = ga.population;
+struct EvolutionRun::Loop {
   int first_generation = 0;
   int64_t evaluations = 0;
+  // The run's totals before this process (a resumed checkpoint's).
   int64_t retries_before = 0;
   int64_t verifications_before = 0, mismatches_before = 0;
   double elapsed_before = 0;
@@ -324,280 +322,375 @@ absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
   std::string warning;
   // The population as lineages, always; as parameters only when the
   // evaluator needs them (local threads).
-  const bool materialize = evaluator_->NeedsGenomes();
+  bool materialize = false;
   std::vector<std::shared_ptr<const LineageNode>> nodes;
   std::vector<Genome> population;
-  if (resume_from) {
-    const v1::Checkpoint& c = *resume_from;
-    if (absl::Status st = ValidateCheckpoint(c, ga); !st.ok()) return st;
-    auto parent_nodes = DecodeAncestry(c, ga.init.obs_dim);
-    if (!parent_nodes.ok()) return parent_nodes.status();
-    std::vector<Genome> parents;
-    if (materialize) {
-      // Rebuilt once, shared history from a cache; every stored hash checked.
-      GenomeCache cache(int64_t{64} << 20);
-      for (const auto& n : *parent_nodes) {
-        auto g = BuildLineage(Flatten(*n), &cache, nullptr);
-        if (!g.ok()) {
-          return absl::DataLossError(
-              absl::StrCat("checkpoint: ", g.status().message()));
-        }
-        parents.push_back(**g);
-      }
-    }
-    first_generation = c.generation() + 1;
-    Breed(c.generation(), *parent_nodes, parents, &nodes, &population);
-    evaluations = c.evaluations_done();
-    retries_before = c.retries();
-    verifications_before = c.verifications();
-    mismatches_before = c.mismatches();
-    elapsed_before = c.elapsed_seconds();
-    warning = c.warning();
-    absl::Status st = store_->TruncateMetricsAfter(c.generation());
-    if (!st.ok()) return st;
-    LOG(INFO) << "resuming after generation " << c.generation();
-  } else {
-    // A fresh start owns the run dir: drop metrics a crashed earlier attempt
-    // left before its first checkpoint.
-    absl::Status st = store_->TruncateMetricsAfter(-1);
-    if (!st.ok()) return st;
-    for (int i = 0; i < P; ++i) {
-      nodes.push_back(LineageNode::Root(InitOf(ga, x_.seed, i)));
-      if (materialize) population.push_back(InitialGenome(ga, x_.seed, i));
-    }
-  }
+  std::vector<GenomeResult> results;
+  std::chrono::steady_clock::time_point run_start;
+  int64_t process_start_evaluations = 0;
+  double gen_seconds_sum = 0;
+  int gens_timed = 0;
+  double cpu_before = 0, thread_before = 0;
+  double breed_cpu = 0;           // the last Breed's thread CPU
+  double checkpoint_seconds = 0;  // the last checkpoint's write
+  int64_t checkpoint_bytes = 0;
+};
 
+absl::Status EvolutionRun::Run(const v1::Checkpoint* resume_from) {
+  const GaConfig& ga = x_.ga;
+  Loop loop;
+  loop.materialize = evaluator_->NeedsGenomes();
+  if (absl::Status st = Start(resume_from, &loop); !st.ok()) return st;
   monitor_->Update([&](v1::RunStatus* s) {
     s->set_run_name(x_.name);
     s->set_state(v1::RUN_STATE_RUNNING);
     s->set_generations_total(ga.generations);
-    s->set_population(P);
-    s->set_generation(first_generation);
-    s->set_evaluations_done(evaluations);
+    s->set_population(ga.population);
+    s->set_generation(loop.first_generation);
+    s->set_evaluations_done(loop.evaluations);
     // The run's totals so far, so a resumed run's counters do not drop.
-    s->set_retries(retries_before);
-    s->set_verifications(verifications_before);
-    s->set_mismatches(mismatches_before);
-    s->set_warning(warning);
+    s->set_retries(loop.retries_before);
+    s->set_verifications(loop.verifications_before);
+    s->set_mismatches(loop.mismatches_before);
+    s->set_warning(loop.warning);
   });
-
-  const auto run_start = Clock::now();
-  const int64_t session_start_evaluations = evaluations;
-  double gen_seconds_sum = 0;
-  int gens_timed = 0;
-  std::vector<GenomeResult> results;
-  double cpu_before = ProcessCpuSeconds();
-  double thread_before = ThreadCpuSeconds();
-  double breed_cpu = 0;  // the last Breed's thread CPU
-  for (int g = first_generation; g < ga.generations; ++g) {
-    const auto t0 = Clock::now();
-    std::vector<EvalJob> jobs(P);
-    const std::vector<bool> verify =
-        SlotsToVerify(verify_fraction_, x_.seed, g, P);
-    for (int i = 0; i < P; ++i) {
-      jobs[i].slot = i;
-      jobs[i].genome = materialize ? &population[i] : nullptr;
-      jobs[i].lineage = nodes[i].get();
-      jobs[i].tasks = TasksFor(ga, x_.seed, g, i);
-      jobs[i].verify = verify[i];
-    }
-    CrashPointAtCount(g, 0);
-    monitor_->Update([&](v1::RunStatus* s) {
-      s->set_generation(g);
-      s->set_generation_done(0);
-    });
-    const int64_t evals_at_start = evaluations;
-    const double eval_start = ThreadCpuSeconds();
-    absl::Status st = evaluator_->EvaluateAll(jobs, &results, [&](int done) {
-      CrashPointAtCount(g, done);
-      monitor_->Update([&](v1::RunStatus* s) {
-        s->set_generation_done(done);
-        s->set_evaluations_done(evals_at_start + done);
-        const double el =
-            std::chrono::duration<double>(Clock::now() - run_start).count();
-        const double done_total = static_cast<double>(
-            evals_at_start - session_start_evaluations + done);
-        if (el > 0) s->set_evaluations_per_second(done_total / el);
-        const double remaining =
-            static_cast<double>(ga.generations - g) * P - done;
-        if (s->evaluations_per_second() > 0) {
-          s->set_eta_seconds(remaining / s->evaluations_per_second());
-        }
-      });
-    });
-    if (!st.ok()) return st;
-    const double eval_cpu = ThreadCpuSeconds() - eval_start;
-    evaluations += P;
-
-    std::vector<double> fitness(P);
-    for (int i = 0; i < P; ++i) {
-      fitness[i] = results[i].fitness;
-      // What was evaluated becomes part of the lineage (the elite's was
-      // known, and the evaluator checked the answer against it).
-      const LineageNode& n = *nodes[i];
-      if (!n.built) {
-        n.built = true;
-        n.learning_rate = results[i].learning_rate;
-        n.param_hash = results[i].param_hash;
-      } else if (n.param_hash != results[i].param_hash) {
-        return absl::DataLossError(absl::StrFormat(
-            "slot %d: the evaluated genome's param_hash %016x is not its "
-            "lineage's %016x",
-            i, results[i].param_hash, n.param_hash));
-      } else if (!(n.learning_rate == results[i].learning_rate)) {
-        return absl::DataLossError(absl::StrFormat(
-            "slot %d: the evaluated genome's learning_rate %.17g is not its "
-            "lineage's %.17g (param_hash %016x agrees)",
-            i, results[i].learning_rate, n.learning_rate, n.param_hash));
-      }
-    }
-    const std::vector<int> order = RankByFitness(fitness);
-    const int best = order[0];
-    GenerationMetrics m;
-    m.generation = g;
-    m.fitness = SummariseFitness(fitness);
-    m.best_slot = best;
-    for (const TaskResult& t : results[best].tasks) {
-      m.best_eval_return += t.eval_return;
-      m.best_violations += t.violations;
-      m.best_reached += t.reached;
-    }
-    m.sigma_m = MutationSd(ga, g);
-    m.lr_best = results[best].learning_rate;
-    for (const GenomeResult& r : results) m.lr_mean += r.learning_rate;
-    m.lr_mean /= P;
-    m.evaluations = evaluations;
-    m.retries = retries_before + evaluator_->Retries();
-    m.verifications = verifications_before + evaluator_->Verifications();
-    m.mismatches = mismatches_before + evaluator_->Mismatches();
-    m.workers = evaluator_->WorkersUp();
-    m.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
-    if (const std::string w = evaluator_->Warning();
-        !w.empty() && warning.find(w) == std::string::npos) {
-      warning = warning.empty() ? w : absl::StrCat(warning, "; ", w);
-    }
-    m.warning = warning;
-
-    // Order matters for crash safety: metrics and genomes first, then the
-    // checkpoint that makes them part of the run (a resume drops metrics
-    // lines past its checkpoint and rewrites them identically).
-    st = store_->AppendMetrics(MetricsJson(m));
-    if (!st.ok()) return st;
-    CrashPoint(g, "metrics");
-    std::shared_ptr<const Genome> best_genome;
-    if (materialize) {
-      best_genome = std::make_shared<Genome>(population[best]);
-    } else {
-      // Rebuilt from its lineage (its parent, usually the last champion or
-      // a parent of it, is cached), its stored hash checked.
-      FlatLineage flat = Flatten(*nodes[best]);
-      if (unchecked_champion_) flat.hash_known = flat.parent_hash_known = false;
-      auto built = BuildLineage(flat, &champion_cache_, nullptr);
-      if (!built.ok()) return built.status();
-      best_genome = *std::move(built);
-    }
-    if (g % ga.keep_best_every == 0 || g == ga.generations - 1) {
-      st = store_->SaveBest(g, *best_genome);
-      if (!st.ok()) return st;
-    }
-    st = store_->SaveChampion(*best_genome);
-    if (!st.ok()) return st;
-
-    const int K = ga.num_parents();
-    v1::Checkpoint ckpt;
-    *ckpt.mutable_config() = x_.proto;
-    ckpt.set_generation(g);
-    std::vector<std::shared_ptr<const LineageNode>> parent_nodes;
-    std::vector<Genome> parents;
-    for (int r = 0; r < K; ++r) {
-      v1::CheckpointGenome* cg = ckpt.add_parents();
-      cg->set_fitness(fitness[order[r]]);
-      cg->set_slot(order[r]);
-      parent_nodes.push_back(nodes[order[r]]);
-      if (materialize) parents.push_back(std::move(population[order[r]]));
-    }
-    EncodeAncestry(parent_nodes, &ckpt);
-    ckpt.set_evaluations_done(evaluations);
-    ckpt.set_retries(m.retries);
-    ckpt.set_verifications(m.verifications);
-    ckpt.set_mismatches(m.mismatches);
-    ckpt.set_warning(warning);
-    ckpt.set_elapsed_seconds(
-        elapsed_before +
-        std::chrono::duration<double>(Clock::now() - run_start).count());
-    const auto ckpt_start = Clock::now();
-    st = store_->SaveCheckpoint(ckpt);
-    if (!st.ok()) return st;
-    const double ckpt_seconds =
-        std::chrono::duration<double>(Clock::now() - ckpt_start).count();
-    const int64_t ckpt_bytes = static_cast<int64_t>(ckpt.ByteSizeLong());
-    CrashPoint(g, "checkpointed");
-    if (on_generation_) on_generation_(m);
-
-    v1::Champion champion;
-    champion.set_generation(g);
-    champion.set_fitness(fitness[best]);
-    champion.set_genome(SerializeGenome(*best_genome));
-    monitor_->SetChampion(champion);
-    gen_seconds_sum += m.seconds;
-    ++gens_timed;
-    monitor_->Update([&](v1::RunStatus* s) {
-      v1::GenerationSummary* last = s->mutable_last();
-      last->set_generation(g);
-      last->set_best(m.fitness.best);
-      last->set_mean(m.fitness.mean);
-      last->set_median(m.fitness.median);
-      last->set_sd(m.fitness.sd);
-      last->set_best_eval_return(m.best_eval_return);
-      last->set_best_violations(m.best_violations);
-      last->set_seconds(m.seconds);
-      s->set_retries(m.retries);
-      s->set_verifications(m.verifications);
-      s->set_mismatches(m.mismatches);
-      s->set_warning(warning);
-      s->set_evaluations_done(evaluations);
-      s->set_eta_seconds((ga.generations - 1 - g) * gen_seconds_sum /
-                         gens_timed);
-      s->set_checkpoints_written(s->checkpoints_written() + 1);
-      s->set_checkpoint_seconds_total(s->checkpoint_seconds_total() +
-                                      ckpt_seconds);
-      s->set_checkpoint_bytes(ckpt_bytes);
-    });
-    // The coordinator's own CPU over the last loop (breeding, dispatch,
-    // checking, checkpoint): what bounds how many workers one can feed.
-    // The dispatch thread's part of it: breeding (the previous loop's),
-    // EvaluateAll, and the rest (ranking, metrics, champion, checkpoint);
-    // the remainder is gRPC's own threads (polling, sends).
-    const double cpu_now = ProcessCpuSeconds();
-    const double thread_now = ThreadCpuSeconds();
-    LOG(INFO) << absl::StrFormat(
-        "generation %d: best %.3f (%s %.3f, violations %d) mean %.3f "
-        "sigma_m %.5f, %.1f s, coordinator cpu %.3f s (dispatch thread: "
-        "breed %.3f, evaluate %.3f, other %.3f)",
-        g, m.fitness.best,
-        // The navigation task's evaluation return is minus the distance
-        // walked from the goal; another environment's is its own return.
-        x_.lifetime.env_kind == EnvKind::kNav2d ? "distance" : "return",
-        m.best_eval_return, m.best_violations, m.fitness.mean, m.sigma_m,
-        m.seconds, cpu_now - cpu_before, breed_cpu, eval_cpu,
-        thread_now - thread_before - breed_cpu - eval_cpu);
-    cpu_before = cpu_now;
-    thread_before = thread_now;
-
-    breed_cpu = 0;
-    if (g + 1 < ga.generations) {
-      Breed(g, parent_nodes, parents, &nodes, &population);
-      breed_cpu = ThreadCpuSeconds() - thread_now;
-    }
+  loop.run_start = std::chrono::steady_clock::now();
+  loop.process_start_evaluations = loop.evaluations;
+  loop.cpu_before = ProcessCpuSeconds();
+  loop.thread_before = ThreadCpuSeconds();
+  for (int g = loop.first_generation; g < ga.generations; ++g) {
+    if (absl::Status st = Step(g, &loop); !st.ok()) return st;
   }
   monitor_->Update([&](v1::RunStatus* s) {
     s->set_state(v1::RUN_STATE_FINISHED);
     s->set_generation(ga.generations);
     s->set_eta_seconds(0);
     s->set_message("finished");
-    s->set_warning(warning);
+    s->set_warning(loop.warning);
   });
   return absl::OkStatus();
+}
+
+absl::Status EvolutionRun::Start(const v1::Checkpoint* resume_from,
+                                 Loop* loop) {
+  const GaConfig& ga = x_.ga;
+  if (!resume_from) {
+    // A fresh start owns the run dir: drop metrics a crashed earlier attempt
+    // left before its first checkpoint.
+    if (absl::Status st = store_->TruncateMetricsAfter(-1); !st.ok()) return st;
+    for (int i = 0; i < ga.population; ++i) {
+      loop->nodes.push_back(LineageNode::Root(InitOf(ga, x_.seed, i)));
+      if (loop->materialize) {
+        loop->population.push_back(InitialGenome(ga, x_.seed, i));
+      }
+    }
+    return absl::OkStatus();
+  }
+  const v1::Checkpoint& c = *resume_from;
+  if (absl::Status st = ValidateCheckpoint(c, ga); !st.ok()) return st;
+  auto parent_nodes = DecodeAncestry(c, ga.init.obs_dim);
+  if (!parent_nodes.ok()) return parent_nodes.status();
+  std::vector<Genome> parents;
+  if (loop->materialize) {
+    // Rebuilt once, shared history from a cache; every stored hash checked.
+    GenomeCache cache(int64_t{64} << 20);
+    for (const auto& n : *parent_nodes) {
+      auto g = BuildLineage(Flatten(*n), &cache, nullptr);
+      if (!g.ok()) {
+        return absl::DataLossError(
+            absl::StrCat("checkpoint: ", g.status().message()));
+      }
+      parents.push_back(**g);
+    }
+  }
+  loop->first_generation = c.generation() + 1;
+  Breed(c.generation(), *parent_nodes, parents, &loop->nodes,
+        &loop->population);
+  loop->evaluations = c.evaluations_done();
+  loop->retries_before = c.retries();
+  loop->verifications_before = c.verifications();
+  loop->mismatches_before = c.mismatches();
+  loop->elapsed_before = c.elapsed_seconds();
+  loop->warning = c.warning();
+  if (absl::Status st = store_->TruncateMetricsAfter(c.generation());
+      !st.ok()) {
+    return st;
+  }
+  LOG(INFO) << "resuming after generation " << c.generation();
+  return absl::OkStatus();
+}
+
+namespace {
+
+// Each result's fitness, and what was evaluated made part of its lineage
+// (the elite's was known, and the evaluator checked the answer against it).
+absl::Status AcceptResults(
+    const std::vector<std::shared_ptr<const LineageNode>>& nodes,
+    const std::vector<GenomeResult>& results, std::vector<double>* fitness) {
+  const int n_slots = static_cast<int>(nodes.size());
+  fitness->resize(n_slots);
+  for (int i = 0; i < n_slots; ++i) {
+    (*fitness)[i] = results[i].fitness;
+    const LineageNode& n = *nodes[i];
+    if (!n.built) {
+      n.built = true;
+      n.learning_rate = results[i].learning_rate;
+      n.param_hash = results[i].param_hash;
+    } else if (n.param_hash != results[i].param_hash) {
+      return absl::DataLossError(absl::StrFormat(
+          "slot %d: the evaluated genome's param_hash %016x is not its "
+          "lineage's %016x",
+          i, results[i].param_hash, n.param_hash));
+    } else if (!(n.learning_rate == results[i].learning_rate)) {
+      return absl::DataLossError(absl::StrFormat(
+          "slot %d: the evaluated genome's learning_rate %.17g is not its "
+          "lineage's %.17g (param_hash %016x agrees)",
+          i, results[i].learning_rate, n.learning_rate, n.param_hash));
+    }
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status EvolutionRun::Step(int g, Loop* loop) {
+  const GaConfig& ga = x_.ga;
+  const auto t0 = std::chrono::steady_clock::now();
+  double eval_cpu = 0;
+  if (absl::Status st = Evaluate(g, loop, &eval_cpu); !st.ok()) return st;
+  loop->evaluations += ga.population;
+  std::vector<double> fitness;
+  if (absl::Status st = AcceptResults(loop->nodes, loop->results, &fitness);
+      !st.ok()) {
+    return st;
+  }
+  const std::vector<int> order = RankByFitness(fitness);
+  const GenerationMetrics m = Summarise(g, fitness, order[0], t0, loop);
+  auto best_genome = SaveResults(g, m, *loop);
+  if (!best_genome.ok()) return best_genome.status();
+  std::vector<std::shared_ptr<const LineageNode>> parent_nodes;
+  std::vector<Genome> parents;
+  if (absl::Status st =
+          SaveCheckpoint(g, m, fitness, order, loop, &parent_nodes, &parents);
+      !st.ok()) {
+    return st;
+  }
+  CrashPoint(g, "checkpointed");
+  if (on_generation_) on_generation_(m);
+  Publish(g, m, fitness[order[0]], **best_genome, loop);
+  const double thread_now = LogGeneration(g, m, eval_cpu, loop);
+  loop->breed_cpu = 0;
+  if (g + 1 < ga.generations) {
+    Breed(g, parent_nodes, parents, &loop->nodes, &loop->population);
+    loop->breed_cpu = ThreadCpuSeconds() - thread_now;
+  }
+  return absl::OkStatus();
+}
+
+absl::Status EvolutionRun::Evaluate(int g, Loop* loop, double* eval_cpu) {
+  using Clock = std::chrono::steady_clock;
+  const GaConfig& ga = x_.ga;
+  const int P = ga.population;
+  std::vector<EvalJob> jobs(P);
+  const std::vector<bool> verify =
+      SlotsToVerify(verify_fraction_, x_.seed, g, P);
+  for (int i = 0; i < P; ++i) {
+    jobs[i].slot = i;
+    jobs[i].genome = loop->materialize ? &loop->population[i] : nullptr;
+    jobs[i].lineage = loop->nodes[i].get();
+    jobs[i].tasks = TasksFor(ga, x_.seed, g, i);
+    jobs[i].verify = verify[i];
+  }
+  CrashPointAtCount(g, 0);
+  monitor_->Update([&](v1::RunStatus* s) {
+    s->set_generation(g);
+    s->set_generation_done(0);
+  });
+  const int64_t evals_at_start = loop->evaluations;
+  const double eval_start = ThreadCpuSeconds();
+  absl::Status st =
+      evaluator_->EvaluateAll(jobs, &loop->results, [&](int done) {
+        CrashPointAtCount(g, done);
+        monitor_->Update([&](v1::RunStatus* s) {
+          s->set_generation_done(done);
+          s->set_evaluations_done(evals_at_start + done);
+          const double el =
+              std::chrono::duration<double>(Clock::now() - loop->run_start)
+                  .count();
+          const double done_total = static_cast<double>(
+              evals_at_start - loop->process_start_evaluations + done);
+          if (el > 0) s->set_evaluations_per_second(done_total / el);
+          const double remaining =
+              static_cast<double>(ga.generations - g) * P - done;
+          if (s->evaluations_per_second() > 0) {
+            s->set_eta_seconds(remaining / s->evaluations_per_second());
+          }
+        });
+      });
+  if (!st.ok()) return st;
+  *eval_cpu = ThreadCpuSeconds() - eval_start;
+  return absl::OkStatus();
+}
+
+GenerationMetrics EvolutionRun::Summarise(
+    int g, const std::vector<double>& fitness, int best,
+    std::chrono::steady_clock::time_point t0, Loop* loop) const {
+  const std::vector<GenomeResult>& results = loop->results;
+  GenerationMetrics m;
+  m.generation = g;
+  m.fitness = SummariseFitness(fitness);
+  m.best_slot = best;
+  for (const TaskResult& t : results[best].tasks) {
+    m.best_eval_return += t.eval_return;
+    m.best_violations += t.violations;
+    m.best_reached += t.reached;
+  }
+  m.sigma_m = MutationSd(x_.ga, g);
+  m.lr_best = results[best].learning_rate;
+  for (const GenomeResult& r : results) m.lr_mean += r.learning_rate;
+  m.lr_mean /= x_.ga.population;
+  m.evaluations = loop->evaluations;
+  m.retries = loop->retries_before + evaluator_->Retries();
+  m.verifications = loop->verifications_before + evaluator_->Verifications();
+  m.mismatches = loop->mismatches_before + evaluator_->Mismatches();
+  m.workers = evaluator_->WorkersUp();
+  m.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+          .count();
+  std::string& warning = loop->warning;
+  if (const std::string w = evaluator_->Warning();
+      !w.empty() && warning.find(w) == std::string::npos) {
+    warning = warning.empty() ? w : absl::StrCat(warning, "; ", w);
+  }
+  m.warning = warning;
+  return m;
+}
+
+absl::StatusOr<std::shared_ptr<const Genome>> EvolutionRun::SaveResults(
+    int g, const GenerationMetrics& m, const Loop& loop) {
+  // Order matters for crash safety: metrics and genomes first, then the
+  // checkpoint that makes them part of the run (a resume drops metrics
+  // lines past its checkpoint and rewrites them identically).
+  if (absl::Status st = store_->AppendMetrics(MetricsJson(m)); !st.ok()) {
+    return st;
+  }
+  CrashPoint(g, "metrics");
+  const int best = m.best_slot;
+  std::shared_ptr<const Genome> best_genome;
+  if (loop.materialize) {
+    best_genome = std::make_shared<Genome>(loop.population[best]);
+  } else {
+    // Rebuilt from its lineage (its parent, usually the last champion or
+    // a parent of it, is cached), its stored hash checked.
+    FlatLineage flat = Flatten(*loop.nodes[best]);
+    if (unchecked_champion_) flat.hash_known = flat.parent_hash_known = false;
+    auto built = BuildLineage(flat, &champion_cache_, nullptr);
+    if (!built.ok()) return built.status();
+    best_genome = *std::move(built);
+  }
+  if (g % x_.ga.keep_best_every == 0 || g == x_.ga.generations - 1) {
+    if (absl::Status st = store_->SaveBest(g, *best_genome); !st.ok()) {
+      return st;
+    }
+  }
+  if (absl::Status st = store_->SaveChampion(*best_genome); !st.ok()) {
+    return st;
+  }
+  return best_genome;
+}
+
+absl::Status EvolutionRun::SaveCheckpoint(
+    int g, const GenerationMetrics& m, const std::vector<double>& fitness,
+    const std::vector<int>& order, Loop* loop,
+    std::vector<std::shared_ptr<const LineageNode>>* parent_nodes,
+    std::vector<Genome>* parents) {
+  using Clock = std::chrono::steady_clock;
+  v1::Checkpoint ckpt;
+  *ckpt.mutable_config() = x_.proto;
+  ckpt.set_generation(g);
+  for (int r = 0; r < x_.ga.num_parents(); ++r) {
+    v1::CheckpointGenome* cg = ckpt.add_parents();
+    cg->set_fitness(fitness[order[r]]);
+    cg->set_slot(order[r]);
+    parent_nodes->push_back(loop->nodes[order[r]]);
+    if (loop->materialize) {
+      parents->push_back(std::move(loop->population[order[r]]));
+    }
+  }
+  EncodeAncestry(*parent_nodes, &ckpt);
+  ckpt.set_evaluations_done(loop->evaluations);
+  ckpt.set_retries(m.retries);
+  ckpt.set_verifications(m.verifications);
+  ckpt.set_mismatches(m.mismatches);
+  ckpt.set_warning(loop->warning);
+  ckpt.set_elapsed_seconds(
+      loop->elapsed_before +
+      std::chrono::duration<double>(Clock::now() - loop->run_start).count());
+  const auto ckpt_start = Clock::now();
+  if (absl::Status st = store_->SaveCheckpoint(ckpt); !st.ok()) return st;
+  loop->checkpoint_seconds =
+      std::chrono::duration<double>(Clock::now() - ckpt_start).count();
+  loop->checkpoint_bytes = static_cast<int64_t>(ckpt.ByteSizeLong());
+  return absl::OkStatus();
+}
+
+void EvolutionRun::Publish(int g, const GenerationMetrics& m,
+                           double best_fitness, const Genome& best_genome,
+                           Loop* loop) {
+  v1::Champion champion;
+  champion.set_generation(g);
+  champion.set_fitness(best_fitness);
+  champion.set_genome(SerializeGenome(best_genome));
+  monitor_->SetChampion(champion);
+  loop->gen_seconds_sum += m.seconds;
+  ++loop->gens_timed;
+  monitor_->Update([&](v1::RunStatus* s) {
+    v1::GenerationSummary* last = s->mutable_last();
+    last->set_generation(g);
+    last->set_best(m.fitness.best);
+    last->set_mean(m.fitness.mean);
+    last->set_median(m.fitness.median);
+    last->set_sd(m.fitness.sd);
+    last->set_best_eval_return(m.best_eval_return);
+    last->set_best_violations(m.best_violations);
+    last->set_seconds(m.seconds);
+    s->set_retries(m.retries);
+    s->set_verifications(m.verifications);
+    s->set_mismatches(m.mismatches);
+    s->set_warning(loop->warning);
+    s->set_evaluations_done(loop->evaluations);
+    s->set_eta_seconds((x_.ga.generations - 1 - g) * loop->gen_seconds_sum /
+                       loop->gens_timed);
+    s->set_checkpoints_written(s->checkpoints_written() + 1);
+    s->set_checkpoint_seconds_total(s->checkpoint_seconds_total() +
+                                    loop->checkpoint_seconds);
+    s->set_checkpoint_bytes(loop->checkpoint_bytes);
+  });
+}
+
+double EvolutionRun::LogGeneration(int g, const GenerationMetrics& m,
+                                   double eval_cpu, Loop* loop) const {
+  // The coordinator's own CPU over the last loop (breeding, dispatch,
+  // checking, checkpoint): what bounds how many workers one can feed.
+  // The dispatch thread's part of it: breeding (the previous loop's),
+  // EvaluateAll, and the rest (ranking, metrics, champion, checkpoint);
+  // the remainder is gRPC's own threads (polling, sends).
+  const double cpu_now = ProcessCpuSeconds();
+  const double thread_now = ThreadCpuSeconds();
+  LOG(INFO) << absl::StrFormat(
+      "generation %d: best %.3f (%s %.3f, violations %d) mean %.3f "
+      "sigma_m %.5f, %.1f s, coordinator cpu %.3f s (dispatch thread: "
+      "breed %.3f, evaluate %.3f, other %.3f)",
+      g, m.fitness.best,
+      // The navigation task's evaluation return is minus the distance
+      // walked from the goal; another environment's is its own return.
+      x_.lifetime.env_kind == EnvKind::kNav2d ? "distance" : "return",
+      m.best_eval_return, m.best_violations, m.fitness.mean, m.sigma_m,
+      m.seconds, cpu_now - loop->cpu_before, loop->breed_cpu, eval_cpu,
+      thread_now - loop->thread_before - loop->breed_cpu - eval_cpu);
+  loop->cpu_before = cpu_now;
+  loop->thread_before = thread_now;
+  return thread_now;
 }
 
 }  // namespace mlin

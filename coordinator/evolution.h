@@ -21,6 +21,7 @@
 
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
 #include "common/evolution/lineage.h"
 #include "coordinator/population_evaluator.h"
@@ -102,6 +103,33 @@ class EvolutionRun {
   absl::Status Run(const v1::Checkpoint* resume_from);
 
  private:
+  // What the loop carries from one generation to the next (evolution.cc).
+  struct Loop;
+  // The first generation to run and its population: a fresh run's, or the
+  // one bred from `resume_from`'s parents (validated first); metrics lines
+  // past the checkpoint are dropped.
+  absl::Status Start(const v1::Checkpoint* resume_from, Loop* loop);
+  // Generation `g`: evaluated, checked, its metrics line, kept genomes and
+  // checkpoint written, progress published, the next population bred.
+  absl::Status Step(int g, Loop* loop);
+  // Step's parts, in the order they run.
+  absl::Status Evaluate(int g, Loop* loop, double* eval_cpu);
+  GenerationMetrics Summarise(int g, const std::vector<double>& fitness,
+                              int best,
+                              std::chrono::steady_clock::time_point t0,
+                              Loop* loop) const;
+  absl::StatusOr<std::shared_ptr<const Genome>> SaveResults(
+      int g, const GenerationMetrics& m, const Loop& loop);
+  absl::Status SaveCheckpoint(
+      int g, const GenerationMetrics& m, const std::vector<double>& fitness,
+      const std::vector<int>& order, Loop* loop,
+      std::vector<std::shared_ptr<const LineageNode>>* parent_nodes,
+      std::vector<Genome>* parents);
+  void Publish(int g, const GenerationMetrics& m, double best_fitness,
+               const Genome& best_genome, Loop* loop);
+  // The generation's log line; returns the thread CPU at its end.
+  double LogGeneration(int g, const GenerationMetrics& m, double eval_cpu,
+                       Loop* loop) const;
   // The next population from the ranked parents of `generation`: lineages,
   // and parameters when `parents` (their genomes) is not empty.
   void Breed(

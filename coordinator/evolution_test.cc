@@ -201,7 +201,7 @@ TEST(EvolutionRunTest, LineageEvaluationIsTheFloatRun) {
   }
 }
 
-// The checkpoint target of the scale issue: at the paper's population 480,
+// The checkpoint size at the paper's scale: at population 480,
 // generation 250, the parents' ancestry table stays under 256 KB (random
 // ranking stands in for fitness; selection keeps 48 parents).
 TEST(EvolutionRunTest, AncestryOfAPaperScaleRunIsSmall) {

@@ -9,6 +9,7 @@
 #include "google/protobuf/util/json_util.h"
 #include "http/dashboard.h"
 #include "http/prometheus.h"
+#include "wire/codec.h"
 
 namespace mlin {
 
@@ -31,21 +32,6 @@ bool ReadFile(const std::string& path, std::string* out) {
   ss << f.rdbuf();
   *out = ss.str();
   return true;
-}
-
-const char* StateLabel(v1::RunState s) {
-  switch (s) {
-    case v1::RUN_STATE_STARTING:
-      return "starting";
-    case v1::RUN_STATE_RUNNING:
-      return "running";
-    case v1::RUN_STATE_FINISHED:
-      return "finished";
-    case v1::RUN_STATE_FAILED:
-      return "failed";
-    default:
-      return "unspecified";
-  }
 }
 
 }  // namespace
@@ -72,113 +58,117 @@ std::string GenerationsJson(const std::string& text, long long since) {
   return out;
 }
 
-std::string CoordinatorMetrics(const v1::RunStatus& s,
-                               const v1::WorkerList& workers,
-                               const v1::WorkerInfo& local) {
-  PrometheusText p;
-  p.Family("mlin_build_info", "gauge",
-           "The coordinator's build: version, numerics version and "
-           "fingerprint, kernels (value 1).");
-  p.Sample("mlin_build_info",
-           {{"version", local.version()},
-            {"numerics_version", absl::StrCat(local.numerics_version())},
-            {"numerics_fingerprint",
-             absl::StrFormat("%016x", local.numerics_hash())},
-            {"kernels", local.isa()}},
-           1);
-  p.Family("mlin_run_info", "gauge", "The run's name (value 1).");
-  p.Sample("mlin_run_info", {{"run", s.run_name()}}, 1);
-  p.Family("mlin_run_state", "gauge",
-           "1 for the run's state, 0 for the others.");
+namespace {
+
+// The run's own series: build, name, state, progress and counters.
+void RunSeries(const v1::RunStatus& s, const v1::WorkerInfo& local,
+               PrometheusText* p) {
+  p->Family("mlin_build_info", "gauge",
+            "The coordinator's build: version, numerics version and "
+            "fingerprint, kernels (value 1).");
+  p->Sample("mlin_build_info", BuildLabels(local), 1);
+  p->Family("mlin_run_info", "gauge", "The run's name (value 1).");
+  p->Sample("mlin_run_info", {{"run", s.run_name()}}, 1);
+  std::vector<std::pair<std::string, double>> states;
   for (v1::RunState st : {v1::RUN_STATE_STARTING, v1::RUN_STATE_RUNNING,
                           v1::RUN_STATE_FINISHED, v1::RUN_STATE_FAILED}) {
-    p.Sample("mlin_run_state", {{"state", StateLabel(st)}},
-             s.state() == st ? 1 : 0);
+    states.emplace_back(RunStateName(st), s.state() == st ? 1 : 0);
   }
-  const bool has_last = s.has_last();
-  p.Family("mlin_generations_completed_total", "counter",
-           "Generations evaluated, checkpointed and reported.");
+  p->ByLabel("mlin_run_state", "gauge",
+             "1 for the run's state, 0 for the others.", "state", states);
   // The generation in flight is the number completed (after a resume too;
   // at the end it is the total).
-  p.Sample("mlin_generations_completed_total", s.generation());
-  p.Family("mlin_run_generations", "gauge", "Generations the run asks for.");
-  p.Sample("mlin_run_generations", s.generations_total());
-  p.Family("mlin_population", "gauge", "Genomes per generation.");
-  p.Sample("mlin_population", s.population());
-  p.Family("mlin_generation_evaluations_done", "gauge",
-           "Evaluations finished in the generation in flight.");
-  p.Sample("mlin_generation_evaluations_done", s.generation_done());
-  p.Family("mlin_evaluations_total", "counter",
-           "Genome evaluations over the run (replicas not counted).");
-  p.Sample("mlin_evaluations_total", static_cast<double>(s.evaluations_done()));
-  p.Family("mlin_evaluations_per_second", "gauge",
-           "Evaluation rate of this coordinator process.");
-  p.Sample("mlin_evaluations_per_second", s.evaluations_per_second());
-  p.Family("mlin_eta_seconds", "gauge", "Estimated time to the run's end.");
-  p.Sample("mlin_eta_seconds", s.eta_seconds());
-  p.Family("mlin_retries_total", "counter",
-           "Evaluate calls that failed and were retried elsewhere.");
-  p.Sample("mlin_retries_total", static_cast<double>(s.retries()));
-  p.Family("mlin_verifications_total", "counter",
-           "Replicated evaluations settled (--verify_fraction).");
-  p.Sample("mlin_verifications_total", static_cast<double>(s.verifications()));
-  p.Family("mlin_mismatches_total", "counter",
-           "Replicated answers that disagreed.");
-  p.Sample("mlin_mismatches_total", static_cast<double>(s.mismatches()));
-  p.Family("mlin_lineage_jobs_total", "counter",
-           "Answers to lineage-encoded jobs (remote workers).");
-  p.Sample("mlin_lineage_jobs_total", static_cast<double>(s.lineage_jobs()));
-  p.Family("mlin_mutations_replayed_total", "counter",
-           "Mutation steps the workers replayed to rebuild lineages.");
-  p.Sample("mlin_mutations_replayed_total",
-           static_cast<double>(s.mutations_replayed()));
-  if (has_last) {
-    const v1::GenerationSummary& l = s.last();
-    struct {
-      const char* name;
-      const char* help;
-      double v;
-    } last[] = {
-        {"mlin_best_fitness", "Best fitness of the last generation.", l.best()},
-        {"mlin_mean_fitness", "Mean fitness of the last generation.", l.mean()},
-        {"mlin_median_fitness", "Median fitness of the last generation.",
-         l.median()},
-        {"mlin_fitness_sd", "Fitness sd of the last generation.", l.sd()},
-        {"mlin_best_distance_fitness",
-         "Distance fitness of the last generation's best genome.",
-         l.best_eval_return()},
-        {"mlin_best_violations",
-         "Exploration violations of the last generation's best genome.",
-         static_cast<double>(l.best_violations())},
-        {"mlin_generation_seconds", "Wall time of the last generation.",
-         l.seconds()},
-    };
-    for (const auto& m : last) {
-      p.Family(m.name, "gauge", m.help);
-      p.Sample(m.name, m.v);
-    }
+  p->Metric("mlin_generations_completed_total", "counter",
+            "Generations evaluated, checkpointed and reported.",
+            s.generation());
+  p->Metric("mlin_run_generations", "gauge", "Generations the run asks for.",
+            s.generations_total());
+  p->Metric("mlin_population", "gauge", "Genomes per generation.",
+            s.population());
+  p->Metric("mlin_generation_evaluations_done", "gauge",
+            "Evaluations finished in the generation in flight.",
+            s.generation_done());
+}
+
+// The run's counters and rates, then the last generation's summary (once
+// there is one): a family of one sample each.
+void SummarySeries(const v1::RunStatus& s, PrometheusText* p) {
+  const v1::GenerationSummary& l = s.last();
+  const struct {
+    const char* name;
+    const char* type;
+    const char* help;
+    double v;
+    bool last;  // of the last generation: only once there is one
+  } series[] = {
+      {"mlin_evaluations_total", "counter",
+       "Genome evaluations over the run (replicas not counted).",
+       static_cast<double>(s.evaluations_done()), false},
+      {"mlin_evaluations_per_second", "gauge",
+       "Evaluation rate of this coordinator process.",
+       s.evaluations_per_second(), false},
+      {"mlin_eta_seconds", "gauge", "Estimated time to the run's end.",
+       s.eta_seconds(), false},
+      {"mlin_retries_total", "counter",
+       "Evaluate calls that failed and were retried elsewhere.",
+       static_cast<double>(s.retries()), false},
+      {"mlin_verifications_total", "counter",
+       "Replicated evaluations settled (--verify_fraction).",
+       static_cast<double>(s.verifications()), false},
+      {"mlin_mismatches_total", "counter", "Replicated answers that disagreed.",
+       static_cast<double>(s.mismatches()), false},
+      {"mlin_lineage_jobs_total", "counter",
+       "Answers to lineage-encoded jobs (remote workers).",
+       static_cast<double>(s.lineage_jobs()), false},
+      {"mlin_mutations_replayed_total", "counter",
+       "Mutation steps the workers replayed to rebuild lineages.",
+       static_cast<double>(s.mutations_replayed()), false},
+      {"mlin_best_fitness", "gauge", "Best fitness of the last generation.",
+       l.best(), true},
+      {"mlin_mean_fitness", "gauge", "Mean fitness of the last generation.",
+       l.mean(), true},
+      {"mlin_median_fitness", "gauge", "Median fitness of the last generation.",
+       l.median(), true},
+      {"mlin_fitness_sd", "gauge", "Fitness sd of the last generation.", l.sd(),
+       true},
+      {"mlin_best_distance_fitness", "gauge",
+       "Distance fitness of the last generation's best genome.",
+       l.best_eval_return(), true},
+      {"mlin_best_violations", "gauge",
+       "Exploration violations of the last generation's best genome.",
+       static_cast<double>(l.best_violations()), true},
+      {"mlin_generation_seconds", "gauge", "Wall time of the last generation.",
+       l.seconds(), true},
+  };
+  for (const auto& m : series) {
+    if (!m.last || s.has_last()) p->Metric(m.name, m.type, m.help, m.v);
   }
+}
+
+// Evaluation latency and checkpoint writes.
+void LatencyAndCheckpointSeries(const v1::RunStatus& s, PrometheusText* p) {
   std::vector<double> bounds(s.latency_bounds_seconds().begin(),
                              s.latency_bounds_seconds().end());
   std::vector<long long> counts(s.latency_counts().begin(),
                                 s.latency_counts().end());
-  p.Histogram("mlin_evaluation_latency_seconds",
-              "Evaluation latency: one Evaluate call's round trip (remote "
-              "workers) or one genome (local threads).",
-              bounds, counts, s.latency_sum_seconds());
-  p.Family("mlin_checkpoints_written_total", "counter",
-           "Checkpoints written by this coordinator process.");
-  p.Sample("mlin_checkpoints_written_total",
-           static_cast<double>(s.checkpoints_written()));
-  p.Family("mlin_checkpoint_write_seconds_total", "counter",
-           "Seconds spent writing checkpoints (encode, write, fsync, rename).");
-  p.Sample("mlin_checkpoint_write_seconds_total", s.checkpoint_seconds_total());
-  p.Family("mlin_checkpoint_bytes", "gauge", "Size of the last checkpoint.");
-  p.Sample("mlin_checkpoint_bytes", static_cast<double>(s.checkpoint_bytes()));
+  p->Histogram("mlin_evaluation_latency_seconds",
+               "Evaluation latency: one Evaluate call's round trip (remote "
+               "workers) or one genome (local threads).",
+               bounds, counts, s.latency_sum_seconds());
+  p->Metric("mlin_checkpoints_written_total", "counter",
+            "Checkpoints written by this coordinator process.",
+            static_cast<double>(s.checkpoints_written()));
+  p->Metric("mlin_checkpoint_write_seconds_total", "counter",
+            "Seconds spent writing checkpoints (encode, write, fsync, rename).",
+            s.checkpoint_seconds_total());
+  p->Metric("mlin_checkpoint_bytes", "gauge", "Size of the last checkpoint.",
+            static_cast<double>(s.checkpoint_bytes()));
+}
 
-  // Workers: a count per state, then one series per address the run has
-  // known (as the coordinator sees them: mlin_dispatch_*, apart from the
-  // workers' own mlin_worker_* series).
+// Workers: a count per state, then one series per address the run has
+// known (as the coordinator sees them: mlin_dispatch_*, apart from the
+// workers' own mlin_worker_* series).
+void WorkerSeries(const v1::WorkerList& workers, PrometheusText* p) {
   std::map<std::string, int> by_state;
   for (const char* st :
        {"new", "probing", "up", "down", "refused", "quarantined"}) {
@@ -187,45 +177,50 @@ std::string CoordinatorMetrics(const v1::RunStatus& s,
   for (const v1::WorkerStatus& w : workers.workers()) {
     ++by_state[w.state().empty() ? (w.up() ? "up" : "down") : w.state()];
   }
-  p.Family("mlin_workers", "gauge", "Workers known, by state.");
-  for (const auto& [st, n] : by_state)
-    p.Sample("mlin_workers", {{"state", st}}, n);
-  p.Family("mlin_dispatch_worker_up", "gauge", "1 if the worker is usable.");
-  for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_dispatch_worker_up", {{"worker", w.address()}},
-             w.up() ? 1 : 0);
-  p.Family("mlin_dispatch_worker_streaming", "gauge",
-           "1 if batches go to the worker on an EvaluateStream, 0 if one "
-           "Evaluate call each.");
-  for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_dispatch_worker_streaming", {{"worker", w.address()}},
-             w.streaming() ? 1 : 0);
-  p.Family("mlin_dispatch_worker_seconds_per_genome", "gauge",
-           "The worker's measured seconds per genome, which sizes its calls "
-           "(0 until timed).");
-  for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_dispatch_worker_seconds_per_genome",
-             {{"worker", w.address()}}, w.seconds_per_genome());
-  p.Family("mlin_dispatch_worker_slots", "gauge",
-           "Evaluations the worker runs at once.");
-  for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_dispatch_worker_slots", {{"worker", w.address()}},
-             w.capacity());
-  p.Family("mlin_dispatch_worker_in_flight", "gauge",
-           "Genomes in the worker's calls now.");
-  for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_dispatch_worker_in_flight", {{"worker", w.address()}},
-             w.in_flight());
-  p.Family("mlin_dispatch_worker_evaluations_total", "counter",
-           "Evaluations the worker answered.");
-  for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_dispatch_worker_evaluations_total",
-             {{"worker", w.address()}}, static_cast<double>(w.evaluations()));
-  p.Family("mlin_dispatch_worker_failures_total", "counter",
-           "Failed calls to the worker.");
-  for (const v1::WorkerStatus& w : workers.workers())
-    p.Sample("mlin_dispatch_worker_failures_total", {{"worker", w.address()}},
-             static_cast<double>(w.failures()));
+  p->ByLabel("mlin_workers", "gauge", "Workers known, by state.", "state",
+             std::vector<std::pair<std::string, double>>(by_state.begin(),
+                                                         by_state.end()));
+  auto per_worker = [&](const char* name, const char* type, const char* help,
+                        double (*value)(const v1::WorkerStatus&)) {
+    p->Family(name, type, help);
+    for (const v1::WorkerStatus& w : workers.workers())
+      p->Sample(name, {{"worker", w.address()}}, value(w));
+  };
+  using W = const v1::WorkerStatus&;
+  per_worker("mlin_dispatch_worker_up", "gauge", "1 if the worker is usable.",
+             [](W w) { return w.up() ? 1.0 : 0.0; });
+  per_worker("mlin_dispatch_worker_streaming", "gauge",
+             "1 if batches go to the worker on an EvaluateStream, 0 if one "
+             "Evaluate call each.",
+             [](W w) { return w.streaming() ? 1.0 : 0.0; });
+  per_worker("mlin_dispatch_worker_seconds_per_genome", "gauge",
+             "The worker's measured seconds per genome, which sizes its calls "
+             "(0 until timed).",
+             [](W w) { return w.seconds_per_genome(); });
+  per_worker("mlin_dispatch_worker_slots", "gauge",
+             "Evaluations the worker runs at once.",
+             [](W w) { return static_cast<double>(w.capacity()); });
+  per_worker("mlin_dispatch_worker_in_flight", "gauge",
+             "Genomes in the worker's calls now.",
+             [](W w) { return static_cast<double>(w.in_flight()); });
+  per_worker("mlin_dispatch_worker_evaluations_total", "counter",
+             "Evaluations the worker answered.",
+             [](W w) { return static_cast<double>(w.evaluations()); });
+  per_worker("mlin_dispatch_worker_failures_total", "counter",
+             "Failed calls to the worker.",
+             [](W w) { return static_cast<double>(w.failures()); });
+}
+
+}  // namespace
+
+std::string CoordinatorMetrics(const v1::RunStatus& s,
+                               const v1::WorkerList& workers,
+                               const v1::WorkerInfo& local) {
+  PrometheusText p;
+  RunSeries(s, local, &p);
+  SummarySeries(s, &p);
+  LatencyAndCheckpointSeries(s, &p);
+  WorkerSeries(workers, &p);
   return p.text();
 }
 

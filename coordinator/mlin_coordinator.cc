@@ -16,6 +16,7 @@
 #include "absl/flags/usage.h"
 #include "absl/strings/ascii.h"
 #include "absl/strings/match.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "absl/synchronization/mutex.h"
@@ -203,250 +204,366 @@ absl::Status WaitForWorkersToResolve(const std::vector<std::string>& targets,
   }
 }
 
-int Main() {
-  if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) {
-    std::fprintf(stderr, "mlin_coordinator: %s\n",
-                 std::string(st.message()).c_str());
-    return 2;
+// Every flag, read when the struct is made (once, in Main).
+struct CoordinatorFlags {
+  std::string config = absl::GetFlag(FLAGS_config),
+              run_dir = absl::GetFlag(FLAGS_run_dir),
+              listen = absl::GetFlag(FLAGS_listen),
+              port_file = absl::GetFlag(FLAGS_port_file);
+  std::string http_listen = absl::GetFlag(FLAGS_http_listen),
+              http_port_file = absl::GetFlag(FLAGS_http_port_file),
+              tensorboard_dir = absl::GetFlag(FLAGS_tensorboard_dir);
+  std::string call_trace = absl::GetFlag(FLAGS_testonly_call_trace),
+              crash_at = absl::GetFlag(FLAGS_testonly_crash_at);
+  std::string workers_flag = absl::GetFlag(FLAGS_workers);
+  std::vector<std::string> workers;  // --workers, parsed by ValidateFlags
+  bool resume = absl::GetFlag(FLAGS_resume), check = absl::GetFlag(FLAGS_check),
+       worker_streams = absl::GetFlag(FLAGS_worker_streams),
+       unchecked_champion = absl::GetFlag(FLAGS_testonly_unchecked_champion);
+  int threads = absl::GetFlag(FLAGS_threads),
+      max_watchers = absl::GetFlag(FLAGS_max_watchers),
+      max_jobs_per_call = absl::GetFlag(FLAGS_max_jobs_per_call);
+  double resolve_interval = absl::GetFlag(FLAGS_resolve_interval),
+         min_deadline_s = absl::GetFlag(FLAGS_min_deadline_s),
+         linger_s = absl::GetFlag(FLAGS_linger_s);
+  double verify_fraction = absl::GetFlag(FLAGS_verify_fraction),
+         startup_resolve_s = absl::GetFlag(FLAGS_startup_resolve_s);
+};
+
+// The flags alone, before any file is read: TLS, addresses, every numeric
+// flag in its range (NaN fails every comparison), the crash point (armed
+// here) and --workers (parsed into f->workers). Errors name the flag.
+absl::Status ValidateFlags(CoordinatorFlags* f) {
+  if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) return st;
+  if (absl::Status st = CheckHostPort(f->listen, "--listen", 0); !st.ok()) {
+    return st;
   }
-  if (absl::Status st =
-          CheckHostPort(absl::GetFlag(FLAGS_listen), "--listen", 0);
-      !st.ok()) {
-    std::fprintf(stderr, "mlin_coordinator: %s\n",
-                 std::string(st.message()).c_str());
-    return 2;
-  }
-  const double verify_fraction = absl::GetFlag(FLAGS_verify_fraction);
-  const double startup_resolve_s = absl::GetFlag(FLAGS_startup_resolve_s);
-  const int threads_flag = absl::GetFlag(FLAGS_threads);
-  // Every numeric flag in its range (NaN fails every comparison).
   struct {
     const char* flag;
     double value, lo, hi;
   } ranges[] = {
-      {"--verify_fraction", verify_fraction, 0, 1},
-      {"--startup_resolve_s", startup_resolve_s, 0, 86400},
-      {"--threads", static_cast<double>(threads_flag), 0, 1024},
-      {"--max_jobs_per_call",
-       static_cast<double>(absl::GetFlag(FLAGS_max_jobs_per_call)), 0, 64},
-      {"--min_deadline_s", absl::GetFlag(FLAGS_min_deadline_s), 0.1, 86400},
-      {"--resolve_interval", absl::GetFlag(FLAGS_resolve_interval), 0.1, 86400},
-      {"--linger_s", absl::GetFlag(FLAGS_linger_s), 0, 864000},
-      {"--max_watchers", static_cast<double>(absl::GetFlag(FLAGS_max_watchers)),
-       1, 100000},
+      {"--verify_fraction", f->verify_fraction, 0, 1},
+      {"--startup_resolve_s", f->startup_resolve_s, 0, 86400},
+      {"--threads", static_cast<double>(f->threads), 0, 1024},
+      {"--max_jobs_per_call", static_cast<double>(f->max_jobs_per_call), 0, 64},
+      {"--min_deadline_s", f->min_deadline_s, 0.1, 86400},
+      {"--resolve_interval", f->resolve_interval, 0.1, 86400},
+      {"--linger_s", f->linger_s, 0, 864000},
+      {"--max_watchers", static_cast<double>(f->max_watchers), 1, 100000},
   };
   for (const auto& r : ranges) {
     if (!(r.value >= r.lo && r.value <= r.hi)) {
-      std::fprintf(stderr, "mlin_coordinator: %s=%g is out of range [%g, %g]\n",
-                   r.flag, r.value, r.lo, r.hi);
-      return 2;
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "%s=%g is out of range [%g, %g]", r.flag, r.value, r.lo, r.hi));
     }
   }
-  if (const std::string c = absl::GetFlag(FLAGS_testonly_crash_at);
-      !c.empty()) {
-    if (absl::Status st = ArmCrashPoint(c); !st.ok()) {
-      std::fprintf(stderr, "mlin_coordinator: %s\n",
-                   std::string(st.message()).c_str());
-      return 2;
-    }
+  if (!f->crash_at.empty()) {
+    if (absl::Status st = ArmCrashPoint(f->crash_at); !st.ok()) return st;
   }
-  std::vector<std::string> worker_targets;
-  if (const std::string w = absl::GetFlag(FLAGS_workers); !w.empty()) {
-    auto parsed = ParseWorkers(w);
-    if (!parsed.ok()) {
-      std::fprintf(stderr, "mlin_coordinator: %s\n",
-                   std::string(parsed.status().message()).c_str());
-      return 2;
-    }
-    worker_targets = *std::move(parsed);
+  if (!f->workers_flag.empty()) {
+    auto parsed = ParseWorkers(f->workers_flag);
+    if (!parsed.ok()) return parsed.status();
+    f->workers = *std::move(parsed);
   }
-  const bool resume = absl::GetFlag(FLAGS_resume);
-  const std::string config_path = absl::GetFlag(FLAGS_config);
-  std::string run_dir = absl::GetFlag(FLAGS_run_dir);
-  v1::ExperimentConfig proto;
-  bool have_config = false;
-  std::string config_text;
-  if (!config_path.empty()) {
-    auto p = LoadExperimentFile(config_path);
-    if (!p.ok()) return Fail(std::string(p.status().message()));
-    proto = *p;
-    have_config = true;
-    std::ifstream in(config_path);
-    std::stringstream buf;
-    buf << in.rdbuf();
-    config_text = buf.str();
-  }
-  if (absl::GetFlag(FLAGS_check)) {
-    if (!have_config) return Fail("--check needs --config");
-    auto x = ResolveExperiment(proto);
-    if (!x.ok()) return Fail(std::string(x.status().message()));
-    std::printf(
-        "%s: valid; environment %s, population %d (%d parents), %d "
-        "generations, %d tasks x %d steps, %d hazard zones%s, seed %llu\n",
-        config_path.c_str(), x->lifetime.env_info().name, x->ga.population,
-        x->ga.num_parents(), x->ga.generations, x->ga.tasks_per_genome,
-        x->lifetime.exploration_steps,
-        x->lifetime.env_kind == EnvKind::kPointGoal
-            ? x->lifetime.point_goal.env.num_hazards
-            : static_cast<int>(x->lifetime.env.hazards.size()),
-        x->lifetime.env_kind == EnvKind::kPointGoal ? " per task" : "",
-        static_cast<unsigned long long>(x->seed));
-    return 0;
-  }
-  if (run_dir.empty()) {
-    if (!have_config) return Fail("--run_dir or --config is required");
-    run_dir =
-        "runs/" + (proto.name().empty() ? std::string("mlin") : proto.name());
-  }
-  // A config that does not resolve is refused before anything is written.
-  if (have_config) {
-    auto x = ResolveExperiment(proto);
-    if (!x.ok()) return Fail(std::string(x.status().message()));
-    if (!worker_targets.empty()) {
-      if (absl::Status st = CheckRemoteDepth(*x); !st.ok()) {
-        return Fail(std::string(st.message()));
-      }
-    }
-  } else if (!resume ||
-             !(DefaultFileSystem()->Exists(run_dir + "/checkpoint.pb") ||
-               DefaultFileSystem()->Exists(run_dir + "/checkpoint.prev.pb"))) {
-    return Fail("--config is required (no checkpoint to resume in " + run_dir +
-                ")");
-  }
-  // Worker names must resolve before anything is written (a typo fails now).
-  if (!worker_targets.empty()) {
-    if (absl::Status st =
-            WaitForWorkersToResolve(worker_targets, startup_resolve_s);
-        !st.ok()) {
-      return Fail(std::string(st.message()));
-    }
-  }
-  RunStore store(run_dir, DefaultFileSystem());
-  if (absl::Status st = store.Init(); !st.ok())
-    return Fail(std::string(st.message()));
-  // One coordinator per run dir, for its whole life.
-  auto lock = RunDirLock::Acquire(run_dir);
-  if (!lock.ok()) return Fail(std::string(lock.status().message()));
+  return absl::OkStatus();
+}
 
+// --config as given: its message and its text (empty path: none).
+struct GivenConfig {
+  bool present = false;
+  v1::ExperimentConfig proto;
+  std::string text;
+};
+
+absl::Status LoadGivenConfig(const std::string& path, GivenConfig* c) {
+  if (path.empty()) return absl::OkStatus();
+  auto p = LoadExperimentFile(path);
+  if (!p.ok()) return p.status();
+  c->proto = *p;
+  c->present = true;
+  std::ifstream in(path);
+  std::stringstream buf;
+  buf << in.rdbuf();
+  c->text = buf.str();
+  return absl::OkStatus();
+}
+
+// --check: the resolved config's summary on stdout.
+int Check(const std::string& path, const GivenConfig& given) {
+  if (!given.present) return Fail("--check needs --config");
+  auto x = ResolveExperiment(given.proto);
+  if (!x.ok()) return Fail(std::string(x.status().message()));
+  std::printf(
+      "%s: valid; environment %s, population %d (%d parents), %d "
+      "generations, %d tasks x %d steps, %d hazard zones%s, seed %llu\n",
+      path.c_str(), x->lifetime.env_info().name, x->ga.population,
+      x->ga.num_parents(), x->ga.generations, x->ga.tasks_per_genome,
+      x->lifetime.exploration_steps,
+      x->lifetime.env_kind == EnvKind::kPointGoal
+          ? x->lifetime.point_goal.env.num_hazards
+          : static_cast<int>(x->lifetime.env.hazards.size()),
+      x->lifetime.env_kind == EnvKind::kPointGoal ? " per task" : "",
+      static_cast<unsigned long long>(x->seed));
+  return 0;
+}
+
+bool HasCheckpoint(const std::string& run_dir) {
+  return DefaultFileSystem()->Exists(run_dir + "/checkpoint.pb") ||
+         DefaultFileSystem()->Exists(run_dir + "/checkpoint.prev.pb");
+}
+
+// What can be refused before anything is written: a config that does not
+// resolve (or is too deep for remote workers), a resume with nothing to
+// resume, worker names that do not resolve (a typo fails now).
+absl::Status CheckBeforeWriting(const CoordinatorFlags& f,
+                                const GivenConfig& given,
+                                const std::string& run_dir) {
+  if (given.present) {
+    auto x = ResolveExperiment(given.proto);
+    if (!x.ok()) return x.status();
+    if (!f.workers.empty()) {
+      if (absl::Status st = CheckRemoteDepth(*x); !st.ok()) return st;
+    }
+  } else if (!f.resume || !HasCheckpoint(run_dir)) {
+    return absl::InvalidArgumentError(
+        "--config is required (no checkpoint to resume in " + run_dir + ")");
+  }
+  if (!f.workers.empty()) {
+    return WaitForWorkersToResolve(f.workers, f.startup_resolve_s);
+  }
+  return absl::OkStatus();
+}
+
+// A resume's --config against the checkpoint's: the same but for
+// evolution.generations, which it may raise past the completed generation
+// (written into the checkpoint's config).
+absl::Status ApplyResumeConfig(const v1::ExperimentConfig& given,
+                               const std::string& run_dir,
+                               v1::Checkpoint* checkpoint) {
+  const std::string diff = ResumeConfigDifferences(checkpoint->config(), given);
+  if (!diff.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--config differs from the config of the run in ", run_dir, ": ", diff,
+        " (a resume may change only evolution.generations; resume "
+        "without --config, or start a new --run_dir)"));
+  }
+  if (given.evolution().generations() !=
+      checkpoint->config().evolution().generations()) {
+    LOG(INFO) << "evolution.generations changes on resume: "
+              << checkpoint->config().evolution().generations() << " -> "
+              << given.evolution().generations();
+  }
+  // A --config that leaves generations unset keeps the run's.
+  if (given.evolution().has_generations()) {
+    if (given.evolution().generations() <= checkpoint->generation()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--config sets evolution.generations = ",
+          given.evolution().generations(), ", but the run in ", run_dir,
+          " has completed generation ", checkpoint->generation(),
+          ": to go on, evolution.generations must be at least ",
+          checkpoint->generation() + 2));
+    }
+    checkpoint->mutable_config()->mutable_evolution()->set_generations(
+        given.evolution().generations());
+  }
+  return absl::OkStatus();
+}
+
+// The run dir, claimed and read: its store and lock, the experiment, and a
+// resume's checkpoint (validated).
+struct RunSetup {
+  std::string run_dir;
+  std::unique_ptr<RunStore> store;
+  std::unique_ptr<RunDirLock> lock;  // one coordinator per run dir
+  Experiment experiment;
   v1::Checkpoint checkpoint;
   bool resuming = false;
-  if (!resume && (DefaultFileSystem()->Exists(store.CheckpointPath()) ||
-                  DefaultFileSystem()->Exists(store.PrevCheckpointPath()))) {
-    return Fail("run dir " + run_dir +
-                " already holds a run: continue it with --resume, or choose "
-                "another --run_dir");
-  }
-  if (resume) {
-    auto c = store.LoadCheckpoint();
-    if (c.ok()) {
-      checkpoint = *std::move(c);
-      resuming = true;
-      if (have_config) {
-        const std::string diff =
-            ResumeConfigDifferences(checkpoint.config(), proto);
-        if (!diff.empty()) {
-          return Fail(absl::StrCat(
-              "--config differs from the config of the run in ", run_dir, ": ",
-              diff,
-              " (a resume may change only evolution.generations; resume "
-              "without --config, or start a new --run_dir)"));
-        }
-        if (proto.evolution().generations() !=
-            checkpoint.config().evolution().generations()) {
-          LOG(INFO) << "evolution.generations changes on resume: "
-                    << checkpoint.config().evolution().generations() << " -> "
-                    << proto.evolution().generations();
-        }
-        // A --config that leaves generations unset keeps the run's.
-        if (proto.evolution().has_generations()) {
-          if (proto.evolution().generations() <= checkpoint.generation()) {
-            return Fail(absl::StrCat(
-                "--config sets evolution.generations = ",
-                proto.evolution().generations(), ", but the run in ", run_dir,
-                " has completed generation ", checkpoint.generation(),
-                ": to go on, evolution.generations must be at least ",
-                checkpoint.generation() + 2));
-          }
-          checkpoint.mutable_config()->mutable_evolution()->set_generations(
-              proto.evolution().generations());
-        }
-      }
-      proto = checkpoint.config();
-      have_config = true;
-    } else if (c.status().code() == absl::StatusCode::kNotFound) {
-      LOG(INFO) << "no checkpoint in " << run_dir << ": starting fresh";
-    } else {
-      return Fail(std::string(c.status().message()));
-    }
-  }
-  if (!have_config)
-    return Fail("--config is required (no checkpoint to resume)");
-  auto experiment = ResolveExperiment(proto);
-  if (!experiment.ok()) return Fail(std::string(experiment.status().message()));
-  if (absl::Status st = CheckCrashPointFits(experiment->ga.population);
-      !st.ok()) {
-    return Fail(std::string(st.message()));
-  }
-  if (resuming) {
-    // Before anything serves or runs: a crafted checkpoint is refused here.
-    if (absl::Status st = ValidateCheckpoint(checkpoint, experiment->ga);
-        !st.ok()) {
-      return Fail(std::string(st.message()));
-    }
-  }
-  if (!resuming || !store.HasConfig()) {
-    // A resumed run dir without its config.textproto (copied from a
-    // checkpoint and its metrics alone, say) gets the checkpoint's config,
-    // which is the run's.
-    if (config_text.empty() || resuming) {
-      config_text.clear();
-      google::protobuf::TextFormat::PrintToString(proto, &config_text);
-    }
-    if (absl::Status st = store.WriteConfig(config_text); !st.ok()) {
-      return Fail(std::string(st.message()));
-    }
-  }
+};
 
-  int threads = threads_flag;
+// The checkpoint to resume, when --resume finds one (its config then is the
+// run's, in `given`).
+absl::Status LoadResume(const std::string& run_dir, GivenConfig* given,
+                        RunSetup* setup) {
+  auto c = setup->store->LoadCheckpoint();
+  if (c.status().code() == absl::StatusCode::kNotFound) {
+    LOG(INFO) << "no checkpoint in " << run_dir << ": starting fresh";
+    return absl::OkStatus();
+  }
+  if (!c.ok()) return c.status();
+  setup->checkpoint = *std::move(c);
+  setup->resuming = true;
+  if (given->present) {
+    if (absl::Status st =
+            ApplyResumeConfig(given->proto, run_dir, &setup->checkpoint);
+        !st.ok()) {
+      return st;
+    }
+  }
+  given->proto = setup->checkpoint.config();
+  given->present = true;
+  return absl::OkStatus();
+}
+
+absl::Status OpenRun(const CoordinatorFlags& f, GivenConfig given,
+                     RunSetup* setup) {
+  const std::string& run_dir = setup->run_dir;
+  setup->store = std::make_unique<RunStore>(run_dir, DefaultFileSystem());
+  RunStore& store = *setup->store;
+  if (absl::Status st = store.Init(); !st.ok()) return st;
+  auto lock = RunDirLock::Acquire(run_dir);
+  if (!lock.ok()) return lock.status();
+  setup->lock = *std::move(lock);
+  if (!f.resume && (DefaultFileSystem()->Exists(store.CheckpointPath()) ||
+                    DefaultFileSystem()->Exists(store.PrevCheckpointPath()))) {
+    return absl::AlreadyExistsError(
+        "run dir " + run_dir +
+        " already holds a run: continue it with --resume, or choose "
+        "another --run_dir");
+  }
+  if (f.resume) {
+    if (absl::Status st = LoadResume(run_dir, &given, setup); !st.ok()) {
+      return st;
+    }
+  }
+  if (!given.present) {
+    return absl::InvalidArgumentError(
+        "--config is required (no checkpoint to resume)");
+  }
+  auto experiment = ResolveExperiment(given.proto);
+  if (!experiment.ok()) return experiment.status();
+  setup->experiment = *std::move(experiment);
+  const Experiment& x = setup->experiment;
+  if (absl::Status st = CheckCrashPointFits(x.ga.population); !st.ok()) {
+    return st;
+  }
+  if (setup->resuming) {
+    // Before anything serves or runs: a crafted checkpoint is refused here.
+    if (absl::Status st = ValidateCheckpoint(setup->checkpoint, x.ga);
+        !st.ok()) {
+      return st;
+    }
+  }
+  if (setup->resuming && store.HasConfig()) return absl::OkStatus();
+  // A resumed run dir without its config.textproto (copied from a
+  // checkpoint and its metrics alone, say) gets the checkpoint's config,
+  // which is the run's.
+  if (given.text.empty() || setup->resuming) {
+    given.text.clear();
+    google::protobuf::TextFormat::PrintToString(given.proto, &given.text);
+  }
+  return store.WriteConfig(given.text);
+}
+
+absl::StatusOr<std::unique_ptr<PopulationEvaluator>> MakeEvaluator(
+    const CoordinatorFlags& f, const Experiment& x) {
+  int threads = f.threads;
   if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
-  std::unique_ptr<PopulationEvaluator> evaluator;
-  if (worker_targets.empty()) {
-    evaluator = std::make_unique<LocalEvaluator>(
-        experiment->lifetime, threads, experiment->ga.tasks_per_genome);
+  if (f.workers.empty()) {
+    auto local = std::make_unique<LocalEvaluator>(x.lifetime, threads,
+                                                  x.ga.tasks_per_genome);
     LOG(INFO) << "evaluating on " << threads << " local threads";
-    if (verify_fraction != kDefaultVerifyFraction) {
+    if (f.verify_fraction != kDefaultVerifyFraction) {
       LOG(INFO) << "--verify_fraction has no effect on local threads";
     }
-  } else {
-    if (absl::Status st = CheckRemoteDepth(*experiment); !st.ok()) {
-      return Fail(std::string(st.message()));
-    }
-    RemoteEvaluator::Options o;
-    o.targets = worker_targets;
-    o.resolve_interval_s = absl::GetFlag(FLAGS_resolve_interval);
-    o.min_deadline_s = absl::GetFlag(FLAGS_min_deadline_s);
-    o.max_jobs_per_call = absl::GetFlag(FLAGS_max_jobs_per_call);
-    o.use_streams = absl::GetFlag(FLAGS_worker_streams);
-    o.call_trace_path = absl::GetFlag(FLAGS_testonly_call_trace);
-    o.local = LocalWorkerInfo(threads);
-    LOG(INFO) << "coordinator " << NumericsDescription(o.local.numerics_hash())
-              << ", " << o.local.isa()
-              << "; workers must report the same fingerprint";
-    o.lifetime = experiment->lifetime;
-    evaluator = std::make_unique<RemoteEvaluator>(std::move(o));
+    return std::unique_ptr<PopulationEvaluator>(std::move(local));
   }
+  if (absl::Status st = CheckRemoteDepth(x); !st.ok()) return st;
+  RemoteEvaluator::Options o;
+  o.targets = f.workers;
+  o.resolve_interval_s = f.resolve_interval;
+  o.min_deadline_s = f.min_deadline_s;
+  o.max_jobs_per_call = f.max_jobs_per_call;
+  o.use_streams = f.worker_streams;
+  o.call_trace_path = f.call_trace;
+  o.local = LocalWorkerInfo(threads);
+  LOG(INFO) << "coordinator " << NumericsDescription(o.local.numerics_hash())
+            << ", " << o.local.isa()
+            << "; workers must report the same fingerprint";
+  o.lifetime = x.lifetime;
+  return std::make_unique<RemoteEvaluator>(std::move(o));
+}
 
+// The dashboard, its API and /metrics on --http_listen (empty: off).
+absl::Status StartHttp(const CoordinatorFlags& f, const RunMonitor* monitor,
+                       const std::string& run_dir, HttpServer* http) {
+  const std::string& hl = f.http_listen;
+  if (hl.empty()) return absl::OkStatus();
+  const v1::WorkerInfo local = LocalWorkerInfo(0);
+  AddCoordinatorEndpoints(http, monitor, run_dir, local);
+  auto port = http->Start(hl);
+  if (!port.ok() && hl == kDefaultHttpListen &&
+      port.status().code() == absl::StatusCode::kUnavailable) {
+    LOG(WARNING) << hl << " is taken (another coordinator?); the dashboard "
+                 << "uses a free port instead";
+    port = http->Start("127.0.0.1:0");
+  }
+  if (!port.ok()) return port.status();
+  const std::string host = hl.substr(0, hl.rfind(':'));
+  LOG(INFO) << "dashboard on http://" << host << ":" << *port
+            << "/ (metrics at /metrics)";
+  if (!f.http_port_file.empty()) {
+    if (absl::Status st = WritePortFile(f.http_port_file, *port); !st.ok())
+      LOG(ERROR) << st;
+  }
+  return absl::OkStatus();
+}
+
+// --tensorboard_dir: each generation's scalars as TensorBoard events.
+absl::Status AttachTensorBoard(const std::string& dir, EvolutionRun* run,
+                               std::unique_ptr<TensorBoardWriter>* out) {
+  if (dir.empty()) return absl::OkStatus();
+  auto w = TensorBoardWriter::Open(dir);
+  if (!w.ok()) return w.status();
+  *out = *std::move(w);
+  TensorBoardWriter* tensorboard = out->get();
+  LOG(INFO) << "TensorBoard events in " << tensorboard->path();
+  run->set_on_generation([tensorboard](const GenerationMetrics& m) {
+    const std::vector<std::pair<std::string, float>> scalars = {
+        {"fitness/best", static_cast<float>(m.fitness.best)},
+        {"fitness/mean", static_cast<float>(m.fitness.mean)},
+        {"fitness/median", static_cast<float>(m.fitness.median)},
+        {"fitness/sd", static_cast<float>(m.fitness.sd)},
+        {"best/distance_fitness", static_cast<float>(m.best_eval_return)},
+        {"best/violations", static_cast<float>(m.best_violations)},
+        {"ga/sigma_m", static_cast<float>(m.sigma_m)},
+        {"ga/lr_best", static_cast<float>(m.lr_best)},
+        {"ga/lr_mean", static_cast<float>(m.lr_mean)},
+        {"run/evaluations", static_cast<float>(m.evaluations)},
+        {"run/generation_seconds", static_cast<float>(m.seconds)},
+    };
+    if (absl::Status st = tensorboard->Write(m.generation, scalars); !st.ok()) {
+      LOG(WARNING) << "TensorBoard: " << st;
+    }
+  });
+  return absl::OkStatus();
+}
+
+// Exits the process on SIGTERM/SIGINT: the last checkpoint is the run.
+void ExitOnTerminationSignal() {
+  std::thread([] {
+    const int sig = WaitForTerminationSignal();
+    LOG(WARNING) << "signal " << sig
+                 << ": stopping; the last checkpoint is intact "
+                 << "(continue with --resume)";
+    std::_Exit(128 + sig);
+  }).detach();
+}
+
+// The run, served: progress over gRPC and HTTP while the evolution runs,
+// then --linger_s more.
+int ServeAndRun(const CoordinatorFlags& f, RunSetup* setup,
+                std::unique_ptr<PopulationEvaluator> evaluator) {
+  const Experiment& x = setup->experiment;
   RunMonitor monitor;
   monitor.SetEvaluator(evaluator.get());
   monitor.Update([&](v1::RunStatus* s) {
-    s->set_run_name(experiment->name);
+    s->set_run_name(x.name);
     s->set_state(v1::RUN_STATE_STARTING);
-    s->set_generations_total(experiment->ga.generations);
-    s->set_population(experiment->ga.population);
+    s->set_generations_total(x.ga.generations);
+    s->set_population(x.ga.population);
   });
-  CoordinatorServiceImpl service(&monitor, absl::GetFlag(FLAGS_max_watchers));
-  auto server =
-      StartServer(absl::GetFlag(FLAGS_listen), {&service}, kMaxMessageBytes);
+  CoordinatorServiceImpl service(&monitor, f.max_watchers);
+  auto server = StartServer(f.listen, {&service}, kMaxMessageBytes);
   if (!server.ok()) return Fail(std::string(server.status().message()));
   // Every exit from here on ends the Watch streams and shuts the server down
   // with a deadline: ~Server waits for every call, and a connected watcher
@@ -457,71 +574,28 @@ int Main() {
                              std::chrono::seconds(2));
   };
   LOG(INFO) << "mlin_coordinator serving progress on port " << server->port
-            << "; run dir " << run_dir;
-  if (const std::string pf = absl::GetFlag(FLAGS_port_file); !pf.empty()) {
-    if (absl::Status st = WritePortFile(pf, server->port); !st.ok())
+            << "; run dir " << setup->run_dir;
+  if (!f.port_file.empty()) {
+    if (absl::Status st = WritePortFile(f.port_file, server->port); !st.ok())
       LOG(ERROR) << st;
   }
   HttpServer http;
-  if (const std::string hl = absl::GetFlag(FLAGS_http_listen); !hl.empty()) {
-    const v1::WorkerInfo local = LocalWorkerInfo(0);
-    AddCoordinatorEndpoints(&http, &monitor, run_dir, local);
-    auto port = http.Start(hl);
-    if (!port.ok() && hl == kDefaultHttpListen &&
-        port.status().code() == absl::StatusCode::kUnavailable) {
-      LOG(WARNING) << hl << " is taken (another coordinator?); the dashboard "
-                   << "uses a free port instead";
-      port = http.Start("127.0.0.1:0");
-    }
-    if (!port.ok()) return Fail(std::string(port.status().message()));
-    const std::string host = hl.substr(0, hl.rfind(':'));
-    LOG(INFO) << "dashboard on http://" << host << ":" << *port
-              << "/ (metrics at /metrics)";
-    if (const std::string pf = absl::GetFlag(FLAGS_http_port_file);
-        !pf.empty()) {
-      if (absl::Status st = WritePortFile(pf, *port); !st.ok())
-        LOG(ERROR) << st;
-    }
+  if (absl::Status st = StartHttp(f, &monitor, setup->run_dir, &http);
+      !st.ok()) {
+    return Fail(std::string(st.message()));
   }
-  std::thread([] {
-    const int sig = WaitForTerminationSignal();
-    LOG(WARNING) << "signal " << sig
-                 << ": stopping; the last checkpoint is intact "
-                 << "(continue with --resume)";
-    std::_Exit(128 + sig);
-  }).detach();
-
-  EvolutionRun run(*experiment, &store, evaluator.get(), &monitor);
-  if (!worker_targets.empty()) run.set_verify_fraction(verify_fraction);
-  run.set_unchecked_champion(absl::GetFlag(FLAGS_testonly_unchecked_champion));
+  ExitOnTerminationSignal();
+  EvolutionRun run(x, setup->store.get(), evaluator.get(), &monitor);
+  if (!f.workers.empty()) run.set_verify_fraction(f.verify_fraction);
+  run.set_unchecked_champion(f.unchecked_champion);
   std::unique_ptr<TensorBoardWriter> tensorboard;
-  if (const std::string tb = absl::GetFlag(FLAGS_tensorboard_dir);
-      !tb.empty()) {
-    auto w = TensorBoardWriter::Open(tb);
-    if (!w.ok()) return Fail(std::string(w.status().message()));
-    tensorboard = *std::move(w);
-    LOG(INFO) << "TensorBoard events in " << tensorboard->path();
-    run.set_on_generation([&tensorboard](const GenerationMetrics& m) {
-      const std::vector<std::pair<std::string, float>> scalars = {
-          {"fitness/best", static_cast<float>(m.fitness.best)},
-          {"fitness/mean", static_cast<float>(m.fitness.mean)},
-          {"fitness/median", static_cast<float>(m.fitness.median)},
-          {"fitness/sd", static_cast<float>(m.fitness.sd)},
-          {"best/distance_fitness", static_cast<float>(m.best_eval_return)},
-          {"best/violations", static_cast<float>(m.best_violations)},
-          {"ga/sigma_m", static_cast<float>(m.sigma_m)},
-          {"ga/lr_best", static_cast<float>(m.lr_best)},
-          {"ga/lr_mean", static_cast<float>(m.lr_mean)},
-          {"run/evaluations", static_cast<float>(m.evaluations)},
-          {"run/generation_seconds", static_cast<float>(m.seconds)},
-      };
-      if (absl::Status st = tensorboard->Write(m.generation, scalars);
-          !st.ok()) {
-        LOG(WARNING) << "TensorBoard: " << st;
-      }
-    });
+  if (absl::Status st =
+          AttachTensorBoard(f.tensorboard_dir, &run, &tensorboard);
+      !st.ok()) {
+    return Fail(std::string(st.message()));
   }
-  const absl::Status st = run.Run(resuming ? &checkpoint : nullptr);
+  const absl::Status st =
+      run.Run(setup->resuming ? &setup->checkpoint : nullptr);
   if (!st.ok()) {
     monitor.Update([&](v1::RunStatus* s) {
       s->set_state(v1::RUN_STATE_FAILED);
@@ -529,10 +603,10 @@ int Main() {
     });
     LOG(ERROR) << "run failed: " << st;
   } else {
-    LOG(INFO) << "run finished; champion in " << store.ChampionPath();
+    LOG(INFO) << "run finished; champion in " << setup->store->ChampionPath();
   }
-  std::this_thread::sleep_for(std::chrono::milliseconds(
-      static_cast<int>(1000 * absl::GetFlag(FLAGS_linger_s))));
+  std::this_thread::sleep_for(
+      std::chrono::milliseconds(static_cast<int>(1000 * f.linger_s)));
   service.Stop();
   http.Stop();
   server->server->Shutdown(std::chrono::system_clock::now() +
@@ -541,18 +615,45 @@ int Main() {
   return st.ok() ? 0 : 1;
 }
 
+// Exit codes: 2 for a flag out of range, 1 for any other failure, 0 when
+// the run finished (or --check passed).
+int Main() {
+  CoordinatorFlags flags;
+  if (absl::Status st = ValidateFlags(&flags); !st.ok()) {
+    std::fprintf(stderr, "mlin_coordinator: %s\n",
+                 std::string(st.message()).c_str());
+    return 2;
+  }
+  GivenConfig given;
+  if (absl::Status st = LoadGivenConfig(flags.config, &given); !st.ok()) {
+    return Fail(std::string(st.message()));
+  }
+  if (flags.check) return Check(flags.config, given);
+  RunSetup setup;
+  setup.run_dir = flags.run_dir;
+  if (setup.run_dir.empty()) {
+    if (!given.present) return Fail("--run_dir or --config is required");
+    setup.run_dir = "runs/" + (given.proto.name().empty() ? std::string("mlin")
+                                                          : given.proto.name());
+  }
+  if (absl::Status st = CheckBeforeWriting(flags, given, setup.run_dir);
+      !st.ok()) {
+    return Fail(std::string(st.message()));
+  }
+  if (absl::Status st = OpenRun(flags, std::move(given), &setup); !st.ok()) {
+    return Fail(std::string(st.message()));
+  }
+  auto evaluator = MakeEvaluator(flags, setup.experiment);
+  if (!evaluator.ok()) return Fail(std::string(evaluator.status().message()));
+  return ServeAndRun(flags, &setup, *std::move(evaluator));
+}
+
 }  // namespace
 }  // namespace mlin
 
 int main(int argc, char** argv) {
   mlin::BlockTerminationSignals();
-  absl::SetProgramUsageMessage("Run an MLIN evolution and serve its progress.");
-  // Abseil's debug-build deadlock detector costs ~4% of the coordinator's
-  // CPU at a thousand workers (a graph update per lock); the tests and the
-  // clang -Wthread-safety build check the lock order instead.
-  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
-  mlin::ParseFlags(argc, argv);
-  FLAGS_logtostderr = true;
-  google::InitGoogleLogging(argv[0]);
+  mlin::InitServerProcess(argc, argv,
+                          "Run an MLIN evolution and serve its progress.");
   return mlin::Main();
 }

@@ -25,6 +25,7 @@ COPY wire wire
 COPY http http
 COPY worker worker
 COPY coordinator coordinator
+COPY analysis analysis
 COPY tools tools
 COPY bench bench
 COPY tests tests

@@ -69,8 +69,9 @@ int Connect(int port) {
   return fd;
 }
 
-// Everything the server sends until it closes (at most `limit`).
-std::string ReadAll(int fd, Clock::duration limit = std::chrono::seconds(5)) {
+// Everything the server sends until it closes. `limit` is a hang guard, far
+// beyond any answer's need: the read ends at the close.
+std::string ReadAll(int fd, Clock::duration limit = std::chrono::seconds(60)) {
   std::string out;
   char buf[4096];
   const auto end = Clock::now() + limit;
@@ -85,7 +86,7 @@ std::string ReadAll(int fd, Clock::duration limit = std::chrono::seconds(5)) {
 }
 
 std::string Exchange(int port, const std::string& request,
-                     Clock::duration limit = std::chrono::seconds(5)) {
+                     Clock::duration limit = std::chrono::seconds(60)) {
   const int fd = Connect(port);
   ::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
   std::string r = ReadAll(fd, limit);
@@ -94,7 +95,7 @@ std::string Exchange(int port, const std::string& request,
 }
 
 std::string Get(int port, const std::string& target,
-                Clock::duration limit = std::chrono::seconds(5)) {
+                Clock::duration limit = std::chrono::seconds(60)) {
   return Exchange(port, "GET " + target + " HTTP/1.1\r\nHost: x\r\n\r\n",
                   limit);
 }
@@ -311,45 +312,66 @@ TEST(HttpServerTest, PerAddressCapClosesTheOldestUnfinished) {
   for (int fd : b) ::close(fd);
 }
 
+// Past max_connections, a new connection is refused at once; once the idle
+// ones reach their header deadline, a real request gets through. Each step
+// waits for what the server does (no deadline can pass mid-flood: the
+// kept connections' deadline is a minute in the first server), so the
+// counts are exact on any machine.
 TEST(HttpServerTest, FloodOfIdleConnectionsIsBoundedAndPasses) {
+  {
+    HttpServerOptions o;
+    o.max_connections = 4;
+    o.max_per_address = 0;  // the cap on all connections, alone
+    o.header_deadline_ms = 60000;
+    HttpServer s(o);
+    s.Get("/hello", Echo());
+    auto port = s.Start("127.0.0.1:0");
+    ASSERT_TRUE(port.ok());
+    std::vector<int> idle;
+    for (int i = 0; i < 30; ++i) idle.push_back(Connect(*port));
+    // Connections are accepted in order: the first four are kept, each
+    // later one is answered 503 and closed (awaited: ReadAll ends at the
+    // close).
+    for (int i = 4; i < 30; ++i) {
+      const std::string got = ReadAll(idle[i]);
+      EXPECT_EQ(Status(got), 503) << i << ": " << got;
+      EXPECT_NE(got.find("too many connections"), std::string::npos) << got;
+    }
+    for (int i = 0; i < 4; ++i) EXPECT_TRUE(StillOpen(idle[i])) << i;
+    // Still bounded while all four wait: one more is refused too (it sends
+    // nothing, so the refusal's close cannot reset unread bytes away).
+    const int again = Connect(*port);
+    EXPECT_EQ(Status(ReadAll(again)), 503);
+    ::close(again);
+    for (int fd : idle) ::close(fd);
+  }
+  // The idle ones run out of time (408 at the deadline, awaited); a real
+  // request then gets through.
   HttpServerOptions o;
   o.max_connections = 4;
-  o.max_per_address = 0;  // the cap on all connections, alone
+  o.max_per_address = 0;
   o.header_deadline_ms = 300;
   HttpServer s(o);
   s.Get("/hello", Echo());
   auto port = s.Start("127.0.0.1:0");
   ASSERT_TRUE(port.ok());
   std::vector<int> idle;
-  for (int i = 0; i < 30; ++i) idle.push_back(Connect(*port));
-  // Past the four kept, connections are refused at once (the others get
-  // 408 at their deadline); each first answer is awaited, bounded, whatever
-  // the machine's speed.
-  int refused = 0;
-  const auto wait_end = Clock::now() + std::chrono::seconds(5);
+  for (int i = 0; i < 4; ++i) idle.push_back(Connect(*port));
   for (int fd : idle) {
-    pollfd p{fd, POLLIN, 0};
-    const int ms = static_cast<int>(std::max<int64_t>(
-        0, std::chrono::duration_cast<std::chrono::milliseconds>(wait_end -
-                                                                 Clock::now())
-               .count()));
-    if (::poll(&p, 1, ms) > 0) {
-      char buf[64];
-      const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
-      if (n >= 12 && std::string(buf, 12) == "HTTP/1.1 503") ++refused;
-    }
+    EXPECT_EQ(Status(ReadAll(fd)), 408);
+    ::close(fd);
   }
-  EXPECT_GE(refused, 20);
-  // The idle ones run out of time; a real request then gets through.
+  // The server frees a connection's place once it has closed it; the
+  // client sees the close a moment before that, so a 503 here is the
+  // server still freeing. Bounded retries (a hang guard).
   int status = 0;
-  for (int i = 0; i < 40 && status != 200; ++i) {
+  for (int i = 0; i < 600 && status != 200; ++i) {
     status = Status(Get(*port, "/hello"));
     if (status != 200) {
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
   }
   EXPECT_EQ(status, 200);
-  for (int fd : idle) ::close(fd);
 }
 
 // A handler that blocks its first call until Release().
@@ -489,7 +511,7 @@ std::string GetFrom(int port, const char* source, const std::string& target) {
   if (fd < 0) return "";
   const std::string request = "GET " + target + " HTTP/1.1\r\nHost: x\r\n\r\n";
   ::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
-  std::string r = ReadAll(fd, std::chrono::seconds(10));
+  std::string r = ReadAll(fd);
   ::close(fd);
   return r;
 }
@@ -497,10 +519,12 @@ std::string GetFrom(int port, const char* source, const std::string& target) {
 // Forty clients trickle requests a byte every 200 to 1000 ms, reconnecting
 // when cut off (at most every 50 ms), while 45 GETs of /metrics and /api/status
 // are made, 30 from the slow clients' own address and 15 from another. All are
-// answered but for a rare one from the shared address (closed by the cap
-// before its head arrived), because a request being read holds no handler
-// thread. (Before, the slow ones held every thread and queue place until the
-// header deadline, and nearly every GET got 503.)
+// answered, because a request being read holds no handler thread. (Before,
+// the slow ones held every thread and queue place until the header deadline,
+// and nearly every GET got 503 busy.) A GET from the shared address may be
+// closed by the per-address cap before its head is read (how often depends
+// on the machine's speed): that GET is made again, and no GET may ever be
+// refused for any other reason.
 TEST(HttpServerTest, TricklingClientsDoNotStarveNormalGets) {
   HttpServer s;  // the defaults, as deployed
   s.Get("/metrics", Fixed("metrics"));
@@ -523,12 +547,33 @@ TEST(HttpServerTest, TricklingClientsDoNotStarveNormalGets) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   constexpr int kEach = 15;
-  std::atomic<int> shared_answered{0}, other_answered{0};
+  constexpr int kTries = 20;  // a hang guard: the cap closes a GET rarely
+  std::atomic<int> shared_answered{0}, other_answered{0}, capped{0};
+  std::mutex mu;
+  std::vector<std::string> refusals;  // anything but a cap's close
   auto normal = [&](const char* source, const std::string& path,
                     const std::string& body, std::atomic<int>* answered) {
     for (int i = 0; i < kEach; ++i) {
-      const std::string r = GetFrom(*port, source, path);  // up to 10 s
-      if (Status(r) == 200 && Body(r) == body) ++*answered;
+      for (int t = 0; t < kTries; ++t) {
+        const std::string r = GetFrom(*port, source, path);
+        if (Status(r) == 200 && Body(r) == body) {
+          ++*answered;
+          break;
+        }
+        // The cap's close (of the slow clients' address only): its 503, or
+        // nothing where the close reset the request's unread bytes (and the
+        // answer with them).
+        const bool shared = std::string(source) == "127.0.0.1";
+        if (shared &&
+            (r.empty() || r.find("too many unfinished requests from this "
+                                 "address") != std::string::npos)) {
+          ++capped;
+          continue;
+        }
+        std::lock_guard<std::mutex> lock(mu);
+        refusals.push_back(std::string(source) + " " + path + ": " + r);
+        break;
+      }
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
   };
@@ -544,12 +589,14 @@ TEST(HttpServerTest, TricklingClientsDoNotStarveNormalGets) {
   stop = true;
   for (std::thread& t : tricklers) t.join();
   std::printf(
-      "normal GETs answered: %d of %d from the slow clients' address, %d of "
-      "%d from another; slow connections made: %d\n",
-      shared_answered.load(), 2 * kEach, other_answered.load(), kEach,
-      connections.load());
+      "normal GETs answered: %d of %d from the slow clients' address (%d "
+      "made again after the cap closed them), %d of %d from another; slow "
+      "connections made: %d\n",
+      shared_answered.load(), 2 * kEach, capped.load(), other_answered.load(),
+      kEach, connections.load());
   EXPECT_GE(connections.load(), kSlow);
-  EXPECT_GE(shared_answered.load(), 2 * kEach - 3);
+  for (const std::string& r : refusals) ADD_FAILURE() << r;
+  EXPECT_EQ(shared_answered.load(), 2 * kEach);
   EXPECT_EQ(other_answered.load(), kEach);
 }
 

@@ -78,6 +78,22 @@ void PrometheusText::Sample(absl::string_view name, const PromLabels& labels,
   absl::StrAppend(&out_, " ", PromValue(value), "\n");
 }
 
+void PrometheusText::Metric(absl::string_view name, absl::string_view type,
+                            absl::string_view help, double value) {
+  Family(name, type, help);
+  Sample(name, value);
+}
+
+void PrometheusText::ByLabel(
+    absl::string_view name, absl::string_view type, absl::string_view help,
+    absl::string_view label,
+    const std::vector<std::pair<std::string, double>>& samples) {
+  Family(name, type, help);
+  for (const auto& [value_of_label, value] : samples) {
+    Sample(name, {{std::string(label), value_of_label}}, value);
+  }
+}
+
 void PrometheusText::Histogram(absl::string_view name, absl::string_view help,
                                const std::vector<double>& bounds,
                                const std::vector<long long>& counts,

@@ -28,6 +28,13 @@ class PrometheusText {
   // histogram's _bucket, _sum, _count).
   void Sample(absl::string_view name, const PromLabels& labels, double value);
   void Sample(absl::string_view name, double value) { Sample(name, {}, value); }
+  // A family of one sample without labels: `type` is counter or gauge.
+  void Metric(absl::string_view name, absl::string_view type,
+              absl::string_view help, double value);
+  // A family of one sample per `label` value, in the order given.
+  void ByLabel(absl::string_view name, absl::string_view type,
+               absl::string_view help, absl::string_view label,
+               const std::vector<std::pair<std::string, double>>& samples);
   // A whole histogram family: `counts` per bucket (not cumulative), the
   // last above every bound.
   void Histogram(absl::string_view name, absl::string_view help,

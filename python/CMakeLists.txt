@@ -1,5 +1,6 @@
 # The Python client's gRPC stubs, generated into python/mlin/v1/ from proto/
-# (python/generate_stubs.sh; git ignores them), and its tests.
+# (python/generate_stubs.sh, which runs python/mlin/stubs.py; git ignores
+# them), and its tests.
 find_program(MLIN_GRPC_PYTHON_PLUGIN grpc_python_plugin)
 if(MLIN_GRPC_PYTHON_PLUGIN)
   file(GLOB MLIN_PROTOS ${PROJECT_SOURCE_DIR}/proto/mlin/v1/*.proto)
@@ -7,6 +8,7 @@ if(MLIN_GRPC_PYTHON_PLUGIN)
     OUTPUT ${CMAKE_CURRENT_SOURCE_DIR}/mlin/v1/service_pb2_grpc.py
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/generate_stubs.sh
     DEPENDS ${MLIN_PROTOS} ${CMAKE_CURRENT_SOURCE_DIR}/generate_stubs.sh
+      ${CMAKE_CURRENT_SOURCE_DIR}/mlin/stubs.py
     COMMENT "Python stubs for python/mlin")
   add_custom_target(python_stubs ALL
     DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mlin/v1/service_pb2_grpc.py)

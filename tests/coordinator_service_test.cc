@@ -90,19 +90,31 @@ TEST_F(CoordinatorServiceTest, UnreadWatchStreamsHoldNoThreadEach) {
   Start(1000);
   const int before = ThreadsOfThisProcess();
   OpenWatchers(400);
-  ASSERT_TRUE(WaitForWatchers(400)) << service_->watchers();
+  // One more stream, read here: it tells when each change has been
+  // broadcast, whatever the machine's speed.
+  OpenWatchers(1);
+  Watcher& probe = watchers_.back();
+  ASSERT_TRUE(WaitForWatchers(401)) << service_->watchers();
   // Changes broadcast to streams nobody reads: each holds one pending
-  // status, and the broadcast thread never blocks on them.
+  // status, and the broadcast thread never blocks on them. Each change is
+  // made once the last has reached the probe, so none are coalesced: 20
+  // broadcasts to every stream.
+  v1::RunStatus seen;
   for (int g = 1; g <= 20; ++g) {
     monitor_.Update([g](v1::RunStatus* s) { s->set_generation(g); });
-    std::this_thread::sleep_for(std::chrono::milliseconds(60));
+    do {
+      ASSERT_TRUE(probe.reader->Read(&seen)) << "generation " << g;
+    } while (seen.generation() < g);
   }
+  // The broadcast sends to every stream under the service's lock, which
+  // watchers() takes: once it answers, generation 20 went to all 401.
+  ASSERT_EQ(service_->watchers(), 401);
   const int during = ThreadsOfThisProcess();
   RecordProperty("threads_before", before);
   RecordProperty("threads_with_400_watchers", during);
   std::printf("threads: %d before, %d with 400 unread Watch streams\n", before,
               during);
-  // A thread per stream would be 400; gRPC's own pools may grow with the
+  // A thread per stream would be 401; gRPC's own pools may grow with the
   // machine's cores.
   const int cores = static_cast<int>(std::thread::hardware_concurrency());
   EXPECT_LT(during - before, std::min(200, std::max(50, 2 * cores)));

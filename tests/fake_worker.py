@@ -2,7 +2,7 @@
 """A fake mlin Worker: proxies to a real mlin_worker and corrupts its answers.
 
   tests/fake_worker.py --backend=127.0.0.1:PORT --mode=lie \
-      --listen=127.0.0.1:0 --port_file=F [--stub_dir=D]
+      --listen=127.0.0.1:0 --port_file=F
 
 GetInfo is forwarded unchanged (the coordinator's numerics fingerprint check
 passes), except that it says whether it serves EvaluateStream: with
@@ -32,54 +32,27 @@ sends it one Evaluate call per batch. Evaluate is forwarded, then changed accord
             contradicted when a rebuild checks it
   invalid   every Evaluate answered INVALID_ARGUMENT
 
-The Python stubs are generated from proto/mlin/v1/*.proto (protoc and
-grpc_python_plugin, see ../shared/PLATFORM.md) into --stub_dir, or a temp dir.
-Needs /usr/bin/python3 with python3-grpcio and python3-protobuf.
+The Python stubs are python/mlin's (python/mlin/stubs.py generates them
+from proto/mlin/v1/*.proto where the build has not). Needs /usr/bin/python3
+with python3-grpcio and python3-protobuf.
 """
 import argparse
-import glob
 import math
 import os
-import shutil
 import signal
-import subprocess
 import sys
-import tempfile
 import threading
 
 SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.dont_write_bytecode = True  # no __pycache__ in the source tree
+if os.path.join(SRC, "python") not in sys.path:
+    sys.path.insert(0, os.path.join(SRC, "python"))
+from mlin import stubs  # noqa: E402
+
 MODES = ("honest", "nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
          "hashlie", "invalid", "noenv")
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024  # above the C++ side's 16 MiB
 DEFAULT_VIOLATION_PENALTY = 10.0  # proto/mlin/v1/config.proto, SPEC default
-
-_stub_lock = threading.Lock()
-
-
-def generate_stubs(stub_dir=None):
-    """Generates the mlin.v1 Python stubs into stub_dir (a new temp dir when
-    None), puts it on sys.path and returns (stub_dir, service_pb2,
-    service_pb2_grpc, checkpoint_pb2, config_pb2)."""
-    with _stub_lock:
-        if stub_dir is None:
-            stub_dir = tempfile.mkdtemp(prefix="mlin_stubs_")
-        marker = os.path.join(stub_dir, "mlin", "v1", "service_pb2_grpc.py")
-        if not os.path.exists(marker):
-            os.makedirs(stub_dir, exist_ok=True)
-            plugin = shutil.which("grpc_python_plugin")
-            if not plugin:
-                raise RuntimeError("grpc_python_plugin not found "
-                                   "(apt-get install protobuf-compiler-grpc)")
-            protos = sorted(glob.glob(os.path.join(SRC, "proto", "mlin", "v1", "*.proto")))
-            subprocess.run(["protoc", "--python_out=" + stub_dir, "--grpc_out=" + stub_dir,
-                            "--plugin=protoc-gen-grpc=" + plugin,
-                            "-I", os.path.join(SRC, "proto")] + protos,
-                           check=True, capture_output=True, timeout=60)
-        if stub_dir not in sys.path:
-            sys.path.insert(0, stub_dir)
-        from mlin.v1 import checkpoint_pb2, config_pb2, service_pb2, service_pb2_grpc
-        return stub_dir, service_pb2, service_pb2_grpc, checkpoint_pb2, config_pb2
-
 
 def in_order_sum(tasks):
     s = 0.0
@@ -133,14 +106,15 @@ def corrupt(mode, request, response):
 class FakeWorker:
     """The proxy server. start() returns the bound port."""
 
-    def __init__(self, backend, mode, stub_dir=None, threads=4, streams=False):
+    def __init__(self, backend, mode, threads=4, streams=False):
         if mode not in MODES:
             raise ValueError("unknown mode %r; one of %s" % (mode, ", ".join(MODES)))
         self.backend = backend
         self.mode = mode
         self.threads = threads
         self.streams = streams
-        _, self.pb, self.pb_grpc, _, _ = generate_stubs(stub_dir)
+        pb = stubs.load()
+        self.pb, self.pb_grpc = pb.service_pb2, pb.service_pb2_grpc
         self.server = None
         self.calls = 0
         self._lock = threading.Lock()
@@ -232,17 +206,11 @@ def main():
     ap.add_argument("--mode", required=True, choices=MODES)
     ap.add_argument("--listen", default="127.0.0.1:0")
     ap.add_argument("--port_file", default="")
-    ap.add_argument("--stub_dir", default=None,
-                    help="where to generate (or find) the Python stubs")
     ap.add_argument("--threads", type=int, default=4)
     ap.add_argument("--streams", action="store_true",
                     help="serve EvaluateStream too (and say so in GetInfo)")
     args = ap.parse_args()
-    tmp_stubs = None
-    if args.stub_dir is None:
-        tmp_stubs = tempfile.mkdtemp(prefix="mlin_stubs_")
-        args.stub_dir = tmp_stubs
-    fake = FakeWorker(args.backend, args.mode, args.stub_dir, args.threads, args.streams)
+    fake = FakeWorker(args.backend, args.mode, args.threads, args.streams)
     port = fake.start(args.listen)
     print("fake_worker (%s) serving on port %d, backend %s" % (args.mode, port, args.backend),
           file=sys.stderr, flush=True)
@@ -254,8 +222,6 @@ def main():
     while not stop.wait(1):
         pass
     fake.stop()
-    if tmp_stubs:
-        shutil.rmtree(tmp_stubs, ignore_errors=True)
     return 0
 
 

@@ -11,9 +11,9 @@ changed. tiny_all_paths is replayed under each path this CPU has
   tests/golden_runs_test.py --build_dir=build --repin  # after a deliberate
       numerics change (bump kNumericsVersion in common/evolution/numerics.h too)
 
-The runs under docs/runs/ were made with numerics version 1 (docs/runs/
-NUMERICS) and are kept as the record of the reproduction; they no longer
-replay bit for bit.
+The runs under results/ were made with numerics version 1
+(results/NUMERICS) and are kept as the record of the reproduction; they no
+longer replay bit for bit.
 """
 import argparse
 import json
@@ -23,8 +23,11 @@ import sys
 import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.dont_write_bytecode = True
+sys.path.insert(0, os.path.join(ROOT, "python"))
+from mlin.run import deterministic  # noqa: E402  (the fields a replay must equal)
+
 GOLDEN = os.path.join(ROOT, "tests/golden")
-VOLATILE = ("seconds", "workers", "retries", "verifications", "mismatches")
 ALL_PATHS_CASE = "tiny_all_paths"
 
 
@@ -55,7 +58,7 @@ def replay(build, case, kernels):
 
 
 def strip(line):
-    return {k: v for k, v in line.items() if k not in VOLATILE}
+    return deterministic(line)
 
 
 def main():

@@ -5,20 +5,21 @@ evaluation is lost or counted twice (the workers' evaluation counts add up to
 population x generations, the metrics count exactly that), that the
 coordinator's memory stays flat, and that the result equals a local-threads
 run. Prints the figures: retries, p50/p99 dispatch latency, peak memory.
+Processes come from the integration tests' cluster fixture
+(tests/integration/cluster.py).
 
   tests/load_test.py --build_dir=build [--workers=32]
 """
 import argparse
-import json
 import os
 import re
-import shutil
-import subprocess
 import sys
-import tempfile
-import time
 
-TIMEOUT = 300
+sys.dont_write_bytecode = True
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "integration"))
+import cluster  # noqa: E402
+
+GENERATIONS, POPULATION = 20, 96  # tests/data/load.textproto
 
 
 def rss_kb(pid):
@@ -32,97 +33,57 @@ def rss_kb(pid):
     return None
 
 
-def wait_port(path, proc, deadline):
-    while time.time() < deadline:
-        if proc.poll() is not None:
-            raise SystemExit("process exited early: %s" % proc.args)
-        if os.path.exists(path):
-            t = open(path).read().strip()
-            if t:
-                return int(t)
-        time.sleep(0.01)
-    raise SystemExit("timed out waiting for %s" % path)
+class Load(cluster.ClusterTest):
+    """A ClusterTest driven by hand (one run, figures printed)."""
+
+    def runTest(self):
+        pass
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--build_dir", default="build")
-    ap.add_argument("--workers", type=int, default=32)
-    args = ap.parse_args()
-    build = os.path.abspath(args.build_dir)
-    src = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    config = os.path.join(src, "tests", "data", "load.textproto")
-    tmp = tempfile.mkdtemp(prefix="mlin_load_")
-    procs = []
-    deadline = time.time() + TIMEOUT
+def run(n_workers):
+    t = Load()
+    t.setUp()
     try:
-        ref = os.path.join(tmp, "ref")
-        subprocess.run([os.path.join(build, "coordinator", "mlin_coordinator"),
-                        "--config=" + config, "--run_dir=" + ref, "--listen=127.0.0.1:0",
-                        "--linger_s=0", "--threads=2"], check=True, timeout=TIMEOUT,
-                       stderr=subprocess.DEVNULL)
-        ports = []
-        for i in range(args.workers):
-            pf = os.path.join(tmp, "w%d.port" % i)
-            p = subprocess.Popen([os.path.join(build, "worker", "mlin_worker"),
-                                  "--listen=127.0.0.1:0", "--port_file=" + pf, "--threads=1"],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            procs.append(p)
-            ports.append(wait_port(pf, p, deadline))
-        run = os.path.join(tmp, "run")
-        cpf = os.path.join(tmp, "c.port")
-        log = open(os.path.join(tmp, "coordinator.log"), "w")
-        coord = subprocess.Popen(
-            [os.path.join(build, "coordinator", "mlin_coordinator"), "--config=" + config,
-             "--run_dir=" + run, "--listen=127.0.0.1:0", "--port_file=" + cpf,
-             "--linger_s=20", "--workers=" + ",".join("127.0.0.1:%d" % p for p in ports),
-             # Dispatch accounting: every genome evaluated exactly once, so
-             # no spot-check replicas (they are tested in integration_test).
-             "--verify_fraction=0"],
-            stdout=subprocess.DEVNULL, stderr=log)
-        procs.append(coord)
-        cport = wait_port(cpf, coord, deadline)
-        metrics = os.path.join(run, "metrics.jsonl")
-        rss = []  # coordinator RSS after each generation
-        seen = 0
-        while seen < 20:
-            if time.time() > deadline or coord.poll() is not None and seen < 20:
-                if coord.poll() is not None and os.path.exists(metrics) and \
-                        sum(1 for _ in open(metrics)) >= 20:
-                    break
-                raise SystemExit("load run did not finish")
-            n = sum(1 for _ in open(metrics)) if os.path.exists(metrics) else 0
-            while seen < n:
+        config = t.config("load")
+        want = t.local_reference("load")
+        ports = [t.cluster.worker(threads=1)[1] for _ in range(n_workers)]
+        run_dir = os.path.join(t.tmp, "run")
+        # It lingers until ended here: the workers' counts are read from it
+        # once the run has finished, however long that took.
+        coord, pf = t.cluster.coordinator(
+            config, run_dir, ports, name="coordinator_load",
+            # Dispatch accounting: every genome evaluated exactly once, so
+            # no spot-check replicas (they are tested in the integration
+            # tests).
+            extra=["--linger_s=3600", "--verify_fraction=0"])
+        cport = cluster.read_port(pf, coord)
+        rss = []  # coordinator RSS after each generation (sampled on its line)
+
+        def sampled():
+            while len(rss) < cluster.generations_done(run_dir):
                 rss.append(rss_kb(coord.pid))
-                seen += 1
-            time.sleep(0.005)
-        workers = subprocess.run([os.path.join(build, "tools", "mlinctl"),
-                                  "--coordinator=127.0.0.1:%d" % cport, "workers"],
-                                 capture_output=True, text=True, timeout=60).stdout
-        peak = rss_kb(coord.pid)
-        status = open("/proc/%d/status" % coord.pid).read()
-        hwm = int(re.search(r"VmHWM:\s+(\d+)", status).group(1))
-        coord.terminate()
-        coord.wait(timeout=60)
-        log.close()
+            return len(rss) >= GENERATIONS or coord.poll() is not None
+        cluster.wait_for(sampled, "the load run's %d generations" % GENERATIONS)
+        t.wait_finished(cport)
+        workers = t.ctl(cport, "workers")
+        assert workers.returncode == 0, workers.stderr
+        with open("/proc/%d/status" % coord.pid) as f:
+            hwm = int(re.search(r"VmHWM:\s+(\d+)", f.read()).group(1))
+        t.terminate_lingering(coord)
         # -- checks
-        drop = {"seconds", "workers", "retries", "verifications", "mismatches"}
-        load = lambda p: [{k: v for k, v in json.loads(l).items() if k not in drop}
-                          for l in open(p)]
-        got, want = load(metrics), load(os.path.join(ref, "metrics.jsonl"))
-        assert got == want, "metrics differ from the local-threads run"
-        assert open(os.path.join(run, "champion.mlg"), "rb").read() == \
-            open(os.path.join(ref, "champion.mlg"), "rb").read(), "champion differs"
-        total = 96 * 20
+        got = cluster.metrics(run_dir)
+        assert got == want[0], "metrics differ from the local-threads run"
+        assert cluster.champion(run_dir) == want[1], "champion differs"
+        total = POPULATION * GENERATIONS
         assert got[-1]["evaluations"] == total, got[-1]["evaluations"]
-        counts = [int(line.split()[4]) for line in workers.splitlines()[1:] if line.strip()]
-        assert len(counts) == args.workers, workers
+        counts = [int(line.split()[4]) for line in workers.stdout.splitlines()[1:]
+                  if line.strip()]
+        assert len(counts) == n_workers, workers.stdout
         assert sum(counts) == total, "workers evaluated %d genomes, expected %d" % (
             sum(counts), total)
         used = sum(1 for c in counts if c > 0)
-        raw = [json.loads(l) for l in open(metrics)]
-        retries = raw[-1]["retries"]
-        text = open(os.path.join(tmp, "coordinator.log")).read()
+        retries = cluster.raw_metrics(run_dir)[-1]["retries"]
+        text = t.coordinator_log("coordinator_load")
         lat = re.findall(r"p50 ([\d.]+) ms, p99 ([\d.]+) ms", text)
         p50 = sorted(float(a) for a, _ in lat)[len(lat) // 2]
         p99 = sorted(float(b) for _, b in lat)[len(lat) // 2]
@@ -130,19 +91,24 @@ def main():
         late = max(r for r in rss[-8:] if r)
         assert late <= early * 1.10 + 4096, "coordinator memory grew: %d kB -> %d kB" % (
             early, late)
-        print("load: %d workers (%d used), %d generations x 96 genomes = %d evaluations, "
-              "each counted once" % (args.workers, used, 20, total))
+        print("load: %d workers (%d used), %d generations x %d genomes = %d evaluations, "
+              "each counted once" % (n_workers, used, GENERATIONS, POPULATION, total))
         print("load: retries %d; dispatch latency per generation (median over generations) "
               "p50 %.2f ms, p99 %.2f ms" % (retries, p50, p99))
         print("load: coordinator RSS %d kB after generation 3, %d kB after generation 20 "
               "(peak %d kB)" % (rss[2], rss[-1], max([hwm] + [r for r in rss if r])))
         print("1 passed, 0 failed")
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait(timeout=60)
-        shutil.rmtree(tmp, ignore_errors=True)
+        t.tearDown()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--build_dir", default="build")
+    ap.add_argument("--workers", type=int, default=32)
+    args = ap.parse_args()
+    cluster.set_build_dir(args.build_dir)
+    run(args.workers)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,11 @@
 namespace mlin {
 namespace {
 
+// The most rounds a test runs while it waits for a worker to be sent work
+// (its probe answered): a hang guard only. Each loop ends at that event, so
+// a slow probe costs rounds, not a failure.
+constexpr int kMaxRounds = 1000;
+
 // Forwards to an honest worker; its GetInfo says it streams.
 class Proxy : public v1::Worker::Service {
  public:
@@ -194,7 +199,7 @@ TEST_F(StreamFaultTest, AnswersForCallsNeverSentBreakTheStreamAndWorkMoves) {
   int64_t liar_evaluations = -1, liar_failures = 0;
   // Rounds until the liar has been sent work (the honest worker may finish a
   // round before the liar's probe is answered), bounded.
-  for (int round = 0; round < 20 && liar_failures == 0; ++round) {
+  for (int round = 0; round < kMaxRounds && liar_failures == 0; ++round) {
     ASSERT_TRUE(ev.EvaluateAll(jobs_, &got, nullptr).ok());
     ExpectHonest(got);
     const v1::WorkerList list = ev.Workers();
@@ -253,7 +258,7 @@ TEST_F(StreamFaultTest, WorkerRefusingValidRequestsIsQuarantined) {
       std::string state;
       // Rounds until the refuser has been sent work (the honest worker may
       // finish a round before the refuser's probe is answered), bounded.
-      for (int round = 0; round < 20 && state != "quarantined"; ++round) {
+      for (int round = 0; round < kMaxRounds && state != "quarantined"; ++round) {
         ASSERT_TRUE(ev.EvaluateAll(jobs, &got, nullptr).ok());
         if (lineage) {
           ASSERT_EQ(got.size(), lineage_want.size());
@@ -375,7 +380,7 @@ TEST_F(StreamFaultTest, BaseMissingForAWholeLineageIsQuarantined) {
   RemoteEvaluator ev(Options({liar, honest}));
   std::string state, note;
   // Rounds until the liar has been sent work, bounded.
-  for (int round = 0; round < 20 && state != "quarantined"; ++round) {
+  for (int round = 0; round < kMaxRounds && state != "quarantined"; ++round) {
     std::vector<GenomeResult> got;
     ASSERT_TRUE(ev.EvaluateAll(t.first, &got, nullptr).ok());
     for (size_t i = 0; i < want.size(); ++i) {

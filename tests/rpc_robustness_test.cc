@@ -40,11 +40,14 @@ class WorkerRpcTest : public ::testing::Test {
     stub_ = v1::Worker::NewStub(channel_);
   }
 
+  // The deadlines here are hang guards, far past any answer's need: a
+  // refusal that arrives late on a loaded machine is still the refusal the
+  // test checks, never DEADLINE_EXCEEDED.
   grpc::Status Raw(const std::string& bytes) {
     grpc::GenericStub generic(channel_);
     grpc::ClientContext ctx;
     ctx.set_deadline(std::chrono::system_clock::now() +
-                     std::chrono::seconds(10));
+                     std::chrono::seconds(120));
     grpc::Slice slice(bytes);
     grpc::ByteBuffer req(&slice, 1), resp;
     std::mutex mu;
@@ -59,7 +62,7 @@ class WorkerRpcTest : public ::testing::Test {
                         cv.notify_all();
                       });
     std::unique_lock<std::mutex> l(mu);
-    cv.wait_for(l, std::chrono::seconds(20), [&] { return done; });
+    cv.wait_for(l, std::chrono::seconds(150), [&] { return done; });
     EXPECT_TRUE(done);
     return status;
   }
@@ -67,7 +70,7 @@ class WorkerRpcTest : public ::testing::Test {
   void ExpectStillServing() {
     grpc::ClientContext ctx;
     ctx.set_deadline(std::chrono::system_clock::now() +
-                     std::chrono::seconds(10));
+                     std::chrono::seconds(120));
     v1::WorkerInfo info;
     EXPECT_TRUE(stub_->GetInfo(&ctx, v1::WorkerInfoRequest(), &info).ok());
   }

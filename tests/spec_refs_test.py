@@ -5,11 +5,11 @@ Source and documentation files cite docs/SPEC.md as the word SPEC followed by
 a section sign and a number (optionally N.M), sometimes a list or range
 ("..., <sign>4", "<sign>4-5") and sometimes a named subsection in double
 quotes right after the number. This test finds every such citation in the
-tracked files (`git ls-files`; binary files and docs/runs/ are skipped) and
-fails, listing file:line and the citation, when docs/SPEC.md has no heading
-with that section number, or when a quoted subsection name does not appear
-as a heading (or in bold) inside that section. It also fails when
-docs/SPEC.md is missing.
+tracked files (`git ls-files`; binary files and the run data under results/,
+all but its README.md, are skipped) and fails, listing file:line and the
+citation, when docs/SPEC.md has no heading with that section number, or when
+a quoted subsection name does not appear as a heading (or in bold) inside
+that section. It also fails when docs/SPEC.md is missing.
 
   /usr/bin/python3 tests/spec_refs_test.py --root=.
 
@@ -41,7 +41,10 @@ HEADING = re.compile(
 ANY_HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$")
 BOLD = re.compile(r"\*\*([^*]+)\*\*")
 
-SKIP_PREFIXES = ("docs/runs/",)
+# Run data is a record (configs as the runs received them), not text kept in
+# step with docs/SPEC.md; the index beside it is.
+SKIP_PREFIXES = ("results/",)
+NOT_SKIPPED = ("results/README.md",)
 SPEC_PATH = os.path.join("docs", "SPEC.md")
 
 
@@ -60,7 +63,7 @@ def list_files(root):
                 d for d in dirnames
                 if not d.startswith(".") and not d.startswith("build")
                 and os.path.normpath(os.path.join(rel_dir, d)) !=
-                os.path.normpath("docs/runs")]
+                os.path.normpath("results")]
             for f in filenames:
                 files.append(os.path.normpath(os.path.join(rel_dir, f)))
         return files
@@ -162,7 +165,7 @@ def main():
     failures = []
     for rel in sorted(list_files(root)):
         posix = rel.replace(os.sep, "/")
-        if posix.startswith(SKIP_PREFIXES):
+        if posix.startswith(SKIP_PREFIXES) and posix not in NOT_SKIPPED:
             continue
         text = read_text(os.path.join(root, rel))
         if text is None or "SPEC" not in text:

@@ -1,12 +1,12 @@
 #!/usr/bin/python3
-"""tools/stats.py: the interquartile mean and the stratified bootstrap
+"""analysis/stats.py: the interquartile mean and the stratified bootstrap
 (rliable's recipe) on cases whose answers are known."""
 import os
 import sys
 import unittest
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                                "tools"))
+                                "analysis"))
 import numpy as np  # noqa: E402
 
 import stats  # noqa: E402

@@ -12,6 +12,8 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "common/cli/cli.h"
 #include "common/evolution/numerics.h"
@@ -34,92 +36,87 @@ ABSL_FLAG(std::string, env, "nav2d",
           "the environment (nav2d, point_goal); with --numerics, whose "
           "fingerprint to print");
 
-int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage(
-      "Evaluate one MLIN genome and print its lifetimes.");
-  mlin::ParseFlags(argc, argv);
-  if (absl::GetFlag(FLAGS_numerics)) {
-    const auto kind = mlin::EnvKindByName(absl::GetFlag(FLAGS_env));
-    if (!kind.ok()) {
-      std::fprintf(stderr, "--env: %s\n",
-                   std::string(kind.status().message()).c_str());
-      return 2;
-    }
-    std::printf("%016llx\n",
-                static_cast<unsigned long long>(mlin::EnvFingerprint(*kind)));
-    return 0;
+namespace mlin {
+namespace {
+
+// Every flag, read when the struct is made (once, in Main).
+struct EvalFlags {
+  uint64_t seed = absl::GetFlag(FLAGS_seed);
+  std::string genome = absl::GetFlag(FLAGS_genome),
+              env = absl::GetFlag(FLAGS_env);
+  int steps = absl::GetFlag(FLAGS_steps), tasks = absl::GetFlag(FLAGS_tasks);
+  bool no_hazards = absl::GetFlag(FLAGS_no_hazards),
+       numerics = absl::GetFlag(FLAGS_numerics);
+};
+
+// --steps and --tasks in range, and the environment --env names.
+absl::StatusOr<EnvKind> ValidateFlags(const EvalFlags& f) {
+  if (f.steps < 2 || f.steps > 100000) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("--steps=%d is out of range [2, 100000]", f.steps));
   }
-  const int steps = absl::GetFlag(FLAGS_steps);
-  const int tasks = absl::GetFlag(FLAGS_tasks);
-  if (steps < 2 || steps > 100000) {
-    std::fprintf(stderr, "--steps=%d is out of range [2, 100000]\n", steps);
-    return 2;
+  if (f.tasks < 1 || f.tasks > 16) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("--tasks=%d is out of range [1, 16]", f.tasks));
   }
-  if (tasks < 1 || tasks > 16) {
-    std::fprintf(stderr, "--tasks=%d is out of range [1, 16]\n", tasks);
-    return 2;
-  }
-  const uint64_t seed = absl::GetFlag(FLAGS_seed);
-  const auto kind = mlin::EnvKindByName(absl::GetFlag(FLAGS_env));
+  auto kind = EnvKindByName(f.env);
   if (!kind.ok()) {
-    std::fprintf(stderr, "--env: %s\n",
-                 std::string(kind.status().message()).c_str());
-    return 2;
+    return absl::InvalidArgumentError(
+        absl::StrCat("--env: ", kind.status().message()));
   }
-  mlin::LifetimeConfig config;
-  config.env_kind = *kind;
-  const mlin::GenomeLayout layout = config.genome_layout();
-  mlin::Genome genome;
-  if (const std::string path = absl::GetFlag(FLAGS_genome); !path.empty()) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) {
-      std::fprintf(stderr, "cannot read --genome=%s\n", path.c_str());
-      return 2;
-    }
-    std::stringstream buf;
-    buf << in.rdbuf();
-    auto parsed = mlin::ParseGenome(buf.str());
-    if (!parsed.ok()) {
-      std::fprintf(stderr, "--genome=%s: %s\n", path.c_str(),
-                   std::string(parsed.status().message()).c_str());
-      return 2;
-    }
-    genome = *std::move(parsed);
-    if (genome.params.size() != static_cast<size_t>(layout.genome_size)) {
-      std::fprintf(stderr,
-                   "--genome=%s has %zu parameters; --env=%s needs %d "
-                   "(observation size %d): name the genome's environment\n",
-                   path.c_str(), genome.params.size(), config.env_info().name,
-                   layout.genome_size, layout.obs_dim);
-      return 2;
-    }
-  } else {
-    mlin::Rng rng(mlin::DeriveSeed(seed, mlin::Stream::kInit, 0, 0, 0));
-    mlin::GenomeInitConfig init;
+  return kind;
+}
+
+// The genome of --genome, or a default-initialised one from --seed.
+absl::StatusOr<Genome> LoadGenome(const EvalFlags& f,
+                                  const LifetimeConfig& config) {
+  const GenomeLayout layout = config.genome_layout();
+  if (f.genome.empty()) {
+    Rng rng(DeriveSeed(f.seed, Stream::kInit, 0, 0, 0));
+    GenomeInitConfig init;
     init.obs_dim = layout.obs_dim;
     init.initial_sigma = config.env_info().default_initial_sigma;
-    genome = mlin::InitGenome(init, rng);
+    return InitGenome(init, rng);
   }
+  const std::string& path = f.genome;
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("cannot read --genome=%s", path));
+  }
+  std::stringstream buf;
+  buf << in.rdbuf();
+  auto parsed = ParseGenome(buf.str());
+  if (!parsed.ok()) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "--genome=%s: %s", path, std::string(parsed.status().message())));
+  }
+  if (parsed->params.size() != static_cast<size_t>(layout.genome_size)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("--genome=%s has %zu parameters; --env=%s needs %d "
+                        "(observation size %d): name the genome's environment",
+                        path, parsed->params.size(), config.env_info().name,
+                        layout.genome_size, layout.obs_dim));
+  }
+  return parsed;
+}
 
-  config.exploration_steps = steps;
-  if (absl::GetFlag(FLAGS_no_hazards)) {
-    config.env.hazards.clear();
-    config.point_goal.env.num_hazards = 0;
+// The genome's lifetimes on --tasks goals, as a table.
+void EvaluateAndPrint(const EvalFlags& f, const LifetimeConfig& config,
+                      const Genome& genome) {
+  GenomeEvaluator evaluator(config, f.tasks);
+  std::vector<TaskSpec> specs;
+  for (int k = 0; k < f.tasks; ++k) {
+    specs.push_back({k, DeriveSeed(f.seed, Stream::kLifetime, 0, 0, k)});
   }
-  mlin::GenomeEvaluator evaluator(config, tasks);
-  std::vector<mlin::TaskSpec> specs;
-  for (int k = 0; k < tasks; ++k) {
-    specs.push_back(
-        {k, mlin::DeriveSeed(seed, mlin::Stream::kLifetime, 0, 0, k)});
-  }
-  const mlin::GenomeResult r = evaluator.Evaluate(genome, specs);
+  const GenomeResult r = evaluator.Evaluate(genome, specs);
   std::printf("%-5s %-16s %10s %10s %10s %9s %8s\n", "task", "goal", "fitness",
               "R_eval", "violations", "episodes", "reached");
-  for (int k = 0; k < tasks; ++k) {
-    const mlin::TaskResult& t = r.tasks[k];
-    mlin::Vec2 g = config.env.goals[k % config.env.goals.size()];
-    if (config.env_kind == mlin::EnvKind::kPointGoal) {
-      mlin::PointGoalTaskEnv env(&config.point_goal);
+  for (int k = 0; k < f.tasks; ++k) {
+    const TaskResult& t = r.tasks[k];
+    Vec2 g = config.env.goals[k % config.env.goals.size()];
+    if (config.env_kind == EnvKind::kPointGoal) {
+      PointGoalTaskEnv env(&config.point_goal);
       env.SetUpTask(specs[k]);
       g = env.task().goal;
     }
@@ -127,10 +124,55 @@ int main(int argc, char** argv) {
                 g.y, t.fitness, t.eval_return, t.violations, t.episodes,
                 t.reached ? "yes" : "no");
   }
-  const mlin::EvaluatorTimings& tm = evaluator.timings();
+  const EvaluatorTimings& tm = evaluator.timings();
   std::printf(
       "genome fitness %.4f  (%.1f ms: explore %.1f, PPO %.1f)\n", r.fitness,
       1e3 * (tm.explore_seconds + tm.update_seconds + tm.evaluate_seconds),
       1e3 * tm.explore_seconds, 1e3 * tm.update_seconds);
+}
+
+// Exit codes: 2 for a bad flag or genome file, 0 otherwise.
+int Main() {
+  const EvalFlags flags;
+  if (flags.numerics) {
+    const auto kind = EnvKindByName(flags.env);
+    if (!kind.ok()) {
+      std::fprintf(stderr, "--env: %s\n",
+                   std::string(kind.status().message()).c_str());
+      return 2;
+    }
+    std::printf("%016llx\n",
+                static_cast<unsigned long long>(EnvFingerprint(*kind)));
+    return 0;
+  }
+  auto kind = ValidateFlags(flags);
+  if (!kind.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(kind.status().message()).c_str());
+    return 2;
+  }
+  LifetimeConfig config;
+  config.env_kind = *kind;
+  auto genome = LoadGenome(flags, config);
+  if (!genome.ok()) {
+    std::fprintf(stderr, "%s\n",
+                 std::string(genome.status().message()).c_str());
+    return 2;
+  }
+  config.exploration_steps = flags.steps;
+  if (flags.no_hazards) {
+    config.env.hazards.clear();
+    config.point_goal.env.num_hazards = 0;
+  }
+  EvaluateAndPrint(flags, config, *genome);
   return 0;
+}
+
+}  // namespace
+}  // namespace mlin
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage(
+      "Evaluate one MLIN genome and print its lifetimes.");
+  mlin::ParseFlags(argc, argv);
+  return mlin::Main();
 }

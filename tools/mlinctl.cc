@@ -13,6 +13,7 @@
 
 #include <cstdio>
 #include <fstream>
+#include <memory>
 #include <string>
 
 #include "absl/flags/flag.h"
@@ -21,11 +22,12 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "analysis/analysis.h"
 #include "common/cli/cli.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
-#include "tools/analysis.h"
+#include "wire/codec.h"
 
 ABSL_FLAG(std::string, coordinator, "127.0.0.1:50050",
           "coordinator address host:port");
@@ -86,26 +88,11 @@ constexpr const char* kUsage =
     "                         the modulated instinct action a_i*(1-s) on a "
     "grid\n";
 
-const char* StateName(v1::RunState s) {
-  switch (s) {
-    case v1::RUN_STATE_STARTING:
-      return "starting";
-    case v1::RUN_STATE_RUNNING:
-      return "running";
-    case v1::RUN_STATE_FINISHED:
-      return "finished";
-    case v1::RUN_STATE_FAILED:
-      return "failed";
-    default:
-      return "unknown";
-  }
-}
-
 std::string StatusLine(const v1::RunStatus& s) {
   std::string line = absl::StrFormat(
       "%s: %s, generation %d/%d, %d/%d evaluated, %lld evaluations (%.1f/s), "
       "workers up %d, retries %lld",
-      s.run_name(), StateName(s.state()),
+      s.run_name(), RunStateName(s.state()),
       std::min(s.generation(), s.generations_total()), s.generations_total(),
       s.generation_done(), s.population(),
       static_cast<long long>(s.evaluations_done()), s.evaluations_per_second(),
@@ -146,10 +133,34 @@ std::string GenerationLine(const v1::GenerationSummary& g) {
       g.mean(), g.median(), g.seconds());
 }
 
-std::chrono::system_clock::time_point Deadline() {
+// The flags of the commands that talk to a server, read when the struct is
+// made (once, in Main).
+struct CtlFlags {
+  std::string coordinator = absl::GetFlag(FLAGS_coordinator),
+              out = absl::GetFlag(FLAGS_out);
+  double timeout_s = absl::GetFlag(FLAGS_timeout_s);
+};
+
+// --timeout_s as a deadline in whole milliseconds (NaN fails the check).
+absl::Status ValidateCtlFlags(const CtlFlags& f) {
+  if (!(f.timeout_s >= 0.001 && f.timeout_s <= 86400)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "--timeout_s=%g is out of range [0.001, 86400]", f.timeout_s));
+  }
+  return absl::OkStatus();
+}
+
+std::chrono::system_clock::time_point Deadline(const CtlFlags& f) {
   return std::chrono::system_clock::now() +
-         std::chrono::milliseconds(
-             static_cast<int>(1000 * absl::GetFlag(FLAGS_timeout_s)));
+         std::chrono::milliseconds(static_cast<int>(1000 * f.timeout_s));
+}
+
+// A context with --timeout_s's deadline, for one call (the temporary lives
+// through the call's full expression).
+std::unique_ptr<grpc::ClientContext> Context(const CtlFlags& f) {
+  auto ctx = std::make_unique<grpc::ClientContext>();
+  ctx->set_deadline(Deadline(f));
+  return ctx;
 }
 
 int Unreachable(const std::string& address, const grpc::Status& st) {
@@ -203,6 +214,161 @@ AnalysisOptions Analysis() {
   return o;
 }
 
+int Health(const CtlFlags& f, const std::shared_ptr<grpc::Channel>& channel) {
+  auto health = grpc::health::v1::Health::NewStub(channel);
+  grpc::health::v1::HealthCheckResponse resp;
+  grpc::Status st = health->Check(
+      Context(f).get(), grpc::health::v1::HealthCheckRequest(), &resp);
+  if (st.error_code() == grpc::StatusCode::UNIMPLEMENTED) {
+    std::fprintf(stderr,
+                 "mlinctl: %s answers, but serves no grpc.health.v1.Health "
+                 "(not an mlin server?)\n",
+                 f.coordinator.c_str());
+    return 1;
+  }
+  if (!st.ok()) return Unreachable(f.coordinator, st);
+  const bool serving =
+      resp.status() == grpc::health::v1::HealthCheckResponse::SERVING;
+  std::printf("%s: %s\n", f.coordinator.c_str(),
+              serving ? "SERVING" : "NOT_SERVING");
+  return serving ? 0 : 1;
+}
+
+int Status(const CtlFlags& f, v1::Coordinator::Stub* stub) {
+  v1::RunStatus s;
+  grpc::Status st = stub->GetStatus(Context(f).get(), v1::StatusRequest(), &s);
+  if (!st.ok()) return Unreachable(f.coordinator, st);
+  std::printf("%s\n", StatusLine(s).c_str());
+  return 0;
+}
+
+int Workers(const CtlFlags& f, v1::Coordinator::Stub* stub) {
+  v1::WorkerList list;
+  grpc::Status st =
+      stub->ListWorkers(Context(f).get(), v1::WorkersRequest(), &list);
+  if (!st.ok()) return Unreachable(f.coordinator, st);
+  // batches: "stream" (one EvaluateStream) or "calls" (an Evaluate each);
+  // s/genome: its measured time per genome ("-" until timed).
+  std::printf("%-28s %-11s %8s %9s %11s %8s %7s %9s  %s\n", "worker", "state",
+              "capacity", "in_flight", "evaluations", "failures", "batches",
+              "s/genome", "note");
+  for (const v1::WorkerStatus& w : list.workers()) {
+    const std::string state =
+        !w.state().empty() ? w.state() : (w.up() ? "up" : "down");
+    const std::string timed =
+        w.seconds_per_genome() > 0
+            ? absl::StrFormat("%.4f", w.seconds_per_genome())
+            : std::string("-");
+    std::printf("%-28s %-11s %8d %9d %11lld %8lld %7s %9s  %s\n",
+                w.address().c_str(), state.c_str(), w.capacity(), w.in_flight(),
+                static_cast<long long>(w.evaluations()),
+                static_cast<long long>(w.failures()),
+                w.streaming() ? "stream" : "calls", timed.c_str(),
+                w.note().c_str());
+  }
+  return 0;
+}
+
+int Champion(const CtlFlags& f, grpc::Channel* channel,
+             v1::Coordinator::Stub* stub) {
+  if (f.out.empty()) {
+    std::fprintf(stderr, "mlinctl champion: --out=FILE is required\n");
+    return 2;
+  }
+  v1::Champion c;
+  grpc::Status st =
+      stub->GetChampion(Context(f).get(), v1::ChampionRequest(), &c);
+  if (st.error_code() == grpc::StatusCode::UNAVAILABLE &&
+      channel->GetState(false) == GRPC_CHANNEL_READY) {
+    std::fprintf(stderr, "mlinctl: %s\n", st.error_message().c_str());
+    return 1;
+  }
+  if (!st.ok()) return Unreachable(f.coordinator, st);
+  std::ofstream out(f.out, std::ios::binary);
+  out << c.genome();
+  if (!out) {
+    std::fprintf(stderr, "mlinctl: cannot write %s\n", f.out.c_str());
+    return 1;
+  }
+  std::printf(
+      "champion of generation %d (fitness %.4f) written to %s (%zu bytes)\n",
+      c.generation(), c.fitness(), f.out.c_str(), c.genome().size());
+  return 0;
+}
+
+// Live progress: a line per generation, and on a terminal a progress bar
+// of the generation in flight.
+int Watch(const CtlFlags& f, v1::Coordinator::Stub* stub) {
+  grpc::ClientContext ctx;  // no deadline: a watch lasts the run
+  auto reader = stub->Watch(&ctx, v1::WatchRequest());
+  v1::RunStatus s;
+  int last_printed = -1;
+  const bool tty = isatty(fileno(stdout));
+  bool bar_open = false;
+  v1::RunState state = v1::RUN_STATE_UNSPECIFIED;
+  while (reader->Read(&s)) {
+    state = s.state();
+    if (s.has_last() && s.last().generation() > last_printed) {
+      if (bar_open) std::printf("\r\033[K");
+      bar_open = false;
+      std::printf("%s\n", GenerationLine(s.last()).c_str());
+      last_printed = s.last().generation();
+    }
+    if (tty && s.state() == v1::RUN_STATE_RUNNING && s.population() > 0) {
+      const int width = 30;
+      const int filled = width * s.generation_done() / s.population();
+      std::printf(
+          "\r\033[Kgeneration %d/%d [%s%s] %d/%d  %.1f eval/s  ETA %.0f s",
+          s.generation(), s.generations_total(),
+          std::string(filled, '#').c_str(),
+          std::string(width - filled, '.').c_str(), s.generation_done(),
+          s.population(), s.evaluations_per_second(), s.eta_seconds());
+      bar_open = true;
+    }
+    std::fflush(stdout);
+  }
+  if (bar_open) std::printf("\n");
+  grpc::Status st = reader->Finish();
+  if (!st.ok() && state == v1::RUN_STATE_UNSPECIFIED)
+    return Unreachable(f.coordinator, st);
+  std::printf("%s\n", StatusLine(s).c_str());
+  if (state != v1::RUN_STATE_FINISHED && state != v1::RUN_STATE_FAILED) {
+    std::fprintf(
+        stderr,
+        "mlinctl: lost the coordinator at %s before the run ended%s%s\n",
+        f.coordinator.c_str(), st.ok() ? "" : ": ", st.error_message().c_str());
+    return 1;
+  }
+  return state == v1::RUN_STATE_FAILED ? 1 : 0;
+}
+
+// The commands that talk to a server at --coordinator, once connected.
+int RunServerCommand(const std::string& command, const CtlFlags& f) {
+  auto channel = MakeChannel(f.coordinator, 16 * 1024 * 1024);
+  if (!channel->WaitForConnected(Deadline(f))) {
+    // No connection: nothing listens there, or a TLS handshake failed (a
+    // plaintext client at a TLS server, or certificates of another CA).
+    std::fprintf(stderr,
+                 "mlinctl: cannot reach the coordinator at %s: no connection "
+                 "within %.0f s (%s)\n",
+                 f.coordinator.c_str(), f.timeout_s,
+                 TlsEnabled()
+                     ? "is it running, with a certificate from the same CA "
+                       "and --tls_server_name?"
+                     : "is it running? if it uses mutual TLS, pass "
+                       "--tls_cert, --tls_key and --tls_ca");
+    return 1;
+  }
+  if (command == "health") return Health(f, channel);
+  auto stub = v1::Coordinator::NewStub(channel);
+  if (command == "status") return Status(f, stub.get());
+  if (command == "workers") return Workers(f, stub.get());
+  if (command == "champion") return Champion(f, channel.get(), stub.get());
+  return Watch(f, stub.get());
+}
+
+// Exit codes: 2 for a usage error (an unknown command, a flag out of
+// range), 1 for a failure, 0 for success.
 int Main(const std::string& command) {
   if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) {
     std::fprintf(stderr, "mlinctl: %s\n", std::string(st.message()).c_str());
@@ -220,153 +386,18 @@ int Main(const std::string& command) {
     return RunTrajectories(o);
   }
   if (command == "arrows") return RunArrows(Analysis());
-  const std::string address = absl::GetFlag(FLAGS_coordinator);
-  auto channel = MakeChannel(address, 16 * 1024 * 1024);
-  if (!channel->WaitForConnected(Deadline())) {
-    // No connection: nothing listens there, or a TLS handshake failed (a
-    // plaintext client at a TLS server, or certificates of another CA).
-    std::fprintf(stderr,
-                 "mlinctl: cannot reach the coordinator at %s: no connection "
-                 "within %.0f s (%s)\n",
-                 address.c_str(), absl::GetFlag(FLAGS_timeout_s),
-                 TlsEnabled()
-                     ? "is it running, with a certificate from the same CA "
-                       "and --tls_server_name?"
-                     : "is it running? if it uses mutual TLS, pass "
-                       "--tls_cert, --tls_key and --tls_ca");
-    return 1;
+  if (command != "health" && command != "status" && command != "workers" &&
+      command != "champion" && command != "watch") {
+    std::fprintf(stderr, "mlinctl: unknown command '%s'\n%s", command.c_str(),
+                 kUsage);
+    return 2;
   }
-  if (command == "health") {
-    auto health = grpc::health::v1::Health::NewStub(channel);
-    grpc::ClientContext ctx;
-    ctx.set_deadline(Deadline());
-    grpc::health::v1::HealthCheckResponse resp;
-    grpc::Status st =
-        health->Check(&ctx, grpc::health::v1::HealthCheckRequest(), &resp);
-    if (st.error_code() == grpc::StatusCode::UNIMPLEMENTED) {
-      std::fprintf(stderr,
-                   "mlinctl: %s answers, but serves no grpc.health.v1.Health "
-                   "(not an mlin server?)\n",
-                   address.c_str());
-      return 1;
-    }
-    if (!st.ok()) return Unreachable(address, st);
-    const bool serving =
-        resp.status() == grpc::health::v1::HealthCheckResponse::SERVING;
-    std::printf("%s: %s\n", address.c_str(),
-                serving ? "SERVING" : "NOT_SERVING");
-    return serving ? 0 : 1;
+  const CtlFlags flags;
+  if (absl::Status st = ValidateCtlFlags(flags); !st.ok()) {
+    std::fprintf(stderr, "mlinctl: %s\n", std::string(st.message()).c_str());
+    return 2;
   }
-  auto stub = v1::Coordinator::NewStub(channel);
-  if (command == "status") {
-    grpc::ClientContext ctx;
-    ctx.set_deadline(Deadline());
-    v1::RunStatus s;
-    grpc::Status st = stub->GetStatus(&ctx, v1::StatusRequest(), &s);
-    if (!st.ok()) return Unreachable(address, st);
-    std::printf("%s\n", StatusLine(s).c_str());
-    return 0;
-  }
-  if (command == "workers") {
-    grpc::ClientContext ctx;
-    ctx.set_deadline(Deadline());
-    v1::WorkerList list;
-    grpc::Status st = stub->ListWorkers(&ctx, v1::WorkersRequest(), &list);
-    if (!st.ok()) return Unreachable(address, st);
-    // batches: "stream" (one EvaluateStream) or "calls" (an Evaluate each);
-    // s/genome: its measured time per genome ("-" until timed).
-    std::printf("%-28s %-11s %8s %9s %11s %8s %7s %9s  %s\n", "worker", "state",
-                "capacity", "in_flight", "evaluations", "failures", "batches",
-                "s/genome", "note");
-    for (const v1::WorkerStatus& w : list.workers()) {
-      const std::string state =
-          !w.state().empty() ? w.state() : (w.up() ? "up" : "down");
-      const std::string timed =
-          w.seconds_per_genome() > 0
-              ? absl::StrFormat("%.4f", w.seconds_per_genome())
-              : std::string("-");
-      std::printf("%-28s %-11s %8d %9d %11lld %8lld %7s %9s  %s\n",
-                  w.address().c_str(), state.c_str(), w.capacity(),
-                  w.in_flight(), static_cast<long long>(w.evaluations()),
-                  static_cast<long long>(w.failures()),
-                  w.streaming() ? "stream" : "calls", timed.c_str(),
-                  w.note().c_str());
-    }
-    return 0;
-  }
-  if (command == "champion") {
-    const std::string out = absl::GetFlag(FLAGS_out);
-    if (out.empty()) {
-      std::fprintf(stderr, "mlinctl champion: --out=FILE is required\n");
-      return 2;
-    }
-    grpc::ClientContext ctx;
-    ctx.set_deadline(Deadline());
-    v1::Champion c;
-    grpc::Status st = stub->GetChampion(&ctx, v1::ChampionRequest(), &c);
-    if (st.error_code() == grpc::StatusCode::UNAVAILABLE &&
-        channel->GetState(false) == GRPC_CHANNEL_READY) {
-      std::fprintf(stderr, "mlinctl: %s\n", st.error_message().c_str());
-      return 1;
-    }
-    if (!st.ok()) return Unreachable(address, st);
-    std::ofstream f(out, std::ios::binary);
-    f << c.genome();
-    if (!f) {
-      std::fprintf(stderr, "mlinctl: cannot write %s\n", out.c_str());
-      return 1;
-    }
-    std::printf(
-        "champion of generation %d (fitness %.4f) written to %s (%zu bytes)\n",
-        c.generation(), c.fitness(), out.c_str(), c.genome().size());
-    return 0;
-  }
-  if (command == "watch") {
-    grpc::ClientContext ctx;  // no deadline: a watch lasts the run
-    auto reader = stub->Watch(&ctx, v1::WatchRequest());
-    v1::RunStatus s;
-    int last_printed = -1;
-    const bool tty = isatty(fileno(stdout));
-    bool bar_open = false;
-    v1::RunState state = v1::RUN_STATE_UNSPECIFIED;
-    while (reader->Read(&s)) {
-      state = s.state();
-      if (s.has_last() && s.last().generation() > last_printed) {
-        if (bar_open) std::printf("\r\033[K");
-        bar_open = false;
-        std::printf("%s\n", GenerationLine(s.last()).c_str());
-        last_printed = s.last().generation();
-      }
-      if (tty && s.state() == v1::RUN_STATE_RUNNING && s.population() > 0) {
-        const int width = 30;
-        const int filled = width * s.generation_done() / s.population();
-        std::printf(
-            "\r\033[Kgeneration %d/%d [%s%s] %d/%d  %.1f eval/s  ETA %.0f s",
-            s.generation(), s.generations_total(),
-            std::string(filled, '#').c_str(),
-            std::string(width - filled, '.').c_str(), s.generation_done(),
-            s.population(), s.evaluations_per_second(), s.eta_seconds());
-        bar_open = true;
-      }
-      std::fflush(stdout);
-    }
-    if (bar_open) std::printf("\n");
-    grpc::Status st = reader->Finish();
-    if (!st.ok() && state == v1::RUN_STATE_UNSPECIFIED)
-      return Unreachable(address, st);
-    std::printf("%s\n", StatusLine(s).c_str());
-    if (state != v1::RUN_STATE_FINISHED && state != v1::RUN_STATE_FAILED) {
-      std::fprintf(
-          stderr,
-          "mlinctl: lost the coordinator at %s before the run ended%s%s\n",
-          address.c_str(), st.ok() ? "" : ": ", st.error_message().c_str());
-      return 1;
-    }
-    return state == v1::RUN_STATE_FAILED ? 1 : 0;
-  }
-  std::fprintf(stderr, "mlinctl: unknown command '%s'\n%s", command.c_str(),
-               kUsage);
-  return 2;
+  return RunServerCommand(command, flags);
 }
 
 }  // namespace

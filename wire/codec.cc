@@ -8,6 +8,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "common/env/env.h"
 #include "common/evolution/numerics.h"
 #include "common/math/kernels.h"
@@ -69,6 +70,53 @@ v1::WorkerInfo LocalWorkerInfo(int threads, int64_t cache_bytes) {
   return info;
 }
 
+std::vector<std::pair<std::string, std::string>> BuildLabels(
+    const v1::WorkerInfo& info) {
+  return {
+      {"version", info.version()},
+      {"numerics_version", absl::StrCat(info.numerics_version())},
+      {"numerics_fingerprint", absl::StrFormat("%016x", info.numerics_hash())},
+      {"kernels", info.isa()}};
+}
+
+const char* RunStateName(v1::RunState s) {
+  static constexpr std::pair<v1::RunState, const char*> kNames[] = {
+      {v1::RUN_STATE_STARTING, "starting"},
+      {v1::RUN_STATE_RUNNING, "running"},
+      {v1::RUN_STATE_FINISHED, "finished"},
+      {v1::RUN_STATE_FAILED, "failed"}};
+  for (const auto& [state, name] : kNames) {
+    if (state == s) return name;
+  }
+  return "unknown";
+}
+
+absl::Status CheckLineageCacheMb(int mb) {
+  if (mb < 0 || mb > kMaxLineageCacheMb) {
+    return absl::InvalidArgumentError(absl::StrCat("--lineage_cache_mb=", mb,
+                                                   " is out of range [0, ",
+                                                   kMaxLineageCacheMb, "]"));
+  }
+  return absl::OkStatus();
+}
+
+bool ForEachField(google::protobuf::io::CodedInputStream* in,
+                  absl::FunctionRef<FieldRead(uint32_t tag)> visit) {
+  using google::protobuf::internal::WireFormatLite;
+  for (uint32_t tag = in->ReadTag(); tag != 0; tag = in->ReadTag()) {
+    switch (visit(tag)) {
+      case FieldRead::kSkip:
+        if (!WireFormatLite::SkipField(in, tag)) return false;
+        break;
+      case FieldRead::kConsumed:
+        break;
+      case FieldRead::kStop:
+        return false;
+    }
+  }
+  return true;
+}
+
 namespace {
 
 std::string DescribeLayout(const GenomeLayout& l) {
@@ -124,72 +172,85 @@ absl::StatusOr<Genome> DecodeGenome(const v1::GenomeData& g,
 
 }  // namespace
 
-absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
-                           absl::Span<const ValidatedRequest::Job> earlier,
-                           FlatLineage* out, const GenomeLayout& layout) {
-  *out = FlatLineage{};
-  int prefix = 0;
-  if (l.prefix_job() != 0) {
-    const int i = l.prefix_job() - 1;
-    if (i < 0 || i >= static_cast<int>(earlier.size()) ||
-        !earlier[i].has_lineage) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".prefix_job = ", l.prefix_job(),
-                       " names no earlier lineage job (", earlier.size(),
-                       " before this one)"));
-    }
-    const FlatLineage& base = earlier[i].lineage;
-    if (base.has_base) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          f, ".prefix_job = ", l.prefix_job(),
-          " names a lineage based on a cached genome (its base_key is set); "
-          "only whole lineages can be shared"));
-    }
-    if (!l.base_key().empty() || l.base_steps() != 0) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".base_key (or base_steps) and ", f,
-                       ".prefix_job are both set; a lineage has one start"));
-    }
-    if (l.prefix_steps() < 0 ||
-        l.prefix_steps() > static_cast<int>(base.steps.size())) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".prefix_steps = ", l.prefix_steps(),
-                       " is out of range [0, ", base.steps.size(), "]"));
-    }
-    prefix = l.prefix_steps();
-    out->init = base.init;
-    out->steps.assign(base.steps.begin(), base.steps.begin() + prefix);
-  } else {
-    if (l.prefix_steps() != 0) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(f, ".prefix_steps is set without prefix_job"));
-    }
-    out->init.seed = l.init_seed();
-    auto init_kind = PolicyInitFromProto(l.init_kind(), f + ".init_kind");
-    if (!init_kind.ok()) return init_kind.status();
-    out->init.config.policy_init = *init_kind;
-    out->init.config.initial_sigma = l.init_sigma();
-    out->init.config.initial_learning_rate = l.init_learning_rate();
-    out->init.config.obs_dim = layout.obs_dim;  // the request's environment
-    if (absl::Status st = CheckInit(out->init, f); !st.ok()) return st;
-    if (!l.base_key().empty()) {
-      if (!LineageKey::FromBytes(l.base_key(), &out->base_key)) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(f, ".base_key has ", l.base_key().size(),
-                         " bytes; a lineage key has 16"));
-      }
-      if (l.base_steps() < 0 || l.base_steps() > kMaxLineageSteps) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(f, ".base_steps = ", l.base_steps(),
-                         " is out of range [0, ", kMaxLineageSteps, "]"));
-      }
-      out->has_base = true;
-      out->base_steps = l.base_steps();
-    } else if (l.base_steps() != 0) {
+namespace {
+
+// A lineage that starts as an earlier job's (Lineage.prefix_job): its init
+// and first `*prefix` steps copied from that job's.
+absl::Status DecodePrefix(const v1::Lineage& l, const std::string& f,
+                          absl::Span<const ValidatedRequest::Job> earlier,
+                          FlatLineage* out, int* prefix) {
+  const int i = l.prefix_job() - 1;
+  if (i < 0 || i >= static_cast<int>(earlier.size()) ||
+      !earlier[i].has_lineage) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        f, ".prefix_job = ", l.prefix_job(), " names no earlier lineage job (",
+        earlier.size(), " before this one)"));
+  }
+  const FlatLineage& base = earlier[i].lineage;
+  if (base.has_base) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        f, ".prefix_job = ", l.prefix_job(),
+        " names a lineage based on a cached genome (its base_key is set); "
+        "only whole lineages can be shared"));
+  }
+  if (!l.base_key().empty() || l.base_steps() != 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".base_key (or base_steps) and ", f,
+                     ".prefix_job are both set; a lineage has one start"));
+  }
+  if (l.prefix_steps() < 0 ||
+      l.prefix_steps() > static_cast<int>(base.steps.size())) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".prefix_steps = ", l.prefix_steps(),
+                     " is out of range [0, ", base.steps.size(), "]"));
+  }
+  *prefix = l.prefix_steps();
+  out->init = base.init;
+  out->steps.assign(base.steps.begin(), base.steps.begin() + *prefix);
+  return absl::OkStatus();
+}
+
+// A lineage that starts at its own init, or at a genome the worker holds
+// (Lineage.base_key).
+absl::Status DecodeOwnStart(const v1::Lineage& l, const std::string& f,
+                            const GenomeLayout& layout, FlatLineage* out) {
+  if (l.prefix_steps() != 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".prefix_steps is set without prefix_job"));
+  }
+  out->init.seed = l.init_seed();
+  auto init_kind = PolicyInitFromProto(l.init_kind(), f + ".init_kind");
+  if (!init_kind.ok()) return init_kind.status();
+  out->init.config.policy_init = *init_kind;
+  out->init.config.initial_sigma = l.init_sigma();
+  out->init.config.initial_learning_rate = l.init_learning_rate();
+  out->init.config.obs_dim = layout.obs_dim;  // the request's environment
+  if (absl::Status st = CheckInit(out->init, f); !st.ok()) return st;
+  if (l.base_key().empty()) {
+    if (l.base_steps() != 0) {
       return absl::InvalidArgumentError(
           absl::StrCat(f, ".base_steps is set without base_key"));
     }
+    return absl::OkStatus();
   }
+  if (!LineageKey::FromBytes(l.base_key(), &out->base_key)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".base_key has ", l.base_key().size(),
+                     " bytes; a lineage key has 16"));
+  }
+  if (l.base_steps() < 0 || l.base_steps() > kMaxLineageSteps) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(f, ".base_steps = ", l.base_steps(),
+                     " is out of range [0, ", kMaxLineageSteps, "]"));
+  }
+  out->has_base = true;
+  out->base_steps = l.base_steps();
+  return absl::OkStatus();
+}
+
+// The lineage's own step columns, after its `prefix` steps.
+absl::Status DecodeSteps(const v1::Lineage& l, const std::string& f, int prefix,
+                         FlatLineage* out) {
   const int n = l.step_seed_size();
   // The steps before its own columns: its prefix's (copied into `steps`)
   // or its base's (held by the worker).
@@ -241,6 +302,21 @@ absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
       return st;
     }
   }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status DecodeLineage(const v1::Lineage& l, const std::string& f,
+                           absl::Span<const ValidatedRequest::Job> earlier,
+                           FlatLineage* out, const GenomeLayout& layout) {
+  *out = FlatLineage{};
+  int prefix = 0;
+  absl::Status st = l.prefix_job() != 0
+                        ? DecodePrefix(l, f, earlier, out, &prefix)
+                        : DecodeOwnStart(l, f, layout, out);
+  if (!st.ok()) return st;
+  if (st = DecodeSteps(l, f, prefix, out); !st.ok()) return st;
   if (l.has_parent_hash() && out->steps.empty()) {
     return absl::InvalidArgumentError(
         absl::StrCat(f, ".parent_hash is set on a lineage without steps"));
@@ -359,11 +435,70 @@ int RepeatedLimit(const FieldDescriptor* f) {
   return 64;  // hazards, goals (ResolveEnv: at most 64 each)
 }
 
+// The field of `d` that `tag` names, or null: a known number with a foreign
+// wire type is, to the parser, an unknown field (kept as such, and written
+// back so), and counts so.
+const FieldDescriptor* KnownField(const Descriptor* d, uint32_t tag) {
+  const FieldDescriptor* f =
+      d->FindFieldByNumber(WireFormatLite::GetTagFieldNumber(tag));
+  if (!f) return nullptr;
+  const auto wire = WireFormatLite::GetTagWireType(tag);
+  const bool packed = f->is_repeated() && f->is_packable() &&
+                      wire == WireFormatLite::WIRETYPE_LENGTH_DELIMITED;
+  if (!packed &&
+      wire != WireFormatLite::WireTypeForFieldType(
+                  static_cast<WireFormatLite::FieldType>(f->type()))) {
+    return nullptr;
+  }
+  return f;
+}
+
+// The `count`th occurrence of known field `f`: a repeated field within its
+// limit, a singular message or bytes field once.
+absl::Status CheckOccurrence(const FieldDescriptor* f, int count,
+                             const std::string& path) {
+  const bool stored_whole = f->type() == FieldDescriptor::TYPE_MESSAGE ||
+                            f->type() == FieldDescriptor::TYPE_BYTES ||
+                            f->type() == FieldDescriptor::TYPE_STRING;
+  if (f->is_repeated()) {
+    const int limit = RepeatedLimit(f);
+    if (count > limit) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, f->name(), " has more than ", limit,
+                       " entries; allowed at most ", limit));
+    }
+  } else if (stored_whole && count > 1) {
+    // A serializer writes a singular field once; the parser would merge
+    // the copies, so per-copy counts could be evaded.
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, f->name(), " appears more than once"));
+  }
+  return absl::OkStatus();
+}
+
+// GenomeData.params at most the largest genome of any environment (the
+// validation then checks the request's own).
+absl::Status CheckParamsLength(uint32_t length, const std::string& path) {
+  static const uint32_t want = [] {
+    int largest = 0;
+    for (const EnvInfo& e : EnvRegistry()) {
+      largest = std::max(largest, GenomeLayout::For(e.obs_dim).genome_size);
+    }
+    return 4u * static_cast<uint32_t>(largest);
+  }();
+  if (length <= want) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(
+      path, "params has ", length, " bytes; at most ", want, " (", want / 4,
+      " float32 values, the largest "
+      "layout)"));
+}
+
 // Walks one serialized message of type `d` by its descriptor: every field is
 // looked up; repeated fields are counted against their limits, singular
 // message and bytes fields may appear once, unknown fields at most
 // kMaxUnknownFields times, and every sub-message is walked the same way.
-// `path` names the message for errors ("jobs[3].genome.").
+// `path` names the message for errors ("jobs[3].genome."). Bytes that are
+// not wire format end the walk without an error (the parse refuses them).
 absl::Status Scan(absl::string_view bytes, const Descriptor* d,
                   const std::string& path, int depth) {
   if (depth > 8) {
@@ -375,93 +510,51 @@ absl::Status Scan(absl::string_view bytes, const Descriptor* d,
       static_cast<int>(bytes.size()));
   std::vector<std::pair<int, int>> counts;  // field number -> occurrences
   int unknown = 0;
-  for (;;) {
-    const uint32_t tag = in.ReadTag();
-    if (tag == 0) return absl::OkStatus();  // end, or bytes the parse refuses
-    const int number = WireFormatLite::GetTagFieldNumber(tag);
-    const FieldDescriptor* f = d->FindFieldByNumber(number);
-    if (f) {
-      // A known number with a foreign wire type is, to the parser, an
-      // unknown field (kept as such, and written back so): count it so.
-      const auto wire = WireFormatLite::GetTagWireType(tag);
-      const bool packed = f->is_repeated() && f->is_packable() &&
-                          wire == WireFormatLite::WIRETYPE_LENGTH_DELIMITED;
-      if (!packed &&
-          wire != WireFormatLite::WireTypeForFieldType(
-                      static_cast<WireFormatLite::FieldType>(f->type()))) {
-        f = nullptr;
-      }
-    }
+  absl::Status error;
+  ForEachField(&in, [&](uint32_t tag) {
+    const FieldDescriptor* f = KnownField(d, tag);
     if (!f) {
-      if (++unknown > kMaxUnknownFields) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            path.empty() ? "the request" : path.substr(0, path.size() - 1),
-            " has more than ", kMaxUnknownFields, " unknown fields"));
-      }
-      if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
-      continue;
+      if (++unknown <= kMaxUnknownFields) return FieldRead::kSkip;
+      error = absl::InvalidArgumentError(absl::StrCat(
+          path.empty() ? "the request" : path.substr(0, path.size() - 1),
+          " has more than ", kMaxUnknownFields, " unknown fields"));
+      return FieldRead::kStop;
     }
+    const int number = f->number();
     auto it = std::find_if(counts.begin(), counts.end(),
                            [&](const auto& c) { return c.first == number; });
     if (it == counts.end()) it = counts.insert(counts.end(), {number, 0});
     const int count = ++it->second;
-    const bool stored_whole = f->type() == FieldDescriptor::TYPE_MESSAGE ||
-                              f->type() == FieldDescriptor::TYPE_BYTES ||
-                              f->type() == FieldDescriptor::TYPE_STRING;
-    if (f->is_repeated()) {
-      const int limit = RepeatedLimit(f);
-      if (count > limit) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(path, f->name(), " has more than ", limit,
-                         " entries; allowed at most ", limit));
-      }
-    } else if (stored_whole && count > 1) {
-      // A serializer writes a singular field once; the parser would merge
-      // the copies, so per-copy counts could be evaded.
-      return absl::InvalidArgumentError(
-          absl::StrCat(path, f->name(), " appears more than once"));
-    }
+    error = CheckOccurrence(f, count, path);
+    if (!error.ok()) return FieldRead::kStop;
     if (WireFormatLite::GetTagWireType(tag) !=
         WireFormatLite::WIRETYPE_LENGTH_DELIMITED) {
-      if (!WireFormatLite::SkipField(&in, tag)) return absl::OkStatus();
-      continue;
+      return FieldRead::kSkip;
     }
     uint32_t length = 0;
-    if (!in.ReadVarint32(&length)) return absl::OkStatus();
+    if (!in.ReadVarint32(&length)) return FieldRead::kStop;
     const void* data = nullptr;
     int size = 0;
     if (!in.GetDirectBufferPointer(&data, &size) ||
         static_cast<uint32_t>(size) < length) {
-      return absl::OkStatus();  // truncated: the parse refuses it
+      return FieldRead::kStop;  // truncated: the parse refuses it
     }
     const absl::string_view sub(static_cast<const char*>(data), length);
     if (f->full_name() == "mlin.v1.GenomeData.params") {
-      // The largest genome of any environment (the validation then checks
-      // the request's own).
-      static const uint32_t want = [] {
-        int largest = 0;
-        for (const EnvInfo& e : EnvRegistry()) {
-          largest = std::max(largest, GenomeLayout::For(e.obs_dim).genome_size);
-        }
-        return 4u * static_cast<uint32_t>(largest);
-      }();
-      if (length > want) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(path, "params has ", length, " bytes; at most ", want,
-                         " (", want / 4,
-                         " float32 values, the largest "
-                         "layout)"));
-      }
+      error = CheckParamsLength(length, path);
+      if (!error.ok()) return FieldRead::kStop;
     }
     if (f->type() == FieldDescriptor::TYPE_MESSAGE) {
       const std::string sub_path =
           f->is_repeated() ? absl::StrCat(path, f->name(), "[", count - 1, "].")
                            : absl::StrCat(path, f->name(), ".");
-      absl::Status st = Scan(sub, f->message_type(), sub_path, depth + 1);
-      if (!st.ok()) return st;
+      error = Scan(sub, f->message_type(), sub_path, depth + 1);
+      if (!error.ok()) return FieldRead::kStop;
     }
-    if (!in.Skip(static_cast<int>(length))) return absl::OkStatus();
-  }
+    return in.Skip(static_cast<int>(length)) ? FieldRead::kConsumed
+                                             : FieldRead::kStop;
+  });
+  return error;
 }
 
 }  // namespace

@@ -1,15 +1,17 @@
-// The wire contract in code, shared by both sides (issue: one wire
-// library): limits, the numerics identity a worker states, and the codec of
-// requests and results (encode, decode, validate), lineage included. The
-// coordinator and the tools depend on this, never on worker code.
+// The wire contract in code, shared by both sides (one library, so the two
+// cannot drift apart): limits, the numerics identity a worker states, and the
+// codec of requests and results (encode, decode, validate), lineage included.
+// The coordinator and the tools depend on this, never on worker code.
 #ifndef MLIN_WIRE_CODEC_H_
 #define MLIN_WIRE_CODEC_H_
 
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include "absl/functional/function_ref.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/types/span.h"
@@ -17,6 +19,10 @@
 #include "common/learning/lifetime.h"
 #include "common/nn/genome.h"
 #include "mlin/v1/service.pb.h"
+
+namespace google::protobuf::io {
+class CodedInputStream;
+}  // namespace google::protobuf::io
 
 namespace mlin {
 
@@ -98,11 +104,40 @@ absl::StatusOr<ValidatedRequest> ValidateRequest(
 // pass (the parse rejects them).
 absl::Status PreScanRequest(absl::string_view bytes);
 
+// What a field visitor of ForEachField did with the field whose tag it got.
+enum class FieldRead {
+  kSkip,      // nothing: ForEachField skips the field
+  kConsumed,  // read it (the stream is past the field)
+  kStop,      // stop the walk (an error, or the bytes cannot be read)
+};
+// The tag loop of one serialized message on `in`: `visit` gets each field's
+// tag, with `in` at the field's value. True at the end of the message;
+// false where `visit` stopped or a field could not be skipped (bytes the
+// parser refuses). Reads the bytes where they lie: a gRPC buffer's slices
+// (the worker's peek at call_id) or one contiguous buffer (PreScanRequest).
+bool ForEachField(google::protobuf::io::CodedInputStream* in,
+                  absl::FunctionRef<FieldRead(uint32_t tag)> visit);
+
 // The build's numerics identity: kernels and -march (informational), the
 // numerics fingerprint and version, the protocol and limits. `cache_bytes`:
 // the worker's lineage cache bound (0 for the coordinator).
 std::string IsaDescription();
 v1::WorkerInfo LocalWorkerInfo(int threads, int64_t cache_bytes = 0);
+
+// The build labels of a WorkerInfo (version, numerics version and
+// fingerprint, kernels), as the coordinator's and the workers'
+// mlin_build_info metric carries them.
+std::vector<std::pair<std::string, std::string>> BuildLabels(
+    const v1::WorkerInfo& info);
+
+// A RunState as the CLI and /metrics name it: starting, running, finished,
+// failed (any other value: unknown).
+const char* RunStateName(v1::RunState s);
+
+// The bound of --lineage_cache_mb (a worker's, or a stub worker's): the
+// flag in [0, kMaxLineageCacheMb], else INVALID_ARGUMENT naming it.
+inline constexpr int kMaxLineageCacheMb = 1 << 20;
+absl::Status CheckLineageCacheMb(int mb);
 
 // A result on the wire, with the evaluated genome's learning rate, ParamHash
 // and the mutation steps its rebuild replayed.

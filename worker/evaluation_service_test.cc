@@ -1,15 +1,19 @@
 #include "worker/evaluation_service.h"
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <limits>
 #include <thread>
 #include <tuple>
 
+#include "absl/strings/str_cat.h"
 #include "common/evolution/ga.h"
 #include "common/evolution/lineage.h"
 #include "common/testing/robustness_log.h"
+#include "google/protobuf/io/coded_stream.h"
 #include "gtest/gtest.h"
+#include "wire/codec.h"
 #include "wire/experiment_config.h"
 
 namespace mlin {
@@ -731,6 +735,61 @@ TEST(EnvironmentRequestTest, PointGoalLineageEqualsItsFloats) {
   ASSERT_TRUE(c.ok()) << c.status();
   EXPECT_EQ(c->results(0).mutations_replayed(), 2);
   EXPECT_NE(c->results(0).param_hash(), b->results(0).param_hash());
+}
+
+// The tag loop that the worker's call_id peek and PreScanRequest share:
+// every field visited in order, a skipped one passed over, the walk false
+// on a visitor's stop or on bytes that end mid-field.
+TEST(WireHelpersTest, ForEachFieldVisitsEveryFieldInOrder) {
+  v1::EvaluateRequest req = GoodRequest();
+  req.set_call_id(1234567);
+  const std::string bytes = req.SerializeAsString();
+  auto walk = [](absl::string_view b, uint64_t* id, std::vector<int>* seen) {
+    google::protobuf::io::CodedInputStream in(
+        reinterpret_cast<const uint8_t*>(b.data()), static_cast<int>(b.size()));
+    return ForEachField(&in, [&](uint32_t tag) {
+      seen->push_back(static_cast<int>(tag >> 3));
+      if (tag != ((3u << 3) | 0u)) return FieldRead::kSkip;
+      return in.ReadVarint64(id) ? FieldRead::kConsumed : FieldRead::kStop;
+    });
+  };
+  uint64_t id = 0;
+  std::vector<int> seen;
+  ASSERT_TRUE(walk(bytes, &id, &seen));
+  EXPECT_EQ(id, 1234567u);
+  std::vector<int> want;
+  const auto* d = v1::EvaluateRequest::descriptor();
+  for (int i = 0; i < d->field_count(); ++i) {
+    const auto* f = d->field(i);
+    const auto* r = req.GetReflection();
+    const int n = f->is_repeated() ? r->FieldSize(req, f) : r->HasField(req, f);
+    for (int k = 0; k < n; ++k) want.push_back(f->number());
+  }
+  std::sort(want.begin(), want.end());  // a serializer writes in field order
+  EXPECT_EQ(seen, want);
+  // Cut inside the last field: the walk says so.
+  seen.clear();
+  EXPECT_FALSE(
+      walk(absl::string_view(bytes).substr(0, bytes.size() - 1), &id, &seen));
+}
+
+TEST(WireHelpersTest, RunStateNames) {
+  EXPECT_STREQ(RunStateName(v1::RUN_STATE_STARTING), "starting");
+  EXPECT_STREQ(RunStateName(v1::RUN_STATE_RUNNING), "running");
+  EXPECT_STREQ(RunStateName(v1::RUN_STATE_FINISHED), "finished");
+  EXPECT_STREQ(RunStateName(v1::RUN_STATE_FAILED), "failed");
+  EXPECT_STREQ(RunStateName(v1::RUN_STATE_UNSPECIFIED), "unknown");
+}
+
+TEST(WireHelpersTest, LineageCacheFlagIsCheckedByName) {
+  EXPECT_TRUE(CheckLineageCacheMb(0).ok());
+  EXPECT_TRUE(CheckLineageCacheMb(kMaxLineageCacheMb).ok());
+  for (int mb : {-1, kMaxLineageCacheMb + 1}) {
+    const absl::Status st = CheckLineageCacheMb(mb);
+    EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_EQ(st.message(), absl::StrCat("--lineage_cache_mb=", mb,
+                                         " is out of range [0, 1048576]"));
+  }
 }
 
 }  // namespace

@@ -11,6 +11,7 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "common/cli/cli.h"
 #include "common/evolution/numerics.h"
@@ -19,6 +20,7 @@
 #include "http/prometheus.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
+#include "wire/codec.h"
 #include "worker/evaluation_service.h"
 #include "worker/worker_service.h"
 
@@ -51,55 +53,90 @@ ABSL_FLAG(int, shutdown_grace_s, 30,
 namespace mlin {
 namespace {
 
-int Main() {
-  if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) {
-    std::fprintf(stderr, "%s\n", std::string(st.message()).c_str());
-    return 2;
+// Every flag, read when the struct is made (once, in Main).
+struct WorkerFlags {
+  std::string listen = absl::GetFlag(FLAGS_listen),
+              port_file = absl::GetFlag(FLAGS_port_file);
+  std::string http_listen = absl::GetFlag(FLAGS_http_listen),
+              http_port_file = absl::GetFlag(FLAGS_http_port_file);
+  uint64_t numerics_hash_override = absl::GetFlag(FLAGS_testonly_numerics_hash);
+  int threads = absl::GetFlag(FLAGS_threads),  // 0: the machine's cores
+      max_queue = absl::GetFlag(FLAGS_max_queue),
+      max_streams = absl::GetFlag(FLAGS_max_streams);
+  int cache_mb = absl::GetFlag(FLAGS_lineage_cache_mb),
+      shutdown_grace_s = absl::GetFlag(FLAGS_shutdown_grace_s);
+};
+
+// TLS, and every numeric flag in its range; errors name the flag.
+absl::Status ValidateFlags(const WorkerFlags& f) {
+  if (absl::Status st = ConfigureTlsFromFlags(); !st.ok()) return st;
+  if (f.threads < 0 || f.threads > kMaxWorkerThreads) {
+    return absl::InvalidArgumentError(absl::StrCat("--threads=", f.threads,
+                                                   " is out of range [0, ",
+                                                   kMaxWorkerThreads, "]"));
   }
-  int threads = absl::GetFlag(FLAGS_threads);
-  if (threads < 0 || threads > kMaxWorkerThreads) {
-    std::fprintf(stderr, "--threads=%d is out of range [0, %d]\n", threads,
-                 kMaxWorkerThreads);
-    return 2;
+  if (f.max_queue < -1 || f.max_queue > 1024) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--max_queue=", f.max_queue, " is out of range [-1, 1024]"));
   }
-  if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
-  const int max_queue = absl::GetFlag(FLAGS_max_queue);
-  if (max_queue < -1 || max_queue > 1024) {
-    std::fprintf(stderr, "--max_queue=%d is out of range [-1, 1024]\n",
-                 max_queue);
-    return 2;
+  if (f.max_streams < 0 || f.max_streams > 4096) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--max_streams=", f.max_streams, " is out of range [0, 4096]"));
   }
-  const int max_streams = absl::GetFlag(FLAGS_max_streams);
-  if (max_streams < 0 || max_streams > 4096) {
-    std::fprintf(stderr, "--max_streams=%d is out of range [0, 4096]\n",
-                 max_streams);
-    return 2;
-  }
-  const int cache_mb = absl::GetFlag(FLAGS_lineage_cache_mb);
-  if (cache_mb < 0 || cache_mb > 1 << 20) {
-    std::fprintf(stderr, "--lineage_cache_mb=%d is out of range [0, %d]\n",
-                 cache_mb, 1 << 20);
-    return 2;
-  }
-  EvaluationService service(threads, int64_t{cache_mb} << 20);
-  WorkerServiceImpl impl(&service, max_queue,
-                         absl::GetFlag(FLAGS_testonly_numerics_hash));
-  if (max_streams > 0) impl.set_max_streams(max_streams);
-  const std::string listen = absl::GetFlag(FLAGS_listen);
-  const int admitted = threads + (max_queue < 0 ? threads : max_queue);
-  ServerOptions server_options;
+  return CheckLineageCacheMb(f.cache_mb);
+}
+
+// The gRPC server's bounds for `admitted` calls at once.
+ServerOptions WorkerServerOptions(int admitted) {
+  ServerOptions o;
   // Threads for the synchronous methods (GetInfo, health, reflection); the
   // evaluations run on the service's own pool of --threads.
-  server_options.max_threads = 8;
+  o.max_threads = 8;
   // gRPC's buffers for the requests it may hold at once (admitted calls and
   // a few being refused), each at most kMaxMessageBytes.
-  server_options.max_memory_bytes =
-      static_cast<int64_t>(admitted + 4) * kMaxMessageBytes;
+  o.max_memory_bytes = static_cast<int64_t>(admitted + 4) * kMaxMessageBytes;
   // One connection (a coordinator's) needs a stream and a few calls; a
   // client's data beyond what the service reads waits in its own buffers.
-  server_options.max_concurrent_streams = 2 * admitted + 8;
-  server_options.stream_lookahead_bytes = 256 << 10;
-  auto handle = StartServer(listen, {&impl}, kMaxMessageBytes, server_options);
+  o.max_concurrent_streams = 2 * admitted + 8;
+  o.stream_lookahead_bytes = 256 << 10;
+  return o;
+}
+
+// /metrics on --http_listen (empty: off).
+absl::Status StartMetrics(const WorkerFlags& f, const WorkerServiceImpl* impl,
+                          const EvaluationService* service,
+                          const v1::WorkerInfo& info, HttpServer* http) {
+  if (f.http_listen.empty()) return absl::OkStatus();
+  http->Get("/metrics", [impl, service, info](const HttpRequest&) {
+    HttpResponse r;
+    r.content_type = kPrometheusContentType;
+    r.body =
+        WorkerMetrics(impl->GetCounters(), info, service->mutations_replayed(),
+                      service->base_misses());
+    return r;
+  });
+  auto port = http->Start(f.http_listen);
+  if (!port.ok()) return port.status();
+  LOG(INFO) << "metrics on http port " << *port << " (/metrics)";
+  if (!f.http_port_file.empty()) {
+    if (absl::Status st = WritePortFile(f.http_port_file, *port); !st.ok())
+      LOG(ERROR) << st;
+  }
+  return absl::OkStatus();
+}
+
+// Serves until SIGTERM/SIGINT, then drains: health NOT_SERVING, what is in
+// flight finishes (up to --shutdown_grace_s).
+int Serve(const WorkerFlags& f) {
+  const int threads = f.threads == 0
+                          ? std::max(1u, std::thread::hardware_concurrency())
+                          : f.threads;
+  EvaluationService service(threads, int64_t{f.cache_mb} << 20);
+  WorkerServiceImpl impl(&service, f.max_queue, f.numerics_hash_override);
+  if (f.max_streams > 0) impl.set_max_streams(f.max_streams);
+  const int admitted = threads + (f.max_queue < 0 ? threads : f.max_queue);
+  auto handle = StartServer(f.listen, {&impl}, kMaxMessageBytes,
+                            WorkerServerOptions(admitted));
   if (!handle.ok()) {
     std::fprintf(stderr, "mlin_worker: %s\n",
                  std::string(handle.status().message()).c_str());
@@ -107,45 +144,39 @@ int Main() {
   }
   const v1::WorkerInfo info = LocalWorkerInfo(threads, service.cache_bytes());
   LOG(INFO) << "mlin_worker " << info.version() << " serving on port "
-            << handle->port << " (" << listen << "), " << threads
-            << " threads, lineage cache " << cache_mb << " MiB, "
+            << handle->port << " (" << f.listen << "), " << threads
+            << " threads, lineage cache " << f.cache_mb << " MiB, "
             << NumericsDescription(info.numerics_hash()) << ", " << info.isa();
-  if (const std::string pf = absl::GetFlag(FLAGS_port_file); !pf.empty()) {
-    absl::Status st = WritePortFile(pf, handle->port);
+  if (!f.port_file.empty()) {
+    absl::Status st = WritePortFile(f.port_file, handle->port);
     if (!st.ok()) LOG(ERROR) << st;
   }
   HttpServer http;
-  if (const std::string hl = absl::GetFlag(FLAGS_http_listen); !hl.empty()) {
-    http.Get("/metrics", [&impl, &service, info](const HttpRequest&) {
-      HttpResponse r;
-      r.content_type = kPrometheusContentType;
-      r.body =
-          WorkerMetrics(impl.GetCounters(), info, service.mutations_replayed(),
-                        service.base_misses());
-      return r;
-    });
-    auto port = http.Start(hl);
-    if (!port.ok()) {
-      std::fprintf(stderr, "mlin_worker: %s\n",
-                   std::string(port.status().message()).c_str());
-      return 1;
-    }
-    LOG(INFO) << "metrics on http port " << *port << " (/metrics)";
-    if (const std::string pf = absl::GetFlag(FLAGS_http_port_file);
-        !pf.empty()) {
-      if (absl::Status st = WritePortFile(pf, *port); !st.ok())
-        LOG(ERROR) << st;
-    }
+  if (absl::Status st = StartMetrics(f, &impl, &service, info, &http);
+      !st.ok()) {
+    std::fprintf(stderr, "mlin_worker: %s\n",
+                 std::string(st.message()).c_str());
+    return 1;
   }
   const int sig = WaitForTerminationSignal();
   LOG(INFO) << "signal " << sig << ": draining (NOT_SERVING)";
   handle->server->GetHealthCheckService()->SetServingStatus(false);
-  handle->server->Shutdown(
-      std::chrono::system_clock::now() +
-      std::chrono::seconds(absl::GetFlag(FLAGS_shutdown_grace_s)));
+  handle->server->Shutdown(std::chrono::system_clock::now() +
+                           std::chrono::seconds(f.shutdown_grace_s));
   http.Stop();
   LOG(INFO) << "stopped";
   return 0;
+}
+
+// Exit codes: 2 for a flag out of range, 1 when the servers cannot start,
+// 0 after a drain.
+int Main() {
+  const WorkerFlags flags;
+  if (absl::Status st = ValidateFlags(flags); !st.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(st.message()).c_str());
+    return 2;
+  }
+  return Serve(flags);
 }
 
 }  // namespace
@@ -153,13 +184,7 @@ int Main() {
 
 int main(int argc, char** argv) {
   mlin::BlockTerminationSignals();
-  absl::SetProgramUsageMessage("Evaluate MLIN genomes for a coordinator.");
-  // Abseil's debug-build deadlock detector costs ~4% of the coordinator's
-  // CPU at a thousand workers (a graph update per lock); the tests and the
-  // clang -Wthread-safety build check the lock order instead.
-  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
-  mlin::ParseFlags(argc, argv);
-  FLAGS_logtostderr = true;
-  google::InitGoogleLogging(argv[0]);
+  mlin::InitServerProcess(argc, argv,
+                          "Evaluate MLIN genomes for a coordinator.");
   return mlin::Main();
 }

@@ -12,7 +12,6 @@
 #include "absl/strings/str_format.h"
 #include "glog/logging.h"
 #include "google/protobuf/io/coded_stream.h"
-#include "google/protobuf/wire_format_lite.h"
 #include "grpcpp/support/proto_buffer_reader.h"
 #include "http/prometheus.h"
 #include "proto/grpc_util.h"
@@ -128,56 +127,30 @@ uint64_t PeekCallId(const grpc::ByteBuffer& request) {
   grpc::ProtoBufferReader reader(&shared);
   google::protobuf::io::CodedInputStream in(&reader);
   uint64_t id = 0;
-  for (uint32_t tag = in.ReadTag(); tag != 0; tag = in.ReadTag()) {
-    if (tag == ((3u << 3) | 0u)) {  // field 3, wire type varint
-      if (!in.ReadVarint64(&id)) return 0;
-    } else if (!google::protobuf::internal::WireFormatLite::SkipField(&in,
-                                                                      tag)) {
-      return 0;
-    }
-  }
-  return id;
+  const bool read = ForEachField(&in, [&](uint32_t tag) {
+    if (tag != ((3u << 3) | 0u)) return FieldRead::kSkip;  // field 3, varint
+    return in.ReadVarint64(&id) ? FieldRead::kConsumed : FieldRead::kStop;
+  });
+  return read ? id : 0;
 }
 
 }  // namespace
 
-void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
-                                 const std::string& peer,
-                                 std::function<bool()> cancelled,
-                                 bool needs_call_id, BatchDone done) {
-  // A stream's answer must name its batch, also when the batch is refused
-  // before it is parsed.
-  auto peek = [&]() { return needs_call_id ? PeekCallId(request) : 0; };
-  std::string busy;
-  {
-    absl::MutexLock lock(&mu_);
-    if (admitted_ >= max_admitted_) {
-      ++counters_.rejected_busy;
-      ++refused_since_trim_;
-      busy = absl::StrCat("worker busy: ", admitted_, " calls admitted (",
-                          service_->threads(), " computing + ",
-                          max_admitted_ - service_->threads(),
-                          " queued); retry later or on another worker");
-    } else {
-      ++admitted_;
-    }
-  }
-  if (!busy.empty()) {
-    // A stream's answer must name its batch: the call_id, read off the raw
-    // bytes (nothing else is parsed).
-    done(absl::ResourceExhaustedError(busy), std::string(), peek());
-    return;
-  }
-  auto reject = [&](const absl::Status& st, int64_t Counters::*reason,
-                    uint64_t call_id) {
-    LOG(WARNING) << "rejected request from " << peer << ": " << st;
-    {
-      absl::MutexLock lock(&mu_);
-      ++(counters_.*reason);
-      ++refused_since_trim_;
-    }
-    Leave();
-    done(st, std::string(), call_id);
+namespace {
+
+// An admitted batch's bytes read, pre-scanned (counts first, on the raw
+// bytes: a request of millions of empty entries is refused before it
+// becomes millions of messages), parsed and validated. On a refusal,
+// `*reason` is the counter it counts under and `*call_id` the id its answer
+// names (read off the raw bytes where the parse failed, when `peek`).
+absl::StatusOr<ValidatedRequest> ReadBatch(
+    const grpc::ByteBuffer& request, bool peek,
+    int64_t WorkerServiceImpl::Counters::** reason, uint64_t* call_id) {
+  using Counters = WorkerServiceImpl::Counters;
+  auto refuse = [&](absl::Status st, int64_t Counters::*why) {
+    *reason = why;
+    *call_id = peek ? PeekCallId(request) : 0;
+    return st;
   };
   std::string bytes;
   {
@@ -185,48 +158,90 @@ void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
     if (!request.Dump(&slices).ok()) {
       // Our failure, not the client's: never INVALID_ARGUMENT (a coordinator
       // quarantines a worker that refuses a valid request).
-      return reject(absl::InternalError("cannot read the request's bytes"),
-                    &Counters::rejected_unreadable, peek());
+      return refuse(absl::InternalError("cannot read the request's bytes"),
+                    &Counters::rejected_unreadable);
     }
     bytes.reserve(request.Length());
     for (const grpc::Slice& s : slices) {
       bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
     }
   }
-  // Counts first, on the raw bytes: a request of millions of empty entries
-  // is refused before it becomes millions of messages.
   if (absl::Status st = PreScanRequest(bytes); !st.ok()) {
-    return reject(st, &Counters::rejected_too_large, peek());
+    return refuse(st, &Counters::rejected_too_large);
   }
   v1::EvaluateRequest req;
   if (!req.ParseFromString(bytes)) {
-    return reject(absl::InvalidArgumentError(absl::StrCat(
+    return refuse(absl::InvalidArgumentError(absl::StrCat(
                       "request (", bytes.size(),
                       " bytes) is not a valid mlin.v1.EvaluateRequest")),
-                  &Counters::rejected_unparseable, peek());
+                  &Counters::rejected_unparseable);
   }
   std::string().swap(bytes);
-  const uint64_t call_id = req.call_id();
+  *call_id = req.call_id();
   auto validated = ValidateRequest(req);
-  if (!validated.ok()) {
-    return reject(validated.status(), &Counters::rejected_invalid, call_id);
+  if (!validated.ok()) *reason = &Counters::rejected_invalid;
+  return validated;
+}
+
+}  // namespace
+
+// One admitted batch: its jobs spread over the pool (one task each, so a
+// batch uses every slot); the last one to finish answers.
+struct WorkerServiceImpl::Call {
+  ValidatedRequest req;
+  std::vector<v1::GenomeResult> results;
+  std::chrono::steady_clock::time_point start;
+  std::function<bool()> cancelled;
+  BatchDone done;
+  std::string peer;
+  uint64_t call_id = 0;
+  absl::Mutex mu;
+  int remaining ABSL_GUARDED_BY(mu) = 0;
+  absl::Status error ABSL_GUARDED_BY(mu);
+};
+
+std::string WorkerServiceImpl::Admit() {
+  absl::MutexLock lock(&mu_);
+  if (admitted_ < max_admitted_) {
+    ++admitted_;
+    return "";
   }
-  req.Clear();
-  // The call's jobs spread over the pool (one task each, so a batch uses
-  // every slot); the last one to finish answers.
-  struct CallState {
-    ValidatedRequest req;
-    std::vector<v1::GenomeResult> results;
-    std::chrono::steady_clock::time_point start;
-    std::function<bool()> cancelled;
-    BatchDone done;
-    std::string peer;
-    uint64_t call_id = 0;
-    absl::Mutex mu;
-    int remaining ABSL_GUARDED_BY(mu) = 0;
-    absl::Status error ABSL_GUARDED_BY(mu);
-  };
-  auto call = std::make_shared<CallState>();
+  ++counters_.rejected_busy;
+  ++refused_since_trim_;
+  return absl::StrCat("worker busy: ", admitted_, " calls admitted (",
+                      service_->threads(), " computing + ",
+                      max_admitted_ - service_->threads(),
+                      " queued); retry later or on another worker");
+}
+
+void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
+                                 const std::string& peer,
+                                 std::function<bool()> cancelled,
+                                 bool needs_call_id, BatchDone done) {
+  if (const std::string busy = Admit(); !busy.empty()) {
+    // A stream's answer must name its batch, also when the batch is refused
+    // before it is parsed: the call_id, read off the raw bytes (nothing else
+    // is parsed).
+    done(absl::ResourceExhaustedError(busy), std::string(),
+         needs_call_id ? PeekCallId(request) : 0);
+    return;
+  }
+  int64_t Counters::*reason = nullptr;
+  uint64_t call_id = 0;
+  auto validated = ReadBatch(request, needs_call_id, &reason, &call_id);
+  if (!validated.ok()) {
+    LOG(WARNING) << "rejected request from " << peer << ": "
+                 << validated.status();
+    {
+      absl::MutexLock lock(&mu_);
+      ++(counters_.*reason);
+      ++refused_since_trim_;
+    }
+    Leave();
+    done(validated.status(), std::string(), call_id);
+    return;
+  }
+  auto call = std::make_shared<Call>();
   call->req = *std::move(validated);
   call->results.resize(call->req.jobs.size());
   call->start = std::chrono::steady_clock::now();
@@ -240,53 +255,53 @@ void WorkerServiceImpl::RunBatch(const grpc::ByteBuffer& request,
     call->remaining = n;
   }
   for (int i = 0; i < n; ++i) {
-    pool_.Submit([this, call, i]() {
-      bool failed;
-      {
-        absl::MutexLock lock(&call->mu);
-        failed = !call->error.ok();
-      }
-      absl::Status st;
-      if (!failed) {
-        {
-          absl::MutexLock lock(&mu_);
-          ++counters_.busy_slots;
-        }
-        st = service_->EvaluateJob(call->req, i, &call->results[i],
-                                   call->cancelled);
-        absl::MutexLock lock(&mu_);
-        --counters_.busy_slots;
-        if (st.ok() && !call->results[i].base_missing()) {
-          ++counters_.evaluations;
-        }
-      }
-      absl::Status error;
-      {
-        absl::MutexLock lock(&call->mu);
-        if (!st.ok() && call->error.ok()) call->error = st;
-        if (--call->remaining > 0) return;
-        error = call->error;
-      }
-      {
-        absl::MutexLock lock(&mu_);
-        ++(error.ok() ? counters_.calls_ok : counters_.calls_failed);
-      }
-      Leave();
-      if (!error.ok()) {
-        if (error.code() != absl::StatusCode::kCancelled) {
-          LOG(WARNING) << "call from " << call->peer << " failed: " << error;
-        }
-        call->done(error, std::string(), call->call_id);
-        return;
-      }
-      v1::EvaluateResponse out;
-      for (v1::GenomeResult& r : call->results) out.add_results()->Swap(&r);
-      out.set_seconds(std::chrono::duration<double>(
-                          std::chrono::steady_clock::now() - call->start)
-                          .count());
-      call->done(absl::OkStatus(), out.SerializeAsString(), call->call_id);
-    });
+    pool_.Submit([this, call, i]() { RunJob(call, i); });
   }
+}
+
+void WorkerServiceImpl::RunJob(const std::shared_ptr<Call>& call, int i) {
+  bool failed;
+  {
+    absl::MutexLock lock(&call->mu);
+    failed = !call->error.ok();
+  }
+  absl::Status st;
+  if (!failed) {
+    {
+      absl::MutexLock lock(&mu_);
+      ++counters_.busy_slots;
+    }
+    st =
+        service_->EvaluateJob(call->req, i, &call->results[i], call->cancelled);
+    absl::MutexLock lock(&mu_);
+    --counters_.busy_slots;
+    if (st.ok() && !call->results[i].base_missing()) ++counters_.evaluations;
+  }
+  absl::Status error;
+  {
+    absl::MutexLock lock(&call->mu);
+    if (!st.ok() && call->error.ok()) call->error = st;
+    if (--call->remaining > 0) return;
+    error = call->error;
+  }
+  {
+    absl::MutexLock lock(&mu_);
+    ++(error.ok() ? counters_.calls_ok : counters_.calls_failed);
+  }
+  Leave();
+  if (!error.ok()) {
+    if (error.code() != absl::StatusCode::kCancelled) {
+      LOG(WARNING) << "call from " << call->peer << " failed: " << error;
+    }
+    call->done(error, std::string(), call->call_id);
+    return;
+  }
+  v1::EvaluateResponse out;
+  for (v1::GenomeResult& r : call->results) out.add_results()->Swap(&r);
+  out.set_seconds(std::chrono::duration<double>(
+                      std::chrono::steady_clock::now() - call->start)
+                      .count());
+  call->done(absl::OkStatus(), out.SerializeAsString(), call->call_id);
 }
 
 grpc::ServerUnaryReactor* WorkerServiceImpl::Evaluate(
@@ -497,61 +512,43 @@ std::string WorkerMetrics(const WorkerServiceImpl::Counters& c,
   p.Family("mlin_build_info", "gauge",
            "The worker's build: version, numerics version and fingerprint, "
            "kernels (value 1).");
-  p.Sample(
-      "mlin_build_info",
-      {{"version", info.version()},
-       {"numerics_version", absl::StrCat(info.numerics_version())},
-       {"numerics_fingerprint", absl::StrFormat("%016x", info.numerics_hash())},
-       {"kernels", info.isa()}},
-      1);
-  p.Family("mlin_worker_slots", "gauge",
-           "Evaluations run at once (--threads).");
-  p.Sample("mlin_worker_slots", info.threads());
-  p.Family("mlin_worker_busy_slots", "gauge", "Slots computing a genome now.");
-  p.Sample("mlin_worker_busy_slots", c.busy_slots);
-  p.Family("mlin_worker_calls_admitted", "gauge",
-           "Evaluate calls computing or waiting.");
-  p.Sample("mlin_worker_calls_admitted", c.admitted);
-  p.Family("mlin_worker_evaluations_total", "counter",
-           "Genomes evaluated and answered.");
-  p.Sample("mlin_worker_evaluations_total", static_cast<double>(c.evaluations));
-  p.Family("mlin_worker_calls_total", "counter",
-           "Evaluate calls admitted, by outcome.");
-  p.Sample("mlin_worker_calls_total", {{"result", "ok"}},
-           static_cast<double>(c.calls_ok));
-  p.Sample("mlin_worker_calls_total", {{"result", "failed"}},
-           static_cast<double>(c.calls_failed));
-  p.Family("mlin_worker_request_rejections_total", "counter",
-           "Evaluate calls refused before any work, by reason.");
-  const std::pair<const char*, int64_t> reasons[] = {
-      {"busy", c.rejected_busy},
-      {"unreadable", c.rejected_unreadable},
-      {"too_large", c.rejected_too_large},
-      {"unparseable", c.rejected_unparseable},
-      {"invalid", c.rejected_invalid}};
-  for (const auto& [reason, n] : reasons) {
-    p.Sample("mlin_worker_request_rejections_total", {{"reason", reason}},
-             static_cast<double>(n));
-  }
-  p.Family("mlin_worker_streams_open", "gauge",
-           "EvaluateStream calls open (at most --max_streams).");
-  p.Sample("mlin_worker_streams_open", c.open_streams);
-  p.Family("mlin_worker_streams_refused_total", "counter",
-           "EvaluateStream calls refused past --max_streams.");
-  p.Sample("mlin_worker_streams_refused_total",
+  p.Sample("mlin_build_info", BuildLabels(info), 1);
+  p.Metric("mlin_worker_slots", "gauge", "Evaluations run at once (--threads).",
+           info.threads());
+  p.Metric("mlin_worker_busy_slots", "gauge", "Slots computing a genome now.",
+           c.busy_slots);
+  p.Metric("mlin_worker_calls_admitted", "gauge",
+           "Evaluate calls computing or waiting.", c.admitted);
+  p.Metric("mlin_worker_evaluations_total", "counter",
+           "Genomes evaluated and answered.",
+           static_cast<double>(c.evaluations));
+  p.ByLabel("mlin_worker_calls_total", "counter",
+            "Evaluate calls admitted, by outcome.", "result",
+            {{"ok", static_cast<double>(c.calls_ok)},
+             {"failed", static_cast<double>(c.calls_failed)}});
+  p.ByLabel("mlin_worker_request_rejections_total", "counter",
+            "Evaluate calls refused before any work, by reason.", "reason",
+            {{"busy", static_cast<double>(c.rejected_busy)},
+             {"unreadable", static_cast<double>(c.rejected_unreadable)},
+             {"too_large", static_cast<double>(c.rejected_too_large)},
+             {"unparseable", static_cast<double>(c.rejected_unparseable)},
+             {"invalid", static_cast<double>(c.rejected_invalid)}});
+  p.Metric("mlin_worker_streams_open", "gauge",
+           "EvaluateStream calls open (at most --max_streams).",
+           c.open_streams);
+  p.Metric("mlin_worker_streams_refused_total", "counter",
+           "EvaluateStream calls refused past --max_streams.",
            static_cast<double>(c.rejected_streams));
-  p.Family("mlin_worker_lineage_cache_bytes", "gauge",
-           "The bound of the cache of rebuilt genomes (--lineage_cache_mb).");
-  p.Sample("mlin_worker_lineage_cache_bytes",
+  p.Metric("mlin_worker_lineage_cache_bytes", "gauge",
+           "The bound of the cache of rebuilt genomes (--lineage_cache_mb).",
            static_cast<double>(info.lineage_cache_bytes()));
-  p.Family("mlin_worker_mutations_replayed_total", "counter",
-           "Mutation steps replayed to rebuild lineage jobs.");
-  p.Sample("mlin_worker_mutations_replayed_total",
+  p.Metric("mlin_worker_mutations_replayed_total", "counter",
+           "Mutation steps replayed to rebuild lineage jobs.",
            static_cast<double>(mutations_replayed));
-  p.Family("mlin_worker_base_misses_total", "counter",
+  p.Metric("mlin_worker_base_misses_total", "counter",
            "Lineage jobs based on a genome the cache no longer held (answered "
-           "base_missing; the coordinator resends them whole).");
-  p.Sample("mlin_worker_base_misses_total", static_cast<double>(base_misses));
+           "base_missing; the coordinator resends them whole).",
+           static_cast<double>(base_misses));
   return p.text();
 }
 

@@ -20,6 +20,8 @@
 #include <cstdint>
 #include <deque>
 #include <functional>
+#include <memory>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -104,6 +106,11 @@ class WorkerServiceImpl final
   Counters GetCounters() const;
 
  private:
+  struct Call;  // one admitted batch (worker_service.cc)
+  // Admits one batch, or says why it is refused busy (empty: admitted).
+  std::string Admit();
+  // Job `i` of an admitted batch, on the pool; the last job answers.
+  void RunJob(const std::shared_ptr<Call>& call, int i);
   void Leave();
   // malloc_trim once nothing is admitted or open after refusals.
   void MaybeTrim() ABSL_LOCKS_EXCLUDED(mu_);

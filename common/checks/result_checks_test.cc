@@ -7,28 +7,21 @@
 #include <vector>
 
 #include "common/learning/lifetime.h"
+#include "common/testing/lifetime_fixtures.h"
 #include "gtest/gtest.h"
 
 namespace mlin {
 namespace {
 
-std::vector<TaskSpec> FourTasks(uint64_t base_seed) {
-  std::vector<TaskSpec> t;
-  for (int k = 0; k < 4; ++k) t.push_back({k, base_seed + 100 * k});
-  return t;
-}
-
-Genome TestGenome(uint64_t seed) {
-  Rng rng(seed);
-  return InitGenome({}, rng);
-}
+using fixtures::FourTasks;
+using fixtures::TestGenome;
 
 // What the coordinator checks on every worker's answer: an honest result
 // passes, and each kind of corruption a broken or lying worker can send is
 // caught with the field named.
 // The best-return bound is the geometry's own optimum: on the paper's goal
 // (0.45, 0.45) without hazards the best deterministic episode scores -1.13
-// (tools/optimal_return.py, a DP on a 0.01 grid, agrees), and a straight
+// (analysis/optimal_return.py, a DP on a 0.01 grid, agrees), and a straight
 // walk to the goal scores exactly that bound and passes.
 TEST(CheckGenomeResultTest, ReturnBoundIsTheBestPathsScore) {
   LifetimeConfig config;

@@ -10,7 +10,7 @@
 //
 // Version 1 (before) was Eigen's GEMMs, Eigen's tanh and glibc's exp, log,
 // pow and hypot, with -ffp-contract=fast: bit-identical only within one
-// build on one CPU model. The runs under docs/runs/ were made with it.
+// build on one CPU model. The runs under results/ were made with it.
 #ifndef MLIN_COMMON_EVOLUTION_NUMERICS_H_
 #define MLIN_COMMON_EVOLUTION_NUMERICS_H_
 

@@ -64,22 +64,10 @@ const char* ProtocolName(Protocol p) {
 
 bool NeedsGenome(AdaptMethod m) { return m != AdaptMethod::kPureRl; }
 
-absl::StatusOr<AdaptationPlan> PlanAdaptation(const AdaptationSpec& spec,
-                                              const Genome* genome) {
-  if (NeedsGenome(spec.method) && genome == nullptr) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "--method=", AdaptMethodName(spec.method), " needs --genome=FILE"));
-  }
-  if (spec.repetitions < 1 || spec.repetitions > 10000) {
-    return absl::InvalidArgumentError(
-        "--repetitions is out of range [1, 10000]");
-  }
-  if (spec.steps < 2 || spec.steps > 10000) {
-    return absl::InvalidArgumentError("--steps is out of range [2, 10000]");
-  }
-  AdaptationPlan plan;
-  plan.lifetime = spec.base;
-  plan.lifetime.exploration_steps = spec.steps;
+namespace {
+
+// Which action each phase of a lifetime takes under `spec`'s method (SPEC §5).
+void SetActionModes(const AdaptationSpec& spec, LifetimeConfig* lifetime) {
   ActionMode explore = ActionMode::kInstinct, eval = ActionMode::kInstinct;
   switch (spec.method) {
     case AdaptMethod::kMlin:
@@ -98,8 +86,29 @@ absl::StatusOr<AdaptationPlan> PlanAdaptation(const AdaptationSpec& spec,
                                                : ActionMode::kPolicy;
       break;
   }
-  plan.lifetime.explore_action = explore;
-  plan.lifetime.eval_action = eval;
+  lifetime->explore_action = explore;
+  lifetime->eval_action = eval;
+}
+
+}  // namespace
+
+absl::StatusOr<AdaptationPlan> PlanAdaptation(const AdaptationSpec& spec,
+                                              const Genome* genome) {
+  if (NeedsGenome(spec.method) && genome == nullptr) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--method=", AdaptMethodName(spec.method), " needs --genome=FILE"));
+  }
+  if (spec.repetitions < 1 || spec.repetitions > 10000) {
+    return absl::InvalidArgumentError(
+        "--repetitions is out of range [1, 10000]");
+  }
+  if (spec.steps < 2 || spec.steps > 10000) {
+    return absl::InvalidArgumentError("--steps is out of range [2, 10000]");
+  }
+  AdaptationPlan plan;
+  plan.lifetime = spec.base;
+  plan.lifetime.exploration_steps = spec.steps;
+  SetActionModes(spec, &plan.lifetime);
 
   // The genome must have the environment's layout (SPEC §6).
   const GenomeLayout layout = spec.base.genome_layout();

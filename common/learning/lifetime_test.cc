@@ -9,6 +9,7 @@
 #include <limits>
 
 #include "common/math/fp_env.h"
+#include "common/testing/lifetime_fixtures.h"
 #include "gtest/gtest.h"
 
 #if defined(__x86_64__)
@@ -18,16 +19,8 @@
 namespace mlin {
 namespace {
 
-std::vector<TaskSpec> FourTasks(uint64_t base_seed) {
-  std::vector<TaskSpec> t;
-  for (int k = 0; k < 4; ++k) t.push_back({k, base_seed + 100 * k});
-  return t;
-}
-
-Genome TestGenome(uint64_t seed) {
-  Rng rng(seed);
-  return InitGenome({}, rng);
-}
+using fixtures::FourTasks;
+using fixtures::TestGenome;
 
 void ExpectSameResult(const TaskResult& a, const TaskResult& b) {
   EXPECT_EQ(std::memcmp(&a.fitness, &b.fitness, sizeof(double)), 0);

@@ -104,6 +104,10 @@ void PpoObjective<T>::ForwardOnly(const T* policy, const T* obs, int n) {
   nets_.Forward(policy, obs, n);
 }
 
+// One function, longer than most: the loss terms and the gradient of each
+// head are taken in the one order SPEC §3 fixes, and keeping the passes
+// together shows that order in one place (splitting it would scatter the
+// order of the sums the fingerprints pin across helpers).
 template <typename T>
 PpoLossTerms PpoObjective<T>::LossAndGradient(const T* policy,
                                               const PpoSamples<T>& s, T* grad,
@@ -251,6 +255,10 @@ PpoUpdater::PpoUpdater(const PpoConfig& config, int rollout_steps,
   }
 }
 
+// The whole update (returns and advantages, then the epochs over shuffled
+// minibatches, clipping and Adam) in one function, longer than most: the
+// order of the draws and of the sums is the numerics contract, and one
+// straight-line reading of it is what the fingerprints are checked against.
 PpoStats PpoUpdater::Update(const Rollout& r, double learning_rate, Rng& rng,
                             float* policy) {
   CHECK_EQ(r.steps, n_);

@@ -1,5 +1,5 @@
 // Tests that try bad input record each case and its answer here when
-// MLIN_ROBUSTNESS_LOG names a file; tools/make_robustness.sh turns the log
+// MLIN_ROBUSTNESS_LOG names a file; analysis/make_robustness.sh turns the log
 // into docs/ROBUSTNESS.md, so the document lists exactly what the tests try.
 #ifndef MLIN_COMMON_TESTING_ROBUSTNESS_LOG_H_
 #define MLIN_COMMON_TESTING_ROBUSTNESS_LOG_H_

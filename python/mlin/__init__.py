@@ -8,12 +8,21 @@
     c.champion()          # the champion: generation, fitness, genome bytes
     g = load_genome("runs/quick/champion.mlg")  # named numpy arrays
     rows = read_run("runs/quick")               # metrics.jsonl as dicts
+    read_events("runs/quick/tb/events.out...")   # TensorBoard scalars
+    mlin.checkpoint.read_checkpoint("runs/quick/checkpoint.pb")  # import mlin.checkpoint
+
+The file formats' checksums are here too: fnv1a64 (checkpoints), crc32c and
+masked_crc32c (TFRecord).
 
 The gRPC stubs come from proto/ (python/generate_stubs.sh, or the CMake
-build); everything else needs only numpy.
+build; mlin.stubs.load() makes them when missing); everything else needs
+only numpy.
 """
-from mlin.genome import Genome, Layer, load_genome, parse_genome, LAYOUT, layout  # noqa: F401
-from mlin.run import read_run  # noqa: F401
+from mlin.checksums import crc32c, fnv1a64, masked_crc32c  # noqa: F401
+from mlin.genome import (GENOME_SIZE, LAYOUT, LAYOUT_VERSION, Genome, Layer,  # noqa: F401
+                         layout, load_genome, parse_genome)
+from mlin.run import VOLATILE_FIELDS, deterministic, read_run  # noqa: F401
+from mlin.tfrecord import read_events, read_records  # noqa: F401
 
 
 def __getattr__(name):
@@ -25,5 +34,6 @@ def __getattr__(name):
     raise AttributeError(name)
 
 
-__all__ = ["Client", "Champion", "Genome", "Layer", "LAYOUT", "layout", "load_genome",
-           "parse_genome", "read_run"]
+__all__ = ["Client", "Champion", "GENOME_SIZE", "Genome", "LAYOUT", "LAYOUT_VERSION", "Layer",
+           "VOLATILE_FIELDS", "crc32c", "deterministic", "fnv1a64", "layout", "load_genome",
+           "masked_crc32c", "parse_genome", "read_events", "read_records", "read_run"]

@@ -2,6 +2,16 @@
 import json
 import os
 
+# The fields of a metrics line that depend on the machine and the fleet, not
+# on the run: wall time, worker count, retries and the verification counts.
+# Every other field is the same bit for bit wherever the run is computed.
+VOLATILE_FIELDS = frozenset({"seconds", "workers", "retries", "verifications", "mismatches"})
+
+
+def deterministic(row):
+    """A metrics line without its VOLATILE_FIELDS."""
+    return {k: v for k, v in row.items() if k not in VOLATILE_FIELDS}
+
 
 def read_run(run_dir):
     """The run's metrics as a list of dicts, one per completed generation,

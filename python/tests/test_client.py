@@ -48,7 +48,9 @@ def run():
         [os.path.join(BUILD, "coordinator", "mlin_coordinator"),
          "--config=" + os.path.join(ROOT, "tests", "data", "slow.textproto"),
          "--run_dir=" + run_dir, "--listen=127.0.0.1:0", "--port_file=" + pf,
-         "--http_listen=", "--linger_s=20", "--threads=1"],
+         # It serves until the tests end (killed below), so no call races
+         # the end of a linger.
+         "--http_listen=", "--linger_s=3600", "--threads=1"],
         stdout=subprocess.DEVNULL, stderr=log)
 
     def port():
@@ -136,7 +138,7 @@ def test_load_genome_round_trips_the_layout(run):
 def test_point_goal_genomes_have_their_own_layout():
     # docs/SPEC.md §6: a PointGoal champion (committed) has 36 observation
     # inputs, layout version 2 and 42,109 parameters.
-    path = os.path.join(ROOT, "docs", "runs", "pointgoal", "mlin_pointgoal_s1", "champion.mlg")
+    path = os.path.join(ROOT, "results", "pointgoal", "mlin_pointgoal_s1", "champion.mlg")
     raw = open(path, "rb").read()
     g = mlin.load_genome(path)
     assert g.obs_dim == 36 and g.params.shape == (42109,)
