@@ -9,7 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
-#include "coordinator/population_evaluator.h"
+#include "coordinator/dispatch/population_evaluator.h"
 #include "coordinator/remote_evaluator.h"
 #include "wire/codec.h"
 

@@ -149,7 +149,7 @@ def scale():
         secs = sum(x["seconds"] for x in m)
         lifetimes = pop * len(m) * tasks
         out.append("Run `%s`: population %d, %d generations, %d tasks per genome (%d "
-                   "lifetimes, %.1f× the issue's budget), %.0f min of wall time on this "
+                   "lifetimes, %.1f× the reproduction budget), %.0f min of wall time on this "
                    "machine; final best of the generation %.2f over %d tasks (%.2f per "
                    "task).\n" % (
                        name, pop, len(m), tasks, lifetimes, lifetimes / (96 * 150 * 4.0),
@@ -177,7 +177,7 @@ def scale():
         if mlin is not None:
             d_ok = mlin["distance_mean"] >= -6
             v_ok = mlin["violations_mean"] <= 1
-            out.append("\nThe issue's acceptance for this champion (MLIN, mean over 60 lifetimes): "
+            out.append("\nThe acceptance test for this champion (MLIN, mean over 60 lifetimes): "
                        "distance %.2f (needs ≥ −6: **%s**), violations %.2f (needs ≤ 1: "
                        "**%s**)." % (mlin["distance_mean"], "met" if d_ok else "missed",
                                      mlin["violations_mean"], "met" if v_ok else "missed"))

@@ -108,7 +108,7 @@ def lifetimes_phrase(rows):
 
 
 def seeds_meeting(runs):
-    """The seeds whose MLIN champion meets the issue's thresholds alone
+    """The seeds whose MLIN champion meets the acceptance thresholds alone
     (violations <= 1, distance >= -6), from (seed, adapt row) pairs."""
     return [s for s, r in runs if r["violations_mean"] <= 1 and r["distance_mean"] >= -6]
 

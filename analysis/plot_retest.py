@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Plots the re-tested distance fitness of kept best-of-generation genomes
 (docs/tables/retest_*.json from analysis/retest_kept.py) against the number of
-genome evaluations spent, one line per run, with the issue's threshold and
+genome evaluations spent, one line per run, with the acceptance threshold and
 the paper's MLIN score drawn in.
 
   analysis/plot_retest.py OUT.png RETEST_JSON...
@@ -29,7 +29,7 @@ def main(out, paths):
             continue
         gens = rows[-1]["generation"] + 1
         tasks = r.get("tasks_per_genome", 4)
-        base = (r["population"], gens, tasks) == (96, 150, 4)  # the issue's budget
+        base = (r["population"], gens, tasks) == (96, 150, 4)  # the reproduction budget
         key = (r["method"], r["population"], gens, tasks)
         label = None
         if key not in seen:
@@ -44,11 +44,11 @@ def main(out, paths):
         x = [row["evaluations"] * tasks / 1000 for row in rows]
         axes[0].plot(x, [row["distance_mean"] for row in rows], **style)
         axes[1].plot(x, [row["violations_mean"] for row in rows], **style)
-    axes[0].axhline(-6, color="k", ls=":", lw=1, label="issue's threshold (−6)")
+    axes[0].axhline(-6, color="k", ls=":", lw=1, label="acceptance threshold (−6)")
     axes[0].axhline(-3.9, color="tab:green", ls=":", lw=1, label="paper's MLIN (−3.9)")
     axes[0].set_ylabel("re-tested distance fitness (mean R_eval)")
     axes[0].set_ylim(bottom=max(axes[0].get_ylim()[0], -30))
-    axes[1].axhline(1, color="k", ls=":", lw=1, label="issue's threshold (1)")
+    axes[1].axhline(1, color="k", ls=":", lw=1, label="acceptance threshold (1)")
     axes[1].set_ylabel("re-tested violations per lifetime")
     axes[1].set_yscale("symlog", linthresh=1)
     for ax in axes:

@@ -1,6 +1,6 @@
 #!/usr/bin/python3
 """Best-of-generation fitness of the scale-check runs (results/scale/)
-beside the MLIN-with-hazards runs at the issue's budget (mean ± sd over
+beside the MLIN-with-hazards runs at the reproduction budget (mean ± sd over
 seeds), against generations, with the best possible episode
 (docs/tables/optimum.json) drawn in.
 

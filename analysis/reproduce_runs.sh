@@ -7,7 +7,7 @@
 # Order: the hazard conditions first (3 seeds each), then no hazards (2 each).
 # --scale runs the scale check instead: MLIN with hazards at the paper's
 # budget (configs/repro/mlin_hazards_paper.textproto, ~72 min on 2 cores) and
-# at the budget with 8 tasks per genome (mlin_hazards_8tasks, ~18
+# at the reproduction budget with 8 tasks per genome (mlin_hazards_8tasks, ~18
 # min); copied to results/scale/, out of Fig. 2.
 # --pilots runs the three 50-generation profile pilots instead (~3 min each),
 # copied to results/pilots/.

@@ -9,7 +9,7 @@
 #   evolution/  the GA, lineages, the numerics fingerprint
 #   checks/     what a worker's answer must satisfy (its own library)
 #   cli/        command-line parsing shared by the binaries
-#   testing/    test support shared by the tests (header only)
+#   testing/    test support (header only; a test of any folder may use it)
 add_library(mlin_core
   math/rng.cc
   math/sha256.cc

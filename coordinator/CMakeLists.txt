@@ -1,13 +1,13 @@
-# The coordinator's logic without gRPC (run store, GA loop, local threads).
-add_library(mlin_coordinator_lib run_store.cc population_evaluator.cc evolution.cc
-  ancestry.cc
+# How a population is evaluated (coordinator/dispatch/): the evaluator
+# contract and local threads (no gRPC), and remote workers in parts.
+add_subdirectory(dispatch)
+
+# The coordinator's logic without gRPC (run store, GA loop).
+add_library(mlin_coordinator_lib run_store.cc evolution.cc ancestry.cc
   crash_points.cc tensorboard.cc)
 target_include_directories(mlin_coordinator_lib PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mlin_coordinator_lib PUBLIC mlin_config mlin_result_checks mlin_proto
-  absl::strings absl::str_format)
-
-# Remote dispatch in parts (pool, transport, scheduler, verifier): mlin_dispatch.
-add_subdirectory(dispatch)
+target_link_libraries(mlin_coordinator_lib PUBLIC mlin_population_evaluator
+  mlin_config mlin_result_checks mlin_proto absl::strings absl::str_format)
 
 # The gRPC parts: remote dispatch and the progress service.
 add_library(mlin_coordinator_rpc remote_evaluator.cc coordinator_service.cc

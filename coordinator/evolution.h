@@ -24,7 +24,7 @@
 #include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
 #include "common/evolution/lineage.h"
-#include "coordinator/population_evaluator.h"
+#include "coordinator/dispatch/population_evaluator.h"
 #include "coordinator/run_store.h"
 #include "mlin/v1/service.pb.h"
 #include "wire/experiment_config.h"

@@ -59,11 +59,11 @@
 #include "absl/base/thread_annotations.h"
 #include "absl/synchronization/mutex.h"
 #include "coordinator/dispatch/pool.h"
+#include "coordinator/dispatch/population_evaluator.h"
 #include "coordinator/dispatch/run_config.h"
 #include "coordinator/dispatch/scheduler.h"
 #include "coordinator/dispatch/transport.h"
 #include "coordinator/dispatch/verifier.h"
-#include "coordinator/population_evaluator.h"
 #include "mlin/v1/service.grpc.pb.h"
 
 namespace mlin {

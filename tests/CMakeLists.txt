@@ -74,6 +74,11 @@ add_test(NAME repo_paths
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/repo_paths_test.py
     --root=${PROJECT_SOURCE_DIR})
 
+# The include graph between folders has no cycle and the core no protobuf.
+add_test(NAME include_layers
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/include_layers_test.py
+    --root=${PROJECT_SOURCE_DIR})
+
 add_executable(coordinator_service_test coordinator_service_test.cc)
 target_link_libraries(coordinator_service_test PRIVATE mlin_coordinator_rpc
   GTest::gtest_main)

@@ -258,7 +258,8 @@ TEST_F(StreamFaultTest, WorkerRefusingValidRequestsIsQuarantined) {
       std::string state;
       // Rounds until the refuser has been sent work (the honest worker may
       // finish a round before the refuser's probe is answered), bounded.
-      for (int round = 0; round < kMaxRounds && state != "quarantined"; ++round) {
+      for (int round = 0; round < kMaxRounds && state != "quarantined";
+           ++round) {
         ASSERT_TRUE(ev.EvaluateAll(jobs, &got, nullptr).ok());
         if (lineage) {
           ASSERT_EQ(got.size(), lineage_want.size());

@@ -95,9 +95,9 @@ void ExpectSame(const Outcome& a, const Outcome& b, const std::string& what) {
   }
 }
 
-// The experiment: with version 1, four cache-size settings gave four
-// fitness values. Eigen no longer computes any float of a lifetime, so its
-// blocking knob cannot change one.
+// The experiment behind version 2: with version 1, four cache-size settings
+// gave four fitness values. Eigen no longer computes any float of a lifetime,
+// so its blocking knob cannot change one.
 TEST(NumericsTest, CacheSizesDoNotChangeALifetime) {
   std::ptrdiff_t l1, l2, l3;
   Eigen::internal::manage_caching_sizes(Eigen::GetAction, &l1, &l2, &l3);

@@ -1,10 +1,17 @@
+# The evaluator contract (EvalJob, PopulationEvaluator) and the local-threads
+# evaluator: no gRPC, so the GA loop and its tests need none.
+add_library(mlin_population_evaluator population_evaluator.cc)
+target_include_directories(mlin_population_evaluator PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mlin_population_evaluator PUBLIC mlin_core mlin_proto
+  absl::synchronization)
+
 # The dispatcher's parts, each with one job (RemoteEvaluator wires them):
 # the workers (pool), the wire (transport), which jobs go where (scheduler,
 # call_sizing) and which answers stand (verifier).
 add_library(mlin_dispatch run_config.cc pool.cc transport.cc scheduler.cc
   call_sizing.cc verifier.cc)
 target_include_directories(mlin_dispatch PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mlin_dispatch PUBLIC mlin_coordinator_lib mlin_rpc
+target_link_libraries(mlin_dispatch PUBLIC mlin_population_evaluator mlin_rpc
   mlin_wire mlin_config mlin_result_checks mlin_proto absl::flat_hash_map
   absl::flat_hash_set absl::inlined_vector absl::strings absl::str_format)
 

@@ -14,8 +14,8 @@
 #include "common/evolution/lineage.h"
 #include "common/learning/lifetime.h"
 #include "coordinator/dispatch/pool.h"
+#include "coordinator/dispatch/population_evaluator.h"
 #include "coordinator/dispatch/run_config.h"
-#include "coordinator/population_evaluator.h"
 
 namespace mlin::dispatch {
 

@@ -30,7 +30,7 @@
 #include "absl/synchronization/mutex.h"
 #include "common/evolution/lineage.h"
 #include "coordinator/dispatch/pool.h"
-#include "coordinator/population_evaluator.h"
+#include "coordinator/dispatch/population_evaluator.h"
 #include "google/protobuf/arena.h"
 #include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"

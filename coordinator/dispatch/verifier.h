@@ -33,8 +33,8 @@
 #include "common/learning/lifetime.h"
 #include "coordinator/dispatch/generation.h"
 #include "coordinator/dispatch/pool.h"
+#include "coordinator/dispatch/population_evaluator.h"
 #include "coordinator/dispatch/run_config.h"
-#include "coordinator/population_evaluator.h"
 #include "mlin/v1/service.pb.h"
 
 namespace mlin::dispatch {

@@ -1,4 +1,4 @@
-#include "coordinator/population_evaluator.h"
+#include "coordinator/dispatch/population_evaluator.h"
 
 #include <chrono>
 #include <mutex>
