@@ -49,6 +49,9 @@ def main():
                         inc.startswith(("mlin/v1/", "grpc", "google/protobuf"))):
                     errors.append("%s:%d: the core includes %s (protobuf and gRPC stay "
                                   "in wire/ and above)" % (f, n, inc))
+                if f.startswith("common/testing/") and inc.startswith("common/"):
+                    errors.append("%s:%d: test support includes %s (it includes nothing of "
+                                  "common's, so a test of any folder may use it)" % (f, n, inc))
                 if inc.startswith("common/testing/") and not f.endswith("_test.cc"):
                     errors.append("%s:%d: %s is test support, for tests only" % (f, n, inc))
                 b = folder_of_include(inc, root)

@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "common/learning/lifetime.h"
-#include "common/testing/lifetime_fixtures.h"
+#include "common/learning/lifetime_fixtures.h"
 #include "gtest/gtest.h"
 
 namespace mlin {

@@ -8,8 +8,8 @@
 #include <functional>
 #include <limits>
 
+#include "common/learning/lifetime_fixtures.h"
 #include "common/math/fp_env.h"
-#include "common/testing/lifetime_fixtures.h"
 #include "gtest/gtest.h"
 
 #if defined(__x86_64__)

@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "common/env/point_goal_env.h"
+#include "common/testing/gradient_check.h"
 #include "gtest/gtest.h"
 
 namespace mlin {
@@ -95,16 +96,7 @@ void CheckFullLossGradient(const GenomeLayout& l, double scale, double sigma) {
       }
     }
   }
-  for (int k : idx) {
-    const double h = 1e-6;
-    std::vector<double> q = p;
-    q[k] = p[k] + h;
-    const double up = loss(q);
-    q[k] = p[k] - h;
-    const double down = loss(q);
-    const double fd = (up - down) / (2 * h);
-    EXPECT_NEAR(grad[k], fd, 2e-6 * (1.0 + std::abs(fd))) << "param " << k;
-  }
+  fixtures::ExpectGradientMatches(loss, p, grad, idx, 2e-6);
 }
 
 TEST(PpoGradientTest, FullLossMatchesFiniteDifferences) {

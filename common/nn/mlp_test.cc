@@ -4,6 +4,7 @@
 #include <cmath>
 #include <vector>
 
+#include "common/testing/gradient_check.h"
 #include "gtest/gtest.h"
 
 namespace mlin {
@@ -51,18 +52,7 @@ void CheckMlpGradient(const MlpLayout& l, double out_scale) {
       idx.push_back(d->weights() + k);
     }
   }
-  int checked = 0;
-  for (int k : idx) {
-    const double h = 1e-6;
-    std::vector<double> q = p;
-    q[k] = p[k] + h;
-    const double up = loss(q);
-    q[k] = p[k] - h;
-    const double down = loss(q);
-    const double fd = (up - down) / (2 * h);
-    EXPECT_NEAR(grad[k], fd, 1e-6 * (1.0 + std::abs(fd))) << "param " << k;
-    ++checked;
-  }
+  const int checked = fixtures::ExpectGradientMatches(loss, p, grad, idx, 1e-6);
   EXPECT_GT(checked, 60);
 }
 

@@ -1,7 +1,7 @@
-// The small inputs the lifetime's and the result checks' tests share: four
-// tasks (one per goal) from a base seed, and a freshly initialised genome.
-#ifndef MLIN_COMMON_TESTING_LIFETIME_FIXTURES_H_
-#define MLIN_COMMON_TESTING_LIFETIME_FIXTURES_H_
+// The small inputs the lifetime's and the result checks' tests share (tests
+// only): four tasks (one per goal) from a base seed, and a fresh genome.
+#ifndef MLIN_COMMON_LEARNING_LIFETIME_FIXTURES_H_
+#define MLIN_COMMON_LEARNING_LIFETIME_FIXTURES_H_
 
 #include <cstdint>
 #include <vector>
@@ -25,4 +25,4 @@ inline Genome TestGenome(uint64_t seed) {
 
 }  // namespace mlin::fixtures
 
-#endif  // MLIN_COMMON_TESTING_LIFETIME_FIXTURES_H_
+#endif  // MLIN_COMMON_LEARNING_LIFETIME_FIXTURES_H_
