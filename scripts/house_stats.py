@@ -13,7 +13,7 @@ root = sys.argv[1] if len(sys.argv) > 1 else '.'
 os.chdir(root)
 files = subprocess.check_output(['git', 'ls-files'], text=True).split()
 src = [f for f in files if re.search(r'\.(cc|h|py|sh)$', f)
-       and not f.startswith(('docs/runs/', 'results/'))]
+       and not f.startswith('results/')]
 
 def lines(f):
     with open(f, errors='replace') as fh:
@@ -60,7 +60,7 @@ for n, where, name in sorted(funcs, reverse=True)[:10]:
 
 print('\n## Files per folder (tracked, source and docs)')
 per = collections.Counter(os.path.dirname(f) or '.' for f in files
-                          if not f.startswith(('docs/runs/', 'results/')))
+                          if not f.startswith('results/'))
 for d, n in sorted(per.items()):
     print(f'| {d} | {n} |')
 
