@@ -82,6 +82,9 @@ def wait_for_file(path, proc, timeout):
 STUB_CPU = "1" if (os.cpu_count() or 1) > 1 else "0"
 
 
+# One row of the table end to end (write the checkpoint, start the stub and
+# the coordinator, parse the log, stop both): longer than most functions,
+# kept in one piece because each step uses the files the one before wrote.
 def row(args, n, population, tmp):
     c = args.capacity
     rounds = math.ceil(population / (n * c))

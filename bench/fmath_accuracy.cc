@@ -47,6 +47,9 @@ struct Tally {
 
 }  // namespace
 
+// One sweep over every float32 input (or every stride-th) on every kernel
+// path, then the double e^x and ln x on seeded inputs: a benchmark's main,
+// kept in one piece so each sweep and its tallies read together.
 int main(int argc, char** argv) {
   uint64_t stride = 1;
   for (int i = 1; i < argc; ++i) {

@@ -75,3 +75,11 @@ add_library(mlin_cli cli/cli.cc)
 target_include_directories(mlin_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mlin_cli PUBLIC mlin_core absl::flags absl::flags_parse
   absl::flags_usage)
+
+# A server's start (glog to stderr, the deadlock detector off): the service
+# binaries only, as the core-only cross build has no glog flags.
+if(MLIN_BUILD_SERVICE)
+  add_library(mlin_server_init cli/server_init.cc)
+  target_link_libraries(mlin_server_init PUBLIC mlin_cli glog::glog
+    absl::synchronization)
+endif()

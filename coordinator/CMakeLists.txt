@@ -17,7 +17,7 @@ target_link_libraries(mlin_coordinator_rpc PUBLIC mlin_coordinator_lib mlin_disp
   absl::inlined_vector)
 
 add_executable(mlin_coordinator mlin_coordinator.cc)
-target_link_libraries(mlin_coordinator PRIVATE mlin_coordinator_rpc
+target_link_libraries(mlin_coordinator PRIVATE mlin_coordinator_rpc mlin_server_init
   absl::flags absl::flags_parse absl::cleanup)
 
 if(MLIN_BUILD_TESTS)

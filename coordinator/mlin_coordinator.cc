@@ -21,6 +21,7 @@
 #include "absl/strings/str_split.h"
 #include "absl/synchronization/mutex.h"
 #include "common/cli/cli.h"
+#include "common/cli/server_init.h"
 #include "common/evolution/numerics.h"
 #include "coordinator/coordinator_service.h"
 #include "coordinator/crash_points.h"

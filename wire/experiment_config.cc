@@ -406,6 +406,9 @@ v1::LifetimeConfig ExportLifetime(const LifetimeConfig& c) {
   return p;
 }
 
+// Mostly a table, so longer than most functions: the variant and profile,
+// then one line per evolution field with its range, in the proto's order
+// (the lifetime's fields are ResolveLifetime's).
 absl::StatusOr<Experiment> ResolveExperiment(const v1::ExperimentConfig& p) {
   Experiment x;
   x.proto = p;

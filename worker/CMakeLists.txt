@@ -5,7 +5,7 @@ add_library(mlin_worker_rpc worker_service.cc)
 target_link_libraries(mlin_worker_rpc PUBLIC mlin_worker_lib mlin_rpc mlin_http)
 
 add_executable(mlin_worker mlin_worker.cc)
-target_link_libraries(mlin_worker PRIVATE mlin_worker_rpc
+target_link_libraries(mlin_worker PRIVATE mlin_worker_rpc mlin_server_init
   absl::flags absl::flags_parse)
 
 if(MLIN_BUILD_TESTS)

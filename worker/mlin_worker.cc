@@ -14,6 +14,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "common/cli/cli.h"
+#include "common/cli/server_init.h"
 #include "common/evolution/numerics.h"
 #include "glog/logging.h"
 #include "http/http_server.h"

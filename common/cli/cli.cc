@@ -6,9 +6,7 @@
 #include "absl/flags/internal/parse.h"
 #include "absl/flags/internal/usage.h"
 #include "absl/flags/usage.h"
-#include "absl/synchronization/mutex.h"
 #include "common/math/kernels.h"
-#include "glog/logging.h"
 
 namespace mlin {
 
@@ -31,14 +29,6 @@ std::vector<char*> ParseFlags(int argc, char** argv) {
     std::exit(2);
   }
   return positional;
-}
-
-void InitServerProcess(int argc, char** argv, const char* usage) {
-  absl::SetProgramUsageMessage(usage);
-  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
-  ParseFlags(argc, argv);
-  FLAGS_logtostderr = true;
-  google::InitGoogleLogging(argv[0]);
 }
 
 }  // namespace mlin

@@ -12,13 +12,6 @@ namespace mlin {
 // exits 1 with absl's message); returns the positional arguments.
 std::vector<char*> ParseFlags(int argc, char** argv);
 
-// A long-running server's start (the coordinator, the worker): its usage
-// message, ParseFlags, glog to stderr, and Abseil's deadlock detector off
-// (in debug builds it costs ~4% of the coordinator's CPU at a thousand
-// workers, a graph update per lock; the tests and the clang
-// -Wthread-safety build check the lock order instead).
-void InitServerProcess(int argc, char** argv, const char* usage);
-
 }  // namespace mlin
 
 #endif  // MLIN_COMMON_CLI_CLI_H_

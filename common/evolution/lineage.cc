@@ -304,6 +304,10 @@ FlatLineage Flatten(const LineageNode& node) {
   return f;
 }
 
+// One function, a little longer than most: finding the deepest cached
+// prefix, replaying the steps after it with a hash check per step, and
+// caching what was built share the step index and the cancellation poll, and
+// reading them in one place shows that every step is checked exactly once.
 absl::StatusOr<std::shared_ptr<const Genome>> BuildLineage(
     const FlatLineage& lineage, GenomeCache* cache, BuildStats* stats,
     const std::function<bool()>& cancelled) {

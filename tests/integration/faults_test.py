@@ -15,8 +15,11 @@ import cluster
 from cluster import TIMEOUT, ClusterTest, binary, generations_done, raw_metrics, read_port, \
     wait_for
 
-# The brief's seven, plus two that only a range check catches (absurd: a
-# consistent 1e300; evalviol: eval_violations beyond the episode length).
+# What a broken or lying worker can answer (NaN, Inf and 1e300 fitness, a
+# sum that does not add up, negative counts, a believable lie, a wrong hash,
+# INVALID_ARGUMENT for everything), plus two that only a range check catches
+# (absurd: a consistent 1e300; evalviol: eval_violations beyond the episode
+# length).
 FAULT_MODES = ("nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
                "hashlie", "invalid")
 
