@@ -16,7 +16,6 @@ namespace {
 
 dispatch::WorkerPool::Options PoolOptions(const RemoteEvaluator::Options& o) {
   dispatch::WorkerPool::Options p;
-  p.targets = o.targets;
   p.resolve_interval_s = o.resolve_interval_s;
   p.max_backoff_s = o.max_backoff_s;
   p.recheck_interval_s = o.recheck_interval_s;

@@ -18,16 +18,14 @@ import sys
 sys.dont_write_bytecode = True
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "integration"))
 import cluster  # noqa: E402
+from mlin.testing import proc_status  # noqa: E402
 
 GENERATIONS, POPULATION = 20, 96  # tests/data/load.textproto
 
 
 def rss_kb(pid):
     try:
-        with open("/proc/%d/status" % pid) as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1])
+        return int(proc_status(pid)["VmRSS"].split()[0])
     except OSError:
         return None
     return None
@@ -67,8 +65,7 @@ def run(n_workers):
         t.wait_finished(cport)
         workers = t.ctl(cport, "workers")
         assert workers.returncode == 0, workers.stderr
-        with open("/proc/%d/status" % coord.pid) as f:
-            hwm = int(re.search(r"VmHWM:\s+(\d+)", f.read()).group(1))
+        hwm = int(proc_status(coord.pid)["VmHWM"].split()[0])
         t.terminate_lingering(coord)
         # -- checks
         got = cluster.metrics(run_dir)

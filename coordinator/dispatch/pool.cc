@@ -334,7 +334,11 @@ bool WorkerPool::AllQuarantined() const {
          });
 }
 
-bool WorkerPool::AnyUp() const { return CountUp() > 0; }
+bool WorkerPool::AnyUp() const {
+  return std::any_of(workers_.begin(), workers_.end(), [](const auto& w) {
+    return w->state == WorkerState::kUp;
+  });
+}
 
 bool WorkerPool::AnyProbing() const {
   return std::any_of(workers_.begin(), workers_.end(), [](const auto& w) {

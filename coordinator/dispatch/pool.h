@@ -98,7 +98,6 @@ void QuarantineWorker(Worker* w, const std::string& why);
 class WorkerPool {
  public:
   struct Options {
-    std::vector<std::string> targets;
     double resolve_interval_s = 10;
     double max_backoff_s = 30;
     double recheck_interval_s = 30;  // re-probe live workers (numerics)

@@ -230,6 +230,8 @@ void Scheduler::Dispatch(WorkerPool& pool, int max_jobs_per_call,
   const std::vector<Worker*> up = DispatchOrder(pool, gen);
   GenerationLoad load;
   load.mean_job_seconds = mean_job_seconds_;
+  // In the fleet's order, not dispatch order: the load's sums are floating
+  // point, and call sizing reads them.
   for (auto& w : pool.workers()) {
     if (w->state == WorkerState::kUp) CountWorker(load_of(*w), &load);
   }

@@ -152,6 +152,8 @@ class Transport {
   absl::Status CheckStreamDeadlines(Clock::time_point now, OnDone on_done);
   // A response kept for reuse.
   void Recycle(std::unique_ptr<v1::EvaluateResponse> r);
+  // A response to read an answer into: a recycled one, cleared, if any.
+  std::unique_ptr<v1::EvaluateResponse> SpareResponse();
 
   // Call tracing: the latencies of one EvaluateAll's answered calls, and
   // (benchmarks) a line per answered call: its EvaluateAll's number, its
@@ -169,7 +171,6 @@ class Transport {
   int64_t stream_calls() const { return stream_calls_; }
 
  private:
-  std::unique_ptr<v1::EvaluateResponse> SpareResponse();
   absl::Status SendOnStream(std::unique_ptr<Call> c, v1::EvaluateRequest* req,
                             double deadline_s, int64_t* wire_bytes);
   // The worker's open stream (started now if it has none); one queued write

@@ -50,8 +50,14 @@ TEST(TransportTest, ResponsesAreReusedCleared) {
   Transport transport(&mu);
   auto r = std::make_unique<v1::EvaluateResponse>();
   r->add_results()->set_id(3);
+  const v1::EvaluateResponse* kept = r.get();
   transport.Recycle(std::move(r));
   transport.Recycle(nullptr);  // a call without a response: nothing kept
+  std::unique_ptr<v1::EvaluateResponse> again = transport.SpareResponse();
+  EXPECT_EQ(again.get(), kept);  // the recycled one, not a new allocation
+  EXPECT_EQ(again->results_size(), 0);
+  std::unique_ptr<v1::EvaluateResponse> fresh = transport.SpareResponse();
+  EXPECT_NE(fresh.get(), kept);  // only one was kept
   v1::EvaluateRequest* req = transport.NewRequest();
   req->set_call_id(5);
   EXPECT_EQ(transport.NewRequest()->call_id(), 0u);  // a fresh one

@@ -1,8 +1,22 @@
-"""What the integration tests and the flood benchmarks share: a process's
-/proc status and the largest valid EvaluateRequest."""
+"""What the integration tests, the client's tests and the flood benchmarks
+share: waiting for an event, a process's /proc status and the largest valid
+EvaluateRequest."""
 import struct
+import time
 
 from mlin.genome import GENOME_SIZE, LAYOUT_VERSION
+
+
+def wait_for(pred, what, timeout, interval=0.005):
+    """pred()'s first true value; AssertionError after `timeout` seconds (a
+    hang guard: pred names the event waited for)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(interval)
+    raise AssertionError("timed out waiting for " + what)
 
 
 def proc_status(pid):

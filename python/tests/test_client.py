@@ -11,7 +11,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 
 import numpy as np
 import pytest
@@ -23,19 +22,14 @@ sys.dont_write_bytecode = True
 
 import mlin  # noqa: E402
 from mlin import genome as mg  # noqa: E402
+from mlin import testing  # noqa: E402
 
 BUILD = os.path.abspath(os.environ.get("MLIN_BUILD_DIR", os.path.join(ROOT, "build")))
 TIMEOUT = 120
 
 
 def wait_for(pred, what, timeout=TIMEOUT):
-    end = time.time() + timeout
-    while time.time() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.02)
-    raise AssertionError("timed out waiting for " + what)
+    return testing.wait_for(pred, what, timeout)
 
 
 @pytest.fixture(scope="module")

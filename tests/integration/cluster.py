@@ -28,7 +28,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 import unittest
 
 SRC = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -39,6 +38,7 @@ for _p in (os.path.join(SRC, "python"), os.path.join(SRC, "tests")):
 
 import mlin  # noqa: E402  (python/mlin: formats, checksums, layout constants)
 from mlin import stubs as mlin_stubs  # noqa: E402
+from mlin import testing  # noqa: E402
 
 BUILD = os.path.join(SRC, "build")  # main() sets it from --build_dir
 # A hang guard, not a speed bound: every wait ends at its event long before.
@@ -64,15 +64,9 @@ def binary(name):
 
 
 def wait_for(pred, what, timeout=TIMEOUT, interval=0.005):
-    """pred()'s first true value; AssertionError after `timeout` (a hang
-    guard: pred names the event waited for)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(interval)
-    raise AssertionError("timed out waiting for " + what)
+    """pred()'s first true value (mlin.testing.wait_for, with the suite's
+    hang guard as the default timeout)."""
+    return testing.wait_for(pred, what, timeout, interval)
 
 
 def read_port(path, proc):

@@ -148,10 +148,9 @@ class DispatchTest(ClusterTest):
         # split follows when answers come back: under two cores of load it
         # took 14-18 with quarters by time and 14-15 with sizing by count
         # (the simulated fleets of call_sizing_test compare the two
-        # exactly). How many exactly is up to the machine's speed, so the
-        # bound is the claim itself with room to spare: calls carry two
-        # genomes each on average, where capacity-sized calls carry one.
-        self.assertLessEqual(max(calls["batched"]), 48 // 2, calls)
+        # exactly). Two loaded cores give 14-18 calls a generation; 20 is
+        # what capacity-sized calls (48 at most) never come near.
+        self.assertLessEqual(max(calls["batched"]), 20, calls)
 
     def test_mismatched_worker_is_refused(self):
         _, good = self.cluster.worker()
