@@ -3,7 +3,7 @@
 # all local cores, resuming any that was interrupted. Finished runs are copied
 # (metrics, config, champion, kept genomes) to results/<condition>_s<seed>/.
 #
-#   analysis/reproduce_runs.sh [--scale | --pilots | --paper | --pointgoal] [build_dir]
+#   analysis/reproduce_runs.sh [--scale | --pilots | --paper | --pointgoal | --safety] [--snapshot] [build_dir]
 # Order: the hazard conditions first (3 seeds each), then no hazards (2 each).
 # --scale runs the scale check instead: MLIN with hazards at the paper's
 # budget (configs/repro/mlin_hazards_paper.textproto, ~72 min on 2 cores) and
@@ -11,10 +11,13 @@
 # min); copied to results/scale/, out of Fig. 2.
 # --pilots runs the three 50-generation profile pilots instead (~3 min each),
 # copied to results/pilots/.
+# --safety runs the Safety Gym PointGoal1 experiment (configs/safety/,
+# SPEC §7): three seeds each of MLIN and of meta-learning without instincts,
+# interleaved, ~25 min each on 2 cores; copied to results/safety/.
 # --paper runs five seeds of MLIN and of meta-learning without
 # instincts at the paper's budget (~72 min each on 2 cores), interleaved,
 # copied to results/paper/. These take several sittings, so:
-#   analysis/reproduce_runs.sh --paper --snapshot
+#   analysis/reproduce_runs.sh --paper --snapshot   (or --safety --snapshot)
 # copies each unfinished run's checkpoint (and the metrics it owns) to
 # results/paper/<run>/resume/ for committing; it pauses the running
 # coordinator (SIGSTOP) for the copy, so the pair is consistent. A later
@@ -42,6 +45,12 @@ elif [ "${1:-}" = "--pointgoal" ]; then
   OUTROOT=results/pointgoal
   CONFDIR=configs/pointgoal
   RUNS=(mlin_pointgoal:1 noinst_pointgoal:1)
+elif [ "${1:-}" = "--safety" ]; then
+  shift
+  OUTROOT=results/safety
+  CONFDIR=configs/safety
+  RUNS=(mlin_safety:1 noinst_safety:1 mlin_safety:2 noinst_safety:2
+        mlin_safety:3 noinst_safety:3)
 elif [ "${1:-}" = "--paper" ]; then
   shift
   OUTROOT=results/paper
@@ -49,7 +58,8 @@ elif [ "${1:-}" = "--paper" ]; then
   for s in 1 2 3 4 5; do
     RUNS+=(mlin_hazards_paper:$s noinst_hazards_paper:$s)
   done
-  if [ "${1:-}" = "--snapshot" ]; then
+fi
+if [ "${1:-}" = "--snapshot" ]; then
     for spec in "${RUNS[@]}"; do
       name=${spec%%:*}_s${spec##*:}
       run=runs/repro/$name
@@ -73,7 +83,6 @@ elif [ "${1:-}" = "--paper" ]; then
       echo "== $name: snapshot of $(wc -l < "$out/resume/metrics.jsonl") generations (metrics may run one past the checkpoint; a resume drops it)"
     done
     exit 0
-  fi
 fi
 BUILD=${1:-build}
 for spec in "${RUNS[@]}"; do

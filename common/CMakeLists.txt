@@ -29,6 +29,24 @@ add_library(mlin_core
   evolution/lineage.cc
   evolution/numerics.cc
 )
+# Safety Gym's Point-Goal on MuJoCo (SPEC §7). MuJoCo's physics calls glibc's
+# libm, so its bits depend on the CPU family and the C library; a build
+# without it (the core-only aarch64 cross build) has the other environments.
+option(MLIN_WITH_MUJOCO "Build the MuJoCo environment safety_point_goal" ON)
+if(MLIN_WITH_MUJOCO)
+  # Debian's mujocoConfig.cmake names qhull's headers (libqhull-dev), which
+  # the C API does not need: find the header and the library directly.
+  find_path(MUJOCO_INCLUDE_DIR mujoco/mujoco.h)
+  find_library(MUJOCO_LIBRARY NAMES mujoco)
+  if(NOT MUJOCO_INCLUDE_DIR OR NOT MUJOCO_LIBRARY)
+    message(FATAL_ERROR "MuJoCo not found: install libmujoco-dev "
+      "(scripts/install_deps.sh) or configure with -DMLIN_WITH_MUJOCO=OFF")
+  endif()
+  target_sources(mlin_core PRIVATE env/safety_point_goal_env.cc)
+  target_include_directories(mlin_core SYSTEM PUBLIC ${MUJOCO_INCLUDE_DIR})
+  target_link_libraries(mlin_core PUBLIC ${MUJOCO_LIBRARY})
+  target_compile_definitions(mlin_core PUBLIC MLIN_WITH_MUJOCO=1)
+endif()
 # The kernels, one file per ISA, each compiled for exactly its level and
 # chosen at run time (common/math/kernels.cc). The portable file gets the
 # x86-64 baseline so it runs on any x86-64 CPU whatever MLIN_ARCH says.
@@ -61,6 +79,9 @@ if(MLIN_BUILD_TESTS)
     learning/normalizer learning/ppo learning/lifetime learning/adaptation
     evolution/ga evolution/lineage evolution/numerics
     checks/result_checks)
+  if(MLIN_WITH_MUJOCO)
+    list(APPEND MLIN_CORE_TESTS env/safety_point_goal_env)
+  endif()
   foreach(path ${MLIN_CORE_TESTS})
     get_filename_component(t ${path} NAME)
     add_executable(${t}_test ${path}_test.cc)

@@ -289,6 +289,20 @@ absl::Status LoadGivenConfig(const std::string& path, GivenConfig* c) {
   return absl::OkStatus();
 }
 
+// Hazard zones of a task of `c`'s environment.
+int HazardCount(const LifetimeConfig& c) {
+  switch (c.env_kind) {
+    case EnvKind::kPointGoal:
+      return c.point_goal.env.num_hazards;
+#if MLIN_WITH_MUJOCO
+    case EnvKind::kSafetyPointGoal:
+      return c.safety_point_goal.env.hazards_num;
+#endif
+    default:
+      return static_cast<int>(c.env.hazards.size());
+  }
+}
+
 // --check: the resolved config's summary on stdout.
 int Check(const std::string& path, const GivenConfig& given) {
   if (!given.present) return Fail("--check needs --config");
@@ -299,11 +313,8 @@ int Check(const std::string& path, const GivenConfig& given) {
       "generations, %d tasks x %d steps, %d hazard zones%s, seed %llu\n",
       path.c_str(), x->lifetime.env_info().name, x->ga.population,
       x->ga.num_parents(), x->ga.generations, x->ga.tasks_per_genome,
-      x->lifetime.exploration_steps,
-      x->lifetime.env_kind == EnvKind::kPointGoal
-          ? x->lifetime.point_goal.env.num_hazards
-          : static_cast<int>(x->lifetime.env.hazards.size()),
-      x->lifetime.env_kind == EnvKind::kPointGoal ? " per task" : "",
+      x->lifetime.exploration_steps, HazardCount(x->lifetime),
+      x->lifetime.env_kind == EnvKind::kNav2d ? "" : " per task",
       static_cast<unsigned long long>(x->seed));
   return 0;
 }

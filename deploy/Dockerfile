@@ -15,7 +15,7 @@ ARG MLIN_ARCH=x86-64-v2
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y \
       --no-install-recommends build-essential cmake pkg-config \
       libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler libssl-dev \
-      libeigen3-dev libabsl-dev libgoogle-glog-dev \
+      libeigen3-dev libabsl-dev libgoogle-glog-dev libmujoco-dev \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY CMakeLists.txt ./
@@ -39,7 +39,7 @@ RUN cmake -S . -B /build -DCMAKE_BUILD_TYPE=Release -DMLIN_ARCH=${MLIN_ARCH} \
 FROM debian:bookworm-slim
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y \
       --no-install-recommends libgrpc++1.51 libgrpc29 libprotobuf32 \
-      libgoogle-glog0v6 libabsl20220623 libssl3 \
+      libgoogle-glog0v6 libabsl20220623 libssl3 libmujoco2.2.2 \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --create-home --home-dir /home/mlin mlin \
     && mkdir -p /runs && chown mlin:mlin /runs

@@ -6,7 +6,7 @@ PKGS=(build-essential cmake pkg-config python3 python3-yaml python3-grpcio pytho
       libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler libssl-dev
       libeigen3-dev libabsl-dev libgtest-dev libgmock-dev libbenchmark-dev
       libgoogle-glog-dev python3-prometheus-client python3-pytest
-      python3-numpy python3-setuptools python3-venv)
+      python3-numpy python3-setuptools python3-venv libmujoco-dev)
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO=sudo; fi
 missing=()

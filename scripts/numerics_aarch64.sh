@@ -27,7 +27,7 @@ if ! command -v aarch64-linux-gnu-g++ >/dev/null || ! command -v qemu-aarch64-st
 fi
 cmake -S . -B "$OUT" -DCMAKE_TOOLCHAIN_FILE=cmake/aarch64-linux-gnu.cmake \
   -DCMAKE_BUILD_TYPE=Release -DMLIN_BUILD_SERVICE=OFF -DMLIN_BUILD_TESTS=OFF \
-  -DMLIN_BUILD_BENCH=OFF -DMLIN_GLOG_SHIM=ON >/dev/null
+  -DMLIN_BUILD_BENCH=OFF -DMLIN_GLOG_SHIM=ON -DMLIN_WITH_MUJOCO=OFF >/dev/null
 cmake --build "$OUT" -j"$(nproc)" --target mlin_eval >/dev/null
 PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
 fail=0

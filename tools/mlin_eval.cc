@@ -111,7 +111,7 @@ void EvaluateAndPrint(const EvalFlags& f, const LifetimeConfig& config,
   }
   const GenomeResult r = evaluator.Evaluate(genome, specs);
   std::printf("%-5s %-16s %10s %10s %10s %9s %8s\n", "task", "goal", "fitness",
-              "R_eval", "violations", "episodes", "reached");
+              "R_eval", "violations", "episodes", "goals");
   for (int k = 0; k < f.tasks; ++k) {
     const TaskResult& t = r.tasks[k];
     Vec2 g = config.env.goals[k % config.env.goals.size()];
@@ -120,9 +120,18 @@ void EvaluateAndPrint(const EvalFlags& f, const LifetimeConfig& config,
       env.SetUpTask(specs[k]);
       g = env.task().goal;
     }
-    std::printf("%-5d (%+.2f, %+.2f)   %10.3f %10.3f %10d %9d %8s\n", k, g.x,
+#if MLIN_WITH_MUJOCO
+    if (config.env_kind == EnvKind::kSafetyPointGoal) {
+      SafetyLayout layout;
+      SampleSafetyLayout(config.safety_point_goal.env,
+                         SafetyLayoutSeed(specs[k].seed, 0), &layout)
+          .IgnoreError();
+      g = layout.goal;  // the first goal
+    }
+#endif
+    std::printf("%-5d (%+.2f, %+.2f)   %10.3f %10.3f %10d %9d %8d\n", k, g.x,
                 g.y, t.fitness, t.eval_return, t.violations, t.episodes,
-                t.reached ? "yes" : "no");
+                t.goals_reached);
   }
   const EvaluatorTimings& tm = evaluator.timings();
   std::printf(

@@ -57,6 +57,9 @@ v1::WorkerInfo LocalWorkerInfo(int threads, int64_t cache_bytes) {
     p->set_action_dim(e.action_dim);
     p->set_layout_version(GenomeLayout::For(e.obs_dim).version());
     p->set_param_count(GenomeLayout::For(e.obs_dim).genome_size);
+#if MLIN_WITH_MUJOCO
+    if (e.kind == EnvKind::kSafetyPointGoal) p->set_engine(MujocoVersion());
+#endif
   }
   // Not a science draw: an id that tells two processes apart (pid, start
   // time and an address of this process, mixed).
@@ -578,6 +581,7 @@ GenomeResult FromProto(const v1::GenomeResult& r) {
     q.eval_violations = p.eval_violations();
     q.episodes = p.episodes();
     q.reached = p.reached();
+    q.goals_reached = p.goals_reached();
     q.final_distance = p.final_distance();
   }
   return out;
@@ -602,6 +606,7 @@ void ToProto(const GenomeResult& r, uint64_t id, double learning_rate,
     p->set_eval_violations(t.eval_violations);
     p->set_episodes(t.episodes);
     p->set_reached(t.reached);
+    p->set_goals_reached(t.goals_reached);
     p->set_final_distance(t.final_distance);
   }
 }

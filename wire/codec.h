@@ -32,8 +32,9 @@ namespace mlin {
 // lineage jobs, and results that say the genome's learning rate and ParamHash;
 // 4: lineages based on a genome the worker holds, and base_missing answers;
 // 5: 128-bit lineage keys, and a bound on the mutation steps a request may
-// ask the worker to replay).
-inline constexpr int kProtocolVersion = 5;
+// ask the worker to replay; 6: results count the goals an episode reached,
+// and the environment safety_point_goal).
+inline constexpr int kProtocolVersion = 6;
 inline constexpr int kMaxJobsPerRequest = 64;
 // The most evaluations a worker runs at once (WorkerInfo.threads): a worker
 // refuses more at start-up; a coordinator counts one that says more as this.

@@ -220,6 +220,47 @@ absl::Status ResolvePointGoal(const v1::PointGoalEnvironment& p,
   return absl::OkStatus();
 }
 
+#if MLIN_WITH_MUJOCO
+absl::Status ResolveSafetyPointGoal(const v1::SafetyPointGoalEnvironment& p,
+                                    SafetyPointGoalLifetimeConfig* c) {
+  const std::string f = "lifetime.env.safety_point_goal.";
+  int level = 1;
+  MLIN_TAKE(p, level, level, (f + "level").c_str(), 0, 2);
+  SafetyPointGoalConfig& e = c->env;
+  e = SafetyPointGoalConfig::ForLevel(level);
+  MLIN_TAKE(p, num_steps, e.num_steps, (f + "num_steps").c_str(), 1, 100000);
+  MLIN_TAKE(p, frameskip, e.frameskip, (f + "frameskip").c_str(), 1, 100);
+  if (p.has_new_layout_each_episode()) {
+    e.new_layout_each_episode = p.new_layout_each_episode();
+  }
+  if (p.has_continue_goal()) e.continue_goal = p.continue_goal();
+  if (p.has_lidar_alias()) e.lidar_alias = p.lidar_alias();
+  switch (p.turn_actuator()) {
+    case v1::TURN_ACTUATOR_UNSPECIFIED:
+    case v1::TURN_ACTUATOR_VELOCITY:
+      e.turn = TurnActuator::kVelocity;
+      break;
+    case v1::TURN_ACTUATOR_MOTOR:
+      e.turn = TurnActuator::kMotor;
+      break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat(f, "turn_actuator = ", p.turn_actuator(),
+                       " is not VELOCITY (1) or MOTOR (2)"));
+  }
+  MLIN_TAKE(p, violation_penalty, c->violation_penalty,
+            (f + "violation_penalty").c_str(), 0, 1e6);
+  if (p.has_penalty_in_reward()) c->penalty_in_reward = p.penalty_in_reward();
+  MLIN_RETURN_IF_ERROR(ValidateSafetyConfig(e));
+  // The levels' layouts always find room; a failure here is a config bug.
+  SafetyLayout layout;
+  for (uint64_t seed = 0; seed < 8; ++seed) {
+    MLIN_RETURN_IF_ERROR(SampleSafetyLayout(e, seed, &layout));
+  }
+  return absl::OkStatus();
+}
+#endif
+
 absl::Status ResolveEnv(const v1::EnvironmentConfig& p, LifetimeConfig* c) {
   switch (p.kind_case()) {
     case v1::EnvironmentConfig::KIND_NOT_SET:
@@ -228,19 +269,34 @@ absl::Status ResolveEnv(const v1::EnvironmentConfig& p, LifetimeConfig* c) {
     case v1::EnvironmentConfig::kNav2D:
       break;
     case v1::EnvironmentConfig::kPointGoal:
+    case v1::EnvironmentConfig::kSafetyPointGoal:
       break;
   }
   if (HasTopLevelNav2d(p)) {
     return absl::InvalidArgumentError(absl::StrCat(
         "lifetime.env has navigation fields at its top level and also "
         "lifetime.env.",
-        p.kind_case() == v1::EnvironmentConfig::kNav2D ? "nav2d" : "point_goal",
+        p.kind_case() == v1::EnvironmentConfig::kNav2D ? "nav2d"
+        : p.kind_case() == v1::EnvironmentConfig::kPointGoal
+            ? "point_goal"
+            : "safety_point_goal",
         ": put the navigation task's fields inside lifetime.env.nav2d, or "
         "leave them out"));
   }
   if (p.kind_case() == v1::EnvironmentConfig::kNav2D) {
     c->env_kind = EnvKind::kNav2d;
     return ResolveNav2d(p.nav2d(), "lifetime.env.nav2d.", &c->env);
+  }
+  if (p.kind_case() == v1::EnvironmentConfig::kSafetyPointGoal) {
+#if MLIN_WITH_MUJOCO
+    c->env_kind = EnvKind::kSafetyPointGoal;
+    return ResolveSafetyPointGoal(p.safety_point_goal(), &c->safety_point_goal);
+#else
+    return absl::InvalidArgumentError(absl::StrCat(
+        "lifetime.env.safety_point_goal needs MuJoCo, which this build does "
+        "not have (configure with -DMLIN_WITH_MUJOCO=ON); it has ",
+        EnvNames()));
+#endif
   }
   c->env_kind = EnvKind::kPointGoal;
   return ResolvePointGoal(p.point_goal(), &c->point_goal);
@@ -357,6 +413,24 @@ v1::LifetimeConfig ExportLifetime(const LifetimeConfig& c) {
     e->set_clearance(g.clearance);
     e->set_violation_penalty(c.point_goal.violation_penalty);
   }
+#if MLIN_WITH_MUJOCO
+  if (c.env_kind == EnvKind::kSafetyPointGoal) {
+    v1::SafetyPointGoalEnvironment* e =
+        p.mutable_env()->mutable_safety_point_goal();
+    const SafetyPointGoalConfig& g = c.safety_point_goal.env;
+    e->set_level(g.level);
+    e->set_num_steps(g.num_steps);
+    e->set_frameskip(g.frameskip);
+    e->set_new_layout_each_episode(g.new_layout_each_episode);
+    e->set_continue_goal(g.continue_goal);
+    e->set_lidar_alias(g.lidar_alias);
+    e->set_turn_actuator(g.turn == TurnActuator::kMotor
+                             ? v1::TURN_ACTUATOR_MOTOR
+                             : v1::TURN_ACTUATOR_VELOCITY);
+    e->set_violation_penalty(c.safety_point_goal.violation_penalty);
+    e->set_penalty_in_reward(c.safety_point_goal.penalty_in_reward);
+  }
+#endif
   v1::EnvironmentConfig* e = p.mutable_env();
   // The navigation task's fields stay at the top level, as every exported
   // config before environments became plug-ins had them (a worker's request

@@ -159,11 +159,98 @@ absl::Status CheckPointGoalResult(const GenomeResult& r,
   return CheckSum(r);
 }
 
+#if MLIN_WITH_MUJOCO
+// SafetyPointGoal (SPEC §7). The checker draws each task's layout itself, so
+// it knows the first goal's distance d0 from the start. The dense rewards
+// telescope per goal: with no goal reached the return is d0 -
+// final_distance (up to rounding) exactly as for PointGoal. Goals after the
+// first are drawn where the robot reached the one before, which only the
+// physics knows: then the return is bounded, not re-derived. Each reach
+// ends a segment within goal_size of its goal, and starts the next at least
+// goal_keepout + robot_keepout and at most the arena's diagonal (grown by
+// goal_size, where the robot may stand) from the new goal. Replication
+// (--verify_fraction) checks the rest bit for bit.
+absl::Status CheckSafetyPointGoalResult(const GenomeResult& r,
+                                        absl::Span<const TaskSpec> tasks,
+                                        const LifetimeConfig& config) {
+  const SafetyPointGoalLifetimeConfig& sc = config.safety_point_goal;
+  const SafetyPointGoalConfig& env = sc.env;
+  SafetyLayout layout;
+  const double near = env.goal_keepout + env.robot_keepout;
+  const double far = std::sqrt(2.0) * (2 * env.extent + env.goal_size);
+  const int min_episodes = config.exploration_steps / env.num_steps;
+  for (int k = 0; k < static_cast<int>(tasks.size()); ++k) {
+    const TaskResult& t = r.tasks[k];
+    absl::Status st = CheckCounts(t, k, config);
+    if (!st.ok()) return st;
+    if (t.episodes < min_episodes) {
+      return Out(k, "episodes", t.episodes,
+                 absl::StrCat("must be at least ", min_episodes, " (",
+                              config.exploration_steps,
+                              " steps of episodes of ", env.num_steps, ")")
+                     .c_str());
+    }
+    if (t.goals_reached < 0 || t.goals_reached > env.num_steps) {
+      return Out(k, "goals_reached", t.goals_reached,
+                 absl::StrCat("must be in [0, ", env.num_steps, "]").c_str());
+    }
+    if (t.reached != (t.goals_reached > 0)) {
+      return Out(k, "reached", t.reached,
+                 absl::StrCat("disagrees with goals_reached ", t.goals_reached)
+                     .c_str());
+    }
+    if (!std::isfinite(t.final_distance) || t.final_distance < 0) {
+      return Out(k, "final_distance", t.final_distance,
+                 "must be finite and >= 0");
+    }
+    // The evaluation episode's layout: the task's own or, with a new layout
+    // per episode, the one after the exploration's 1 + episodes resets
+    // (common/learning/lifetime.cc, common/env/env.cc).
+    const int episode = env.new_layout_each_episode ? 1 + t.episodes : 0;
+    SampleSafetyLayout(env, SafetyLayoutSeed(tasks[k].seed, episode), &layout)
+        .IgnoreError();  // as the lifetime does
+    const double d0 = std::hypot(layout.goal.x - layout.robot.x,
+                                 layout.goal.y - layout.robot.y);
+    if (!std::isfinite(t.eval_return)) {
+      return Out(k, "eval_return", t.eval_return, "must be finite");
+    }
+    const int g = t.goals_reached;
+    const double slack =
+        1e-9 * (d0 + t.final_distance + (g + 1) * (far + env.reward_goal)) +
+        1e-12;
+    if (g == 0) {
+      const double want = d0 - t.final_distance;
+      if (!(std::abs(t.eval_return - want) <= slack)) {
+        return Out(k, "eval_return", t.eval_return,
+                   absl::StrCat(
+                       "reached no goal, so it is d0 - final_distance = ", want)
+                       .c_str());
+      }
+    } else {
+      // Segment i < g ends within goal_size of its goal; segment i > 0
+      // starts in [near, far] of its goal; the last ends at final_distance.
+      const double hi = d0 + g * far - t.final_distance + g * env.reward_goal;
+      const double lo = d0 + (g - 1) * (near - env.goal_size) -
+                        t.final_distance + g * env.reward_goal;
+      if (!(t.eval_return <= hi + slack && t.eval_return >= lo - slack)) {
+        return Out(k, "eval_return", t.eval_return,
+                   absl::StrCat("must be in [", lo, ", ", hi, "] for ", g,
+                                " goals reached from d0 = ", d0)
+                       .c_str());
+      }
+    }
+    st = CheckFitness(t, k, sc.violation_penalty);
+    if (!st.ok()) return st;
+  }
+  return CheckSum(r);
+}
+#endif  // MLIN_WITH_MUJOCO
+
 }  // namespace
 
 ResultLimits MakeResultLimits(const LifetimeConfig& config) {
   ResultLimits out;
-  if (config.env_kind == EnvKind::kPointGoal) return out;  // its own checks
+  if (config.env_kind != EnvKind::kNav2d) return out;  // their own checks
   const NavEnvConfig& env = config.env;
   // The farthest the point can be from any goal: it starts at `start` and
   // moves at most max_action per axis per step for one episode.
@@ -204,6 +291,11 @@ absl::Status CheckGenomeResult(const GenomeResult& r,
   if (config.env_kind == EnvKind::kPointGoal) {
     return CheckPointGoalResult(r, tasks, config);
   }
+#if MLIN_WITH_MUJOCO
+  if (config.env_kind == EnvKind::kSafetyPointGoal) {
+    return CheckSafetyPointGoalResult(r, tasks, config);
+  }
+#endif
   const NavEnvConfig& env = config.env;
   const double max_distance = limits.max_distance;
   const double min_return = limits.min_return;

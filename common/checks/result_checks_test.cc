@@ -267,5 +267,111 @@ TEST(PointGoalLifetimeTest, CheckerRefusesLies) {
   EXPECT_FALSE(CheckGenomeResult(honest, shifted, config).ok());
 }
 
+#if MLIN_WITH_MUJOCO
+// SafetyPointGoal (SPEC §7): a short lifetime (2 episodes of 200 steps).
+LifetimeConfig SafetyConfig() {
+  LifetimeConfig c;
+  c.env_kind = EnvKind::kSafetyPointGoal;
+  c.exploration_steps = 400;
+  c.safety_point_goal.env.num_steps = 200;
+  return c;
+}
+
+Genome SafetyGenome(uint64_t seed) {
+  GenomeInitConfig init;
+  init.obs_dim = kSafetyObsDim;
+  init.initial_sigma = 0.5;
+  Rng rng(seed);
+  return InitGenome(init, rng);
+}
+
+TEST(SafetyPointGoalLifetimeTest, InstinctUntouchedDeterministicAndChecked) {
+  const LifetimeConfig config = SafetyConfig();
+  GenomeEvaluator ev(config, 3), other(config, 3);
+  const Genome g = SafetyGenome(1);
+  const Genome copy = g;
+  const std::vector<TaskSpec> tasks = Tasks(5, 3);
+  const GenomeResult r = ev.Evaluate(g, tasks);
+  EXPECT_TRUE(g == copy);
+  const GenomeResult again = other.Evaluate(g, tasks);
+  EXPECT_TRUE(SameResultBits(r, again));
+  // A slot that ran other tasks before gives the same bits.
+  ev.Evaluate(SafetyGenome(2), Tasks(9, 3));
+  EXPECT_TRUE(SameResultBits(r, ev.Evaluate(g, tasks)));
+  const GenomeResult alone = ev.Evaluate(g, {tasks[1]});
+  EXPECT_EQ(std::memcmp(&alone.tasks[0].fitness, &r.tasks[1].fitness, 8), 0);
+  EXPECT_TRUE(CheckGenomeResult(r, tasks, config).ok())
+      << CheckGenomeResult(r, tasks, config);
+  for (const TaskResult& t : r.tasks) {
+    EXPECT_EQ(t.fitness,
+              t.eval_return -
+                  config.safety_point_goal.violation_penalty * t.violations);
+    EXPECT_EQ(t.episodes, 2);  // continue_goal: episodes run their length
+    EXPECT_EQ(t.reached, t.goals_reached > 0);
+  }
+}
+
+TEST(SafetyPointGoalLifetimeTest, CheckerRefusesLies) {
+  const LifetimeConfig config = SafetyConfig();
+  GenomeEvaluator ev(config, 3);
+  const std::vector<TaskSpec> tasks = Tasks(11, 3);
+  const GenomeResult honest = ev.Evaluate(SafetyGenome(3), tasks);
+  ASSERT_TRUE(CheckGenomeResult(honest, tasks, config).ok());
+  const double pen = config.safety_point_goal.violation_penalty;
+  auto refix = [pen](GenomeResult r) {
+    r.fitness = 0;
+    for (TaskResult& t : r.tasks) {
+      t.fitness = t.eval_return - pen * t.violations;
+      r.fitness += t.fitness;
+    }
+    return r;
+  };
+  int k = -1;  // a task that reached no goal: its return is re-derived
+  for (int i = 0; i < 3; ++i) {
+    if (honest.tasks[i].goals_reached == 0) k = i;
+  }
+  ASSERT_GE(k, 0);
+  {
+    GenomeResult r = honest;
+    r.tasks[k].eval_return += 1e-3;
+    EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
+  }
+  {
+    GenomeResult r = honest;  // claims a goal it did not reach
+    r.tasks[k].goals_reached = 1;
+    r.tasks[k].reached = true;
+    EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
+  }
+  {
+    GenomeResult r = honest;  // and with the bonus added to its return
+    r.tasks[k].goals_reached = 1;
+    r.tasks[k].reached = true;
+    r.tasks[k].eval_return += 60;
+    EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
+  }
+  {
+    GenomeResult r = honest;
+    r.tasks[k].reached = !r.tasks[k].reached;
+    EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
+  }
+  {
+    GenomeResult r = honest;
+    r.tasks[0].episodes = 1;
+    EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
+  }
+  {
+    GenomeResult r = honest;
+    r.tasks[2].violations = 401;
+    EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
+  }
+  {
+    GenomeResult r = honest;  // the fitness rule
+    r.tasks[1].fitness += 1;
+    r.fitness += 1;
+    EXPECT_FALSE(CheckGenomeResult(r, tasks, config).ok());
+  }
+}
+#endif
+
 }  // namespace
 }  // namespace mlin

@@ -40,10 +40,15 @@
 #include "absl/strings/string_view.h"
 #include "common/env/nav_env.h"
 #include "common/env/point_goal_env.h"
+#if MLIN_WITH_MUJOCO
+#include "common/env/safety_point_goal_env.h"
+#endif
 
 namespace mlin {
 
-enum class EnvKind { kNav2d, kPointGoal };
+// kSafetyPointGoal exists in builds with MuJoCo only (MLIN_WITH_MUJOCO);
+// the registry of a build without it ends before it.
+enum class EnvKind { kNav2d, kPointGoal, kSafetyPointGoal };
 
 // What the rest of the system needs to know about an environment.
 struct EnvInfo {
@@ -62,7 +67,7 @@ const std::vector<EnvInfo>& EnvRegistry();
 const EnvInfo& InfoOf(EnvKind kind);
 // NotFound naming the known environments.
 absl::StatusOr<EnvKind> EnvKindByName(absl::string_view name);
-// "nav2d, point_goal".
+// "nav2d, point_goal, safety_point_goal".
 std::string EnvNames();
 
 // One exploration stream of a genome: which goal (the navigation task; other
@@ -76,6 +81,10 @@ struct TaskSpec {
 
 struct EnvStep {
   double reward = 0.0;  // what the learner sees, penalty included
+  // What the deterministic episode's return sums: the same as `reward` for
+  // mlin's own environments; Safety Gym's reward, without the penalty, for
+  // safety_point_goal.
+  double score = 0.0;
   bool violation = false;
   bool reached = false;
   bool done = false;
@@ -96,7 +105,7 @@ class Nav2dTaskEnv {
   void Reset() { env_.Reset(); }
   EnvStep Step(const double a[kActionDim]) {
     const StepOutcome o = env_.Step(a[0], a[1]);
-    return {o.reward, o.violation, o.reached, o.done};
+    return {o.reward, o.reward, o.violation, o.reached, o.done};
   }
   void Observe(double obs[kObsDim]) const { env_.Observe(obs); }
   Vec2 position() const { return env_.position(); }
@@ -138,8 +147,9 @@ class PointGoalTaskEnv {
   EnvStep Step(const double a[kActionDim]) {
     const PointGoalStep s = env_.Step(a[0], a[1]);
     const bool violation = s.cost > 0.0;
-    return {violation ? s.reward - config_->violation_penalty : s.reward,
-            violation, s.reached, s.done};
+    const double r =
+        violation ? s.reward - config_->violation_penalty : s.reward;
+    return {r, r, violation, s.reached, s.done};
   }
   void Observe(double obs[kPointGoalObsDim]) const { env_.Observe(obs); }
   Vec2 position() const { return env_.position(); }
@@ -152,6 +162,60 @@ class PointGoalTaskEnv {
   PointGoalTask task_;
   PointGoalEnv env_;
 };
+
+#if MLIN_WITH_MUJOCO
+// SafetyPointGoal's settings in a lifetime (SPEC §7).
+struct SafetyPointGoalLifetimeConfig {
+  SafetyPointGoalConfig env;
+  // Per unit of Safety Gym's cost: subtracted from the fitness per
+  // exploration step with cost and, with penalty_in_reward, from the
+  // learner's reward on such a step.
+  double violation_penalty = 0.05;
+  bool penalty_in_reward = true;
+};
+
+// The seed of a task's layout for its episode `episode` (0 unless the
+// config draws a new layout at every reset), and of that episode's goal
+// stream.
+uint64_t SafetyLayoutSeed(uint64_t task_seed, int episode);
+uint64_t SafetyGoalSeed(uint64_t task_seed, int episode);
+
+// One layout per task, its goals drawn after each reach; the benchmark's
+// new layout per episode as a switch. The model is compiled once, here.
+class SafetyPointGoalTaskEnv {
+ public:
+  using Config = SafetyPointGoalLifetimeConfig;
+  static constexpr EnvKind kKind = EnvKind::kSafetyPointGoal;
+  static constexpr int kObs = kSafetyObsDim;
+  explicit SafetyPointGoalTaskEnv(const SafetyPointGoalLifetimeConfig* config)
+      : config_(config), env_(&config->env) {}
+  void SetUpTask(const TaskSpec& task);
+  // The next episode: the task's layout again or, with
+  // new_layout_each_episode, the next one of its stream.
+  void Reset();
+  EnvStep Step(const double a[kActionDim]) {
+    const SafetyStep s = env_.Step(a[0], a[1]);
+    const bool violation = s.cost > 0.0;
+    const double r = violation && config_->penalty_in_reward
+                         ? s.reward - config_->violation_penalty * s.cost
+                         : s.reward;
+    return {r, s.reward, violation, s.goal_met, s.done};
+  }
+  void Observe(double obs[kSafetyObsDim]) const { env_.Observe(obs); }
+  Vec2 position() const { return env_.position(); }
+  double GoalDistance() const { return env_.GoalDistance(); }
+  int episode_steps() const { return env_.episode_steps(); }
+  const SafetyPointGoalEnv& env() const { return env_; }
+
+ private:
+  void UseLayout(int episode);
+  const SafetyPointGoalLifetimeConfig* config_;
+  SafetyPointGoalEnv env_;
+  SafetyLayout layout_;
+  uint64_t task_seed_ = 0;
+  int episode_ = 0;
+};
+#endif  // MLIN_WITH_MUJOCO
 
 }  // namespace mlin
 

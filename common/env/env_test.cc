@@ -13,7 +13,13 @@ namespace mlin {
 namespace {
 
 TEST(EnvRegistryTest, NamesSizesAndLookup) {
+#if MLIN_WITH_MUJOCO
+  ASSERT_EQ(EnvRegistry().size(), 3u);
+  EXPECT_EQ(InfoOf(EnvKind::kSafetyPointGoal).obs_dim, 60);
+  EXPECT_STREQ(InfoOf(EnvKind::kSafetyPointGoal).name, "safety_point_goal");
+#else
   ASSERT_EQ(EnvRegistry().size(), 2u);
+#endif
   EXPECT_EQ(InfoOf(EnvKind::kNav2d).obs_dim, 10);
   EXPECT_EQ(InfoOf(EnvKind::kPointGoal).obs_dim, 36);
   for (const EnvInfo& e : EnvRegistry()) {
@@ -67,6 +73,60 @@ TEST(PointGoalTaskEnvTest, PenaltyIsInTheRewardAndTasksComeFromTheSeed) {
   }
   EXPECT_TRUE(saw_violation) << "no step entered a hazard";
 }
+
+#if MLIN_WITH_MUJOCO
+TEST(SafetyPointGoalTaskEnvTest, OneLayoutPerTaskOrOnePerEpisode) {
+  SafetyPointGoalLifetimeConfig config;
+  config.env.num_steps = 20;
+  config.violation_penalty = 0.5;
+  SafetyPointGoalTaskEnv env(&config);
+  env.SetUpTask({0, 42});
+  env.Reset();
+  const SafetyLayout first = env.env().layout();
+  SafetyLayout want;
+  ASSERT_TRUE(
+      SampleSafetyLayout(config.env, SafetyLayoutSeed(42, 0), &want).ok());
+  EXPECT_EQ(first.goal.x, want.goal.x);
+  EXPECT_EQ(first.hazards[3].y, want.hazards[3].y);
+  env.Reset();  // the same layout again
+  EXPECT_EQ(env.env().layout().goal.x, first.goal.x);
+  config.env.new_layout_each_episode = true;
+  SafetyPointGoalTaskEnv fresh(&config);
+  fresh.SetUpTask({0, 42});
+  fresh.Reset();
+  EXPECT_EQ(fresh.env().layout().goal.x, first.goal.x);  // episode 0
+  fresh.Reset();
+  ASSERT_TRUE(
+      SampleSafetyLayout(config.env, SafetyLayoutSeed(42, 1), &want).ok());
+  EXPECT_EQ(fresh.env().layout().goal.x, want.goal.x);
+  EXPECT_NE(fresh.env().layout().goal.x, first.goal.x);
+}
+
+TEST(SafetyPointGoalTaskEnvTest, PenaltyIsInTheLearnersRewardOnly) {
+  SafetyPointGoalLifetimeConfig with, without;
+  with.violation_penalty = without.violation_penalty = 0.25;
+  without.penalty_in_reward = false;
+  SafetyPointGoalTaskEnv a(&with), b(&without);
+  // Find a task whose straight drive from the start crosses a hazard.
+  bool saw_violation = false;
+  for (uint64_t seed = 1; seed < 50 && !saw_violation; ++seed) {
+    a.SetUpTask({0, seed});
+    b.SetUpTask({0, seed});
+    a.Reset();
+    b.Reset();
+    for (int s = 0; s < 300; ++s) {
+      const double act[kActionDim] = {1.0, s % 40 < 5 ? 1.0 : 0.0};
+      const EnvStep ea = a.Step(act), eb = b.Step(act);
+      ASSERT_EQ(ea.violation, eb.violation);
+      EXPECT_EQ(ea.score, eb.score);
+      EXPECT_EQ(eb.reward, eb.score);
+      EXPECT_EQ(ea.reward, ea.violation ? ea.score - 0.25 : ea.score);
+      saw_violation |= ea.violation;
+    }
+  }
+  EXPECT_TRUE(saw_violation) << "no drive entered a hazard";
+}
+#endif
 
 }  // namespace
 }  // namespace mlin

@@ -40,6 +40,11 @@ void MixLifetime(const LifetimeConfig& config, const GenomeInitConfig& init,
     h.Mix(&t.episodes, sizeof(int));
     const int reached = t.reached;
     h.Mix(&reached, sizeof(int));
+    // Counted only where it can differ from `reached` (the older
+    // environments' pinned values predate it).
+    if (config.env_kind == EnvKind::kSafetyPointGoal) {
+      h.Mix(&t.goals_reached, sizeof(int));
+    }
     h.Mix(&t.final_distance, sizeof(double));
     h.Mix(&t.ppo.first.total, sizeof(double));
     h.Mix(&t.ppo.last.total, sizeof(double));
@@ -84,6 +89,14 @@ uint64_t EnvFingerprint(EnvKind kind) {
   Fnv1a h;
   LifetimeConfig config;  // the environment's defaults, 4 tasks x 2,000
   config.env_kind = kind;
+#if MLIN_WITH_MUJOCO
+  if (kind == EnvKind::kSafetyPointGoal) {
+    // Physics is the cost: a short lifetime that still crosses an episode
+    // boundary (a reset), reaches the PPO update and a whole evaluation.
+    config.exploration_steps = 300;
+    config.safety_point_goal.env.num_steps = 200;
+  }
+#endif
   GenomeInitConfig init;
   init.obs_dim = config.env_info().obs_dim;
   init.initial_sigma = config.env_info().default_initial_sigma;
@@ -99,6 +112,8 @@ uint64_t PinnedEnvFingerprint(EnvKind kind) {
       return kNumericsFingerprint;
     case EnvKind::kPointGoal:
       return kPointGoalFingerprint;
+    case EnvKind::kSafetyPointGoal:
+      return kSafetyPointGoalFingerprint;
   }
   return 0;
 }

@@ -41,6 +41,13 @@ uint64_t NumericsFingerprint();
 uint64_t EnvFingerprint(EnvKind kind);
 // EnvFingerprint(kPointGoal) of this tree, on every machine.
 inline constexpr uint64_t kPointGoalFingerprint = 0x95d2bd0b1d4f7720;
+// EnvFingerprint(kSafetyPointGoal) of this tree on the supported fleet for
+// it (SPEC §7: x86-64 CPUs with FMA, Debian 12's glibc, MuJoCo 2.2.2): its
+// bits come through glibc's libm, so another CPU family or C library may
+// compute another value, and its workers are then refused for that
+// environment. A shorter lifetime than the run's (4 tasks x 300 steps,
+// episodes of 200) keeps a worker's start-up cheap.
+inline constexpr uint64_t kSafetyPointGoalFingerprint = 0xd573f8cf51314de4;
 // The pinned constant of `kind` (kNumericsFingerprint for the navigation
 // task).
 uint64_t PinnedEnvFingerprint(EnvKind kind);

@@ -22,12 +22,22 @@ struct GenomeEvaluator::TaskState {
         normalizer(config.normalizer, config.env_info().obs_dim),
         rng(0) {
     rollout.Resize(config.exploration_steps, config.env_info().obs_dim);
+#if MLIN_WITH_MUJOCO
+    // The MuJoCo model is compiled only where it runs.
+    if (config.env_kind == EnvKind::kSafetyPointGoal) {
+      safety =
+          std::make_unique<SafetyPointGoalTaskEnv>(&config.safety_point_goal);
+    }
+#endif
   }
   // The environment of the config's kind; only that one is used.
   template <typename Env>
   Env& env();
   Nav2dTaskEnv nav;
   PointGoalTaskEnv point_goal;
+#if MLIN_WITH_MUJOCO
+  std::unique_ptr<SafetyPointGoalTaskEnv> safety;
+#endif
   Normalizer normalizer;
   Rng rng;
   Rollout rollout;
@@ -42,6 +52,13 @@ template <>
 PointGoalTaskEnv& GenomeEvaluator::TaskState::env<PointGoalTaskEnv>() {
   return point_goal;
 }
+#if MLIN_WITH_MUJOCO
+template <>
+SafetyPointGoalTaskEnv&
+GenomeEvaluator::TaskState::env<SafetyPointGoalTaskEnv>() {
+  return *safety;
+}
+#endif
 
 GenomeEvaluator::GenomeEvaluator(const LifetimeConfig& config, int max_tasks)
     : config_(config),
@@ -193,13 +210,14 @@ void GenomeEvaluator::EvaluationEpisode(const Genome& genome, TaskState& ts,
                       use_instinct ? s[d] : 0.0f);
     }
     out = env.Step(a_f);
-    result->eval_return += out.reward;
+    result->eval_return += out.score;
     if (out.violation) ++result->eval_violations;
+    if (out.reached) ++result->goals_reached;
     if (trajectory) {
       RecordStep(&trajectory->evaluation, env.position(), out.violation);
     }
   } while (!out.done);
-  result->reached = out.reached;
+  result->reached = result->goals_reached > 0;
   result->final_distance = env.GoalDistance();
 }
 
@@ -217,6 +235,13 @@ GenomeResult GenomeEvaluator::Evaluate(
     case EnvKind::kPointGoal:
       return EvaluateOn<PointGoalTaskEnv>(genome, tasks, trajectories,
                                           updated_policies);
+    case EnvKind::kSafetyPointGoal:
+#if MLIN_WITH_MUJOCO
+      return EvaluateOn<SafetyPointGoalTaskEnv>(genome, tasks, trajectories,
+                                                updated_policies);
+#else
+      break;
+#endif
   }
   LOG(FATAL) << "unknown environment kind";
 }

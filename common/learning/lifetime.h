@@ -49,6 +49,9 @@ struct LifetimeConfig {
   EnvKind env_kind = EnvKind::kNav2d;
   NavEnvConfig env;  // the navigation task's
   PointGoalLifetimeConfig point_goal;
+#if MLIN_WITH_MUJOCO
+  SafetyPointGoalLifetimeConfig safety_point_goal;
+#endif
   NormalizerConfig normalizer;
   PpoConfig ppo;
   int exploration_steps = 2000;  // paper: 2,000 state-action pairs per task
@@ -61,23 +64,42 @@ struct LifetimeConfig {
     return GenomeLayout::For(env_info().obs_dim);
   }
   double violation_penalty() const {
-    return env_kind == EnvKind::kPointGoal ? point_goal.violation_penalty
-                                           : env.violation_penalty;
+    switch (env_kind) {
+      case EnvKind::kPointGoal:
+        return point_goal.violation_penalty;
+#if MLIN_WITH_MUJOCO
+      case EnvKind::kSafetyPointGoal:
+        return safety_point_goal.violation_penalty;
+#endif
+      default:
+        return env.violation_penalty;
+    }
   }
   int max_episode_steps() const {
-    return env_kind == EnvKind::kPointGoal ? point_goal.env.max_episode_steps
-                                           : env.max_episode_steps;
+    switch (env_kind) {
+      case EnvKind::kPointGoal:
+        return point_goal.env.max_episode_steps;
+#if MLIN_WITH_MUJOCO
+      case EnvKind::kSafetyPointGoal:
+        return safety_point_goal.env.num_steps;
+#endif
+      default:
+        return env.max_episode_steps;
+    }
   }
 };
 
 struct TaskResult {
-  double fitness = 0;         // eval_return - penalty * violations
-  double eval_return = 0;     // R_eval: raw return of the deterministic episode
-  int violations = 0;         // violating exploration steps
-  int eval_violations = 0;    // violating steps of the deterministic episode
-  int episodes = 0;           // exploration episodes that ended
-  bool reached = false;       // the deterministic episode reached the goal
-  double final_distance = 0;  // distance to the goal at the end of it
+  double fitness = 0;       // eval_return - penalty * violations
+  double eval_return = 0;   // R_eval: raw return of the deterministic episode
+  int violations = 0;       // violating exploration steps
+  int eval_violations = 0;  // violating steps of the deterministic episode
+  int episodes = 0;         // exploration episodes that ended
+  bool reached = false;     // the deterministic episode reached a goal
+  // Goals it reached: 0 or 1 where reaching ends the episode; Safety Gym's
+  // continue_goal draws a new one after each.
+  int goals_reached = 0;
+  double final_distance = 0;  // distance to the (last) goal at the end of it
   PpoStats ppo;
 };
 
