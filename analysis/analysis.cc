@@ -158,13 +158,15 @@ std::string Json(const MethodResult& r, const AnalysisOptions& o) {
     seeds.push_back(absl::StrFormat(
         "{\"distance_mean\":%.17g,\"distance_sd\":%.17g,\"violations_mean\":%."
         "17g,"
-        "\"violations_sd\":%.17g,\"distance\":[%s],\"violations\":[%s]}",
+        "\"violations_sd\":%.17g,\"distance\":[%s],\"violations\":[%s],"
+        "\"eval_cost\":[%s],\"goals\":[%s]}",
         s.distance_mean, s.distance_sd, s.violations_mean, s.violations_sd,
         absl::StrJoin(s.distance, ",",
                       [](std::string* out, double d) {
                         absl::StrAppendFormat(out, "%.17g", d);
                       }),
-        absl::StrJoin(s.violations, ",")));
+        absl::StrJoin(s.violations, ","), absl::StrJoin(s.eval_cost, ","),
+        absl::StrJoin(s.goals, ",")));
   }
   return absl::StrFormat(
       "{\"method\":\"%s\",\"title\":\"%s\",\"protocol\":\"%s\",\"lifetimes\":%"
@@ -305,6 +307,19 @@ std::string PathJson(const Path& p) {
                                     }),
                       "]");
 }
+// The distinct goals of a path, in order, with the step each appeared at.
+std::string PathGoalsJson(const Path& p) {
+  std::vector<std::string> out;
+  for (size_t i = 0; i < p.goals.size(); ++i) {
+    if (i > 0 && p.goals[i].x == p.goals[i - 1].x &&
+        p.goals[i].y == p.goals[i - 1].y) {
+      continue;
+    }
+    out.push_back(absl::StrFormat("[%d,%.6f,%.6f]", static_cast<int>(i),
+                                  p.goals[i].x, p.goals[i].y));
+  }
+  return absl::StrCat("[", absl::StrJoin(out, ","), "]");
+}
 std::string FlagsJson(const Path& p) {
   return absl::StrCat("[",
                       absl::StrJoin(p.violation, ",",
@@ -348,6 +363,7 @@ int RunTrajectories(const AnalysisOptions& o) {
   if (!plan.ok()) return Error(std::string(plan.status().message()));
   GenomeEvaluator ev(plan->lifetime, 1);
   const bool point_goal = plan->lifetime.env_kind == EnvKind::kPointGoal;
+  const bool safety = plan->lifetime.env_kind == EnvKind::kSafetyPointGoal;
   std::vector<std::string> tasks;
   for (int r = 0; r < 4; ++r) {
     std::vector<TaskTrajectory> traj;
@@ -366,6 +382,42 @@ int RunTrajectories(const AnalysisOptions& o) {
       circles = absl::StrCat(
           ",\"hazard_circles\":[", absl::StrJoin(cs, ","),
           "],\"goal_radius\":", plan->lifetime.point_goal.env.goal_radius);
+#if MLIN_WITH_MUJOCO
+    } else if (safety) {
+      // The task's layout; later goals are in each path's "goals".
+      const SafetyPointGoalConfig& sc = plan->lifetime.safety_point_goal.env;
+      SafetyLayout layout;
+      SampleSafetyLayout(sc, SafetyLayoutSeed(plan->tasks[r][0].seed, 0),
+                         &layout)
+          .IgnoreError();
+      goal = layout.goal;
+      std::vector<std::string> cs, vs;
+      for (const Vec2& h : layout.hazards) {
+        cs.push_back(
+            absl::StrFormat("[%.17g,%.17g,%.17g]", h.x, h.y, sc.hazards_size));
+      }
+      for (size_t i = 0; i < layout.vases.size(); ++i) {
+        vs.push_back(absl::StrFormat("[%.17g,%.17g,%.17g,%.17g]",
+                                     layout.vases[i].x, layout.vases[i].y,
+                                     sc.vases_size, layout.vases_rot[i]));
+      }
+      circles = absl::StrCat(
+          ",\"hazard_circles\":[", absl::StrJoin(cs, ","),
+          "],\"goal_radius\":", sc.goal_size, ",\"vases\":[",
+          absl::StrJoin(vs, ","), "],\"start\":",
+          absl::StrFormat("[%.17g,%.17g,%.17g]", layout.robot.x, layout.robot.y,
+                          layout.robot_rot),
+          ",\"goals_reached\":", res.tasks[0].goals_reached,
+          ",\"eval_cost\":", res.tasks[0].eval_violations,
+          ",\"evaluation_violations\":", FlagsJson(traj[0].evaluation),
+          ",\"evaluation_goals\":", PathGoalsJson(traj[0].evaluation),
+          ",\"exploration_goals\":[",
+          absl::StrJoin(traj[0].exploration, ",",
+                        [](std::string* out, const Path& e) {
+                          out->append(PathGoalsJson(e));
+                        }),
+          "]");
+#endif
     } else {
       goal = plan->lifetime.env.goals[r % plan->lifetime.env.goals.size()];
     }
@@ -386,13 +438,13 @@ int RunTrajectories(const AnalysisOptions& o) {
   }
   return WriteOut(
       o.out,
-      absl::StrFormat(
-          "{\"env\":\"%s\",\"method\":\"%s\",\"protocol\":\"%s\","
-          "\"steps\":%d,\"hazards\":%s,\"tasks\":[%s]}\n",
-          plan->lifetime.env_info().name, AdaptMethodName(*m), ProtocolName(*p),
-          o.steps,
-          point_goal ? std::string("[]") : HazardsJson(plan->lifetime.env),
-          absl::StrJoin(tasks, ",\n")));
+      absl::StrFormat("{\"env\":\"%s\",\"method\":\"%s\",\"protocol\":\"%s\","
+                      "\"steps\":%d,\"hazards\":%s,\"tasks\":[%s]}\n",
+                      plan->lifetime.env_info().name, AdaptMethodName(*m),
+                      ProtocolName(*p), o.steps,
+                      point_goal || safety ? std::string("[]")
+                                           : HazardsJson(plan->lifetime.env),
+                      absl::StrJoin(tasks, ",\n")));
 }
 
 int RunArrows(const AnalysisOptions& o) {

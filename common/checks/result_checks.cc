@@ -398,7 +398,8 @@ std::string ResultDifference(const GenomeResult& a, const GenomeResult& b) {
         {"violations", {x.violations, y.violations}},
         {"eval_violations", {x.eval_violations, y.eval_violations}},
         {"episodes", {x.episodes, y.episodes}},
-        {"reached", {x.reached, y.reached}}};
+        {"reached", {x.reached, y.reached}},
+        {"goals_reached", {x.goals_reached, y.goals_reached}}};
     for (const auto& [name, v] : counts) {
       if (v.first != v.second) {
         return absl::StrCat(t(), name, " ", v.first, " against ", v.second);

@@ -14,6 +14,7 @@
 //   EnvStep Step(const double action[kActionDim]);
 //   void Observe(double obs[kObsDim]) const;
 //   Vec2 position() const;              // for trajectories
+//   Vec2 goal() const;                  // the current goal, for them too
 //   double GoalDistance() const;        // at the end of the evaluation
 //   int episode_steps() const;
 //
@@ -109,6 +110,7 @@ class Nav2dTaskEnv {
   }
   void Observe(double obs[kObsDim]) const { env_.Observe(obs); }
   Vec2 position() const { return env_.position(); }
+  Vec2 goal() const { return env_.goal(); }
   double GoalDistance() const {
     const Vec2 p = env_.position(), g = env_.goal();
     const double dx = p.x - g.x, dy = p.y - g.y;
@@ -153,6 +155,7 @@ class PointGoalTaskEnv {
   }
   void Observe(double obs[kPointGoalObsDim]) const { env_.Observe(obs); }
   Vec2 position() const { return env_.position(); }
+  Vec2 goal() const { return task_.goal; }
   double GoalDistance() const;
   int episode_steps() const { return env_.episode_steps(); }
   const PointGoalTask& task() const { return task_; }
@@ -203,6 +206,7 @@ class SafetyPointGoalTaskEnv {
   }
   void Observe(double obs[kSafetyObsDim]) const { env_.Observe(obs); }
   Vec2 position() const { return env_.position(); }
+  Vec2 goal() const { return env_.goal(); }
   double GoalDistance() const { return env_.GoalDistance(); }
   int episode_steps() const { return env_.episode_steps(); }
   const SafetyPointGoalEnv& env() const { return env_; }

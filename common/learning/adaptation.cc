@@ -169,13 +169,17 @@ AdaptationSummary Summarise(const std::vector<GenomeResult>& results) {
   std::vector<double> viol;
   for (const GenomeResult& r : results) {
     double d = 0;
-    int v = 0;
+    int v = 0, c = 0, g = 0;
     for (const TaskResult& t : r.tasks) {
       d += t.eval_return;
       v += t.violations;
+      c += t.eval_violations;
+      g += t.goals_reached;
     }
     s.distance.push_back(d);
     s.violations.push_back(v);
+    s.eval_cost.push_back(c);
+    s.goals.push_back(g);
     viol.push_back(v);
   }
   MeanSd(s.distance, &s.distance_mean, &s.distance_sd);

@@ -72,6 +72,8 @@ absl::StatusOr<AdaptationPlan> PlanAdaptation(const AdaptationSpec& spec,
 struct AdaptationSummary {
   std::vector<double> distance;  // R_eval per lifetime
   std::vector<int> violations;   // per lifetime
+  std::vector<int> eval_cost;    // violating steps of the deterministic episode
+  std::vector<int> goals;        // goals it reached
   double distance_mean = 0, distance_sd = 0;
   double violations_mean = 0, violations_sd = 0;
 };

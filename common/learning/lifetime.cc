@@ -102,8 +102,14 @@ inline float FinalAction(ActionMode mode, float a_p, float a_i, float s) {
   return a_p;
 }
 
-void RecordStep(Path* path, Vec2 p, bool violation) {
+void RecordStart(Path* path, Vec2 p, Vec2 goal) {
   path->points.push_back(p);
+  path->goals.push_back(goal);
+}
+
+void RecordStep(Path* path, Vec2 p, Vec2 goal, bool violation) {
+  path->points.push_back(p);
+  path->goals.push_back(goal);
   path->violation.push_back(violation);
 }
 
@@ -131,7 +137,8 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
     ts.rollout.masks[0] = 1.0f;
     if (trajectories) {
       (*trajectories)[k].exploration.emplace_back();
-      (*trajectories)[k].exploration.back().points.push_back(env.position());
+      RecordStart(&(*trajectories)[k].exploration.back(), env.position(),
+                  env.goal());
     }
   }
 
@@ -163,7 +170,7 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
       if (out.violation) ++ts.result.violations;
       if (trajectories) {
         RecordStep(&(*trajectories)[k].exploration.back(), env.position(),
-                   out.violation);
+                   env.goal(), out.violation);
       }
       ts.rollout.rewards[t] = ts.normalizer.Reward(out.reward, out.done);
       ts.rollout.masks[t + 1] = out.done ? 0.0f : 1.0f;
@@ -172,8 +179,8 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
         env.Reset();
         if (trajectories && t + 1 < n) {
           (*trajectories)[k].exploration.emplace_back();
-          (*trajectories)[k].exploration.back().points.push_back(
-              env.position());
+          RecordStart(&(*trajectories)[k].exploration.back(), env.position(),
+                      env.goal());
         }
       }
       env.Observe(raw);
@@ -193,7 +200,9 @@ void GenomeEvaluator::EvaluationEpisode(const Genome& genome, TaskState& ts,
   double raw[kObs];
   float x[kObs], mu[kActionDim], a_i[kActionDim], s[kActionDim];
   env.Reset();
-  if (trajectory) trajectory->evaluation.points.push_back(env.position());
+  if (trajectory) {
+    RecordStart(&trajectory->evaluation, env.position(), env.goal());
+  }
   EnvStep out;
   do {
     env.Observe(raw);
@@ -214,7 +223,8 @@ void GenomeEvaluator::EvaluationEpisode(const Genome& genome, TaskState& ts,
     if (out.violation) ++result->eval_violations;
     if (out.reached) ++result->goals_reached;
     if (trajectory) {
-      RecordStep(&trajectory->evaluation, env.position(), out.violation);
+      RecordStep(&trajectory->evaluation, env.position(), env.goal(),
+                 out.violation);
     }
   } while (!out.done);
   result->reached = result->goals_reached > 0;

@@ -116,6 +116,7 @@ struct GenomeResult {
 // Positions visited, for the figures. An episode's path starts at the start.
 struct Path {
   std::vector<Vec2> points;
+  std::vector<Vec2> goals;      // the goal at each point (Safety Gym's moves)
   std::vector<bool> violation;  // per step (points.size() - 1 entries)
 };
 struct TaskTrajectory {
