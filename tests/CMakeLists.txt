@@ -83,3 +83,12 @@ add_executable(coordinator_service_test coordinator_service_test.cc)
 target_link_libraries(coordinator_service_test PRIVATE mlin_coordinator_rpc
   GTest::gtest_main)
 gtest_discover_tests(coordinator_service_test DISCOVERY_TIMEOUT 60)
+
+if(MLIN_WITH_MUJOCO)
+  # SafetyPointGoal's observation, reward and cost recomputed in Python from
+  # the states tools/safety_states dumps.
+  add_test(NAME safety_reference
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/safety_reference.py
+      --build_dir=${CMAKE_BINARY_DIR})
+  set_tests_properties(safety_reference PROPERTIES TIMEOUT 400)
+endif()

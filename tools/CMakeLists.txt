@@ -8,3 +8,9 @@ if(MLIN_BUILD_SERVICE)
   target_link_libraries(mlinctl PRIVATE mlin_analysis mlin_rpc mlin_health_client absl::flags
     absl::flags_parse absl::str_format)
 endif()
+
+if(MLIN_WITH_MUJOCO)
+  # States of a few SafetyPointGoal episodes for tests/safety_reference.py.
+  add_executable(safety_states safety_states.cc)
+  target_link_libraries(safety_states PRIVATE mlin_core)
+endif()

@@ -17,8 +17,9 @@
 // on its layout, its goal stream and its actions.
 //
 // An environment step applies the action for `frameskip` (10) physics steps
-// of 0.002 s, runs one mj_forward (sensors and positions at the new state:
-// the benchmark runs it three times, and it is idempotent), then computes
+// of 0.002 s, runs one mj_forward (sensors and positions at the new state;
+// the benchmark runs three, which differ from one only at rounding: SPEC
+// §7), then computes
 //   reward = clip(previous goal distance - goal distance, +-10)
 //            + reward_goal if the robot is within goal_size of the goal,
 // in which case a new goal is drawn (continue_goal) away from the robot,
