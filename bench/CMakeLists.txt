@@ -1,6 +1,13 @@
 add_executable(lifetime_bench lifetime_bench.cc)
 target_link_libraries(lifetime_bench PRIVATE mlin_core benchmark::benchmark)
 
+# Safety Gym's PointGoal on MuJoCo (bench/safety_speed.sh runs it beside
+# MuJoCo's own mujoco-testspeed).
+if(MLIN_WITH_MUJOCO)
+  add_executable(safety_bench safety_bench.cc)
+  target_link_libraries(safety_bench PRIVATE mlin_core benchmark::benchmark)
+endif()
+
 if(MLIN_BUILD_SERVICE)
   add_executable(dispatch_bench dispatch_bench.cc)
   target_link_libraries(dispatch_bench PRIVATE mlin_coordinator_rpc mlin_worker_rpc

@@ -186,8 +186,20 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     if (a.rfind("--steps=", 0) == 0) {
       steps = std::atoi(a.c_str() + 8);
+    } else if (a.rfind("--mjcf=", 0) == 0) {
+      // The world's MJCF at a level, for MuJoCo's own mujoco-testspeed.
+      const int level = std::atoi(a.c_str() + 7);
+      if (level < 0 || level > 2) {
+        std::fprintf(stderr, "safety_states: --mjcf must be 0, 1 or 2\n");
+        return 2;
+      }
+      const mlin::SafetyPointGoalConfig c =
+          mlin::SafetyPointGoalConfig::ForLevel(level);
+      std::fputs(mlin::SafetyPointGoalMjcf(c).c_str(), stdout);
+      return 0;
     } else {
-      std::fprintf(stderr, "usage: safety_states [--steps=300]\n");
+      std::fprintf(stderr,
+                   "usage: safety_states [--steps=300] | --mjcf=LEVEL\n");
       return 2;
     }
   }
