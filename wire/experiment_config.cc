@@ -357,6 +357,14 @@ absl::StatusOr<LifetimeConfig> ResolveLifetime(const v1::LifetimeConfig& p) {
 
   MLIN_TAKE(p, exploration_steps, c.exploration_steps,
             "lifetime.exploration_steps", 2, 10000);
+  MLIN_TAKE(p, updates, c.updates, "lifetime.updates", 1, 100);
+  if (c.exploration_steps % c.updates != 0 ||
+      c.exploration_steps / c.updates < 2) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "lifetime.updates = ", c.updates,
+        " must divide lifetime.exploration_steps = ", c.exploration_steps,
+        " into segments of at least 2 steps"));
+  }
   const v1::PpoConfig& q = p.ppo();
   MLIN_TAKE(q, gamma, c.ppo.gamma, "lifetime.ppo.gamma", 0, 1);
   c.normalizer.gamma = c.ppo.gamma;  // the authors' VecNormalize takes PPO's
@@ -364,7 +372,7 @@ absl::StatusOr<LifetimeConfig> ResolveLifetime(const v1::LifetimeConfig& p) {
                      1);
   MLIN_TAKE(q, epochs, c.ppo.epochs, "lifetime.ppo.epochs", 1, 100);
   MLIN_TAKE(q, minibatches, c.ppo.minibatches, "lifetime.ppo.minibatches", 1,
-            c.exploration_steps);
+            c.exploration_steps / c.updates);
   MLIN_TAKE(q, value_loss_coef, c.ppo.value_loss_coef,
             "lifetime.ppo.value_loss_coef", 0, 100);
   MLIN_TAKE(q, entropy_coef, c.ppo.entropy_coef, "lifetime.ppo.entropy_coef",
@@ -475,6 +483,9 @@ v1::LifetimeConfig ExportLifetime(const LifetimeConfig& c) {
   q->set_advantage_eps(c.ppo.advantage_eps);
   q->set_clipped_value_loss(c.ppo.clipped_value_loss);
   p.set_exploration_steps(c.exploration_steps);
+  // Set only where it is not the paper's 1: exported configs of one-update
+  // runs stay byte for byte what they were.
+  if (c.updates != 1) p.set_updates(c.updates);
   p.set_explore_action(FromActionMode(c.explore_action));
   p.set_eval_action(FromActionMode(c.eval_action));
   return p;

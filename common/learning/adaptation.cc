@@ -105,6 +105,12 @@ absl::StatusOr<AdaptationPlan> PlanAdaptation(const AdaptationSpec& spec,
   if (spec.steps < 2 || spec.steps > 10000) {
     return absl::InvalidArgumentError("--steps is out of range [2, 10000]");
   }
+  if (spec.steps % spec.base.updates != 0 ||
+      spec.steps / spec.base.updates < 2) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--steps = ", spec.steps, " must divide into the lifetime's ",
+        spec.base.updates, " updates (segments of at least 2 steps)"));
+  }
   AdaptationPlan plan;
   plan.lifetime = spec.base;
   plan.lifetime.exploration_steps = spec.steps;

@@ -21,7 +21,8 @@ struct GenomeEvaluator::TaskState {
         point_goal(&config.point_goal),
         normalizer(config.normalizer, config.env_info().obs_dim),
         rng(0) {
-    rollout.Resize(config.exploration_steps, config.env_info().obs_dim);
+    rollout.Resize(config.exploration_steps / config.updates,
+                   config.env_info().obs_dim);
 #if MLIN_WITH_MUJOCO
     // The MuJoCo model is compiled only where it runs.
     if (config.env_kind == EnvKind::kSafetyPointGoal) {
@@ -71,10 +72,14 @@ GenomeEvaluator::GenomeEvaluator(const LifetimeConfig& config, int max_tasks)
       inst_action_(kActionDim * max_tasks),
       inst_sup_(kActionDim * max_tasks),
       policy_(layout_.policy_size),
-      updater_(config.ppo, config.exploration_steps, layout_,
+      policies_(config.updates > 1 ? layout_.policy_size * max_tasks : 0),
+      updater_(config.ppo, config.exploration_steps / config.updates, layout_,
                config.env_info().action_scale) {
   CHECK_GE(max_tasks, 1);
-  CHECK_GE(config.exploration_steps, 2);
+  CHECK_GE(config.updates, 1);
+  CHECK_EQ(config.exploration_steps % config.updates, 0);
+  CHECK_GE(config.exploration_steps / config.updates, 2);
+  CHECK_LE(max_tasks, kMaxEvaluatorTasks);
   for (int k = 0; k < max_tasks; ++k) {
     tasks_.push_back(std::make_unique<TaskState>(config_));
   }
@@ -116,14 +121,23 @@ void RecordStep(Path* path, Vec2 p, Vec2 goal, bool violation) {
 }  // namespace
 
 template <typename Env>
-void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
+void GenomeEvaluator::Explore(const Genome& genome, int num_tasks, int segment,
                               std::vector<TaskTrajectory>* trajectories) {
   constexpr int kObs = Env::kObs;
-  const int n = config_.exploration_steps;
+  const int n = config_.exploration_steps / config_.updates;
+  const bool last_segment = segment + 1 == config_.updates;
   const float* params = genome.params.data();
-  float sigma[kActionDim];
-  for (int d = 0; d < kActionDim; ++d) {
-    sigma[d] = ExpF(params[layout_.log_std + d]);
+  // With one update every task explores with the genome's policy, in one
+  // batch; with more, each with its own policy as updated so far (the
+  // kernels are batch-invariant, so both give a task the same bits).
+  const bool per_task = config_.updates > 1;
+  const int ps = layout_.policy_size;
+  float sigma[kActionDim * kMaxEvaluatorTasks];
+  for (int k = 0; k < (per_task ? num_tasks : 1); ++k) {
+    const float* p = per_task ? policies_.data() + ps * k : params;
+    for (int d = 0; d < kActionDim; ++d) {
+      sigma[kActionDim * k + d] = ExpF(p[layout_.log_std + d]);
+    }
   }
   const bool use_instinct = config_.explore_action == ActionMode::kInstinct;
   double raw[kObs];
@@ -131,6 +145,14 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
   for (int k = 0; k < num_tasks; ++k) {
     TaskState& ts = *tasks_[k];
     Env& env = ts.env<Env>();
+    if (segment > 0) {
+      // Go on from where the last segment stopped: its last observation is
+      // this segment's first.
+      std::memcpy(ts.rollout.obs.data(), ts.rollout.obs.data() + kObs * n,
+                  sizeof(float) * kObs);
+      ts.rollout.masks[0] = 1.0f;
+      continue;
+    }
     env.Reset();
     env.Observe(raw);
     ts.normalizer.Observation(raw, ts.rollout.obs.data(), /*update=*/true);
@@ -148,8 +170,16 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
                   tasks_[k]->rollout.obs.data() + kObs * t,
                   sizeof(float) * kObs);
     }
-    ActorMeanStep(params, x_.data(), num_tasks, &scratch_, mu_.data(), layout_,
-                  action_scale_);
+    if (per_task) {
+      for (int k = 0; k < num_tasks; ++k) {
+        ActorMeanStep(policies_.data() + ps * k, x_.data() + kObs * k, 1,
+                      &scratch_, mu_.data() + kActionDim * k, layout_,
+                      action_scale_);
+      }
+    } else {
+      ActorMeanStep(params, x_.data(), num_tasks, &scratch_, mu_.data(),
+                    layout_, action_scale_);
+    }
     if (use_instinct) {
       InstinctStep(params, x_.data(), num_tasks, &scratch_, inst_action_.data(),
                    inst_sup_.data(), layout_, action_scale_);
@@ -161,7 +191,8 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
       double a_f[kActionDim];
       for (int d = 0; d < kActionDim; ++d) {
         const int i = kActionDim * k + d;
-        a_p[d] = mu_[i] + sigma[d] * static_cast<float>(ts.rng.Normal());
+        const float sd = sigma[per_task ? i : d];
+        a_p[d] = mu_[i] + sd * static_cast<float>(ts.rng.Normal());
         a_f[d] = FinalAction(config_.explore_action, a_p[d],
                              use_instinct ? inst_action_[i] : 0.0f,
                              use_instinct ? inst_sup_[i] : 0.0f);
@@ -177,7 +208,7 @@ void GenomeEvaluator::Explore(const Genome& genome, int num_tasks,
       if (out.done) {
         ++ts.result.episodes;
         env.Reset();
-        if (trajectories && t + 1 < n) {
+        if (trajectories && (t + 1 < n || !last_segment)) {
           (*trajectories)[k].exploration.emplace_back();
           RecordStart(&(*trajectories)[k].exploration.back(), env.position(),
                       env.goal());
@@ -276,9 +307,31 @@ GenomeResult GenomeEvaluator::EvaluateOn(
   if (trajectories) trajectories->assign(num_tasks, TaskTrajectory{});
   if (updated_policies) updated_policies->assign(num_tasks, {});
 
+  const int ps = layout_.policy_size;
   auto t0 = std::chrono::steady_clock::now();
-  Explore<Env>(genome, num_tasks, trajectories);
-  timings_.explore_seconds += SecondsSince(t0);
+  if (config_.updates > 1) {
+    // Exploration in `updates` segments, each task's policy updated after
+    // each; the deterministic episode then runs the last policy.
+    for (int k = 0; k < num_tasks; ++k) {
+      std::memcpy(policies_.data() + ps * k, genome.params.data(),
+                  sizeof(float) * ps);
+    }
+    for (int u = 0; u < config_.updates; ++u) {
+      t0 = std::chrono::steady_clock::now();
+      Explore<Env>(genome, num_tasks, u, trajectories);
+      timings_.explore_seconds += SecondsSince(t0);
+      t0 = std::chrono::steady_clock::now();
+      for (int k = 0; k < num_tasks; ++k) {
+        TaskState& ts = *tasks_[k];
+        ts.result.ppo = updater_.Update(ts.rollout, genome.learning_rate,
+                                        ts.rng, policies_.data() + ps * k);
+      }
+      timings_.update_seconds += SecondsSince(t0);
+    }
+  } else {
+    Explore<Env>(genome, num_tasks, 0, trajectories);
+    timings_.explore_seconds += SecondsSince(t0);
+  }
   timings_.env_steps +=
       static_cast<int64_t>(num_tasks) * config_.exploration_steps;
 
@@ -288,12 +341,16 @@ GenomeResult GenomeEvaluator::EvaluateOn(
   result.param_hash = ParamHash(genome);
   for (int k = 0; k < num_tasks; ++k) {
     TaskState& ts = *tasks_[k];
-    std::memcpy(policy_.data(), genome.params.data(),
-                sizeof(float) * layout_.policy_size);
-    t0 = std::chrono::steady_clock::now();
-    ts.result.ppo = updater_.Update(ts.rollout, genome.learning_rate, ts.rng,
-                                    policy_.data());
-    timings_.update_seconds += SecondsSince(t0);
+    if (config_.updates > 1) {
+      std::memcpy(policy_.data(), policies_.data() + ps * k,
+                  sizeof(float) * ps);
+    } else {
+      std::memcpy(policy_.data(), genome.params.data(), sizeof(float) * ps);
+      t0 = std::chrono::steady_clock::now();
+      ts.result.ppo = updater_.Update(ts.rollout, genome.learning_rate, ts.rng,
+                                      policy_.data());
+      timings_.update_seconds += SecondsSince(t0);
+    }
     t0 = std::chrono::steady_clock::now();
     EvaluationEpisode<Env>(genome, ts, &ts.result,
                            trajectories ? &(*trajectories)[k] : nullptr);

@@ -55,6 +55,10 @@ struct LifetimeConfig {
   NormalizerConfig normalizer;
   PpoConfig ppo;
   int exploration_steps = 2000;  // paper: 2,000 state-action pairs per task
+  // PPO updates a lifetime makes: the exploration in `updates` equal
+  // segments, each followed by an update of the policy it explored with
+  // (a fresh Adam each). The paper's lifetime makes one.
+  int updates = 1;
   ActionMode explore_action = ActionMode::kInstinct;
   ActionMode eval_action = ActionMode::kInstinct;
 
@@ -132,6 +136,9 @@ struct EvaluatorTimings {
   int64_t env_steps = 0;  // exploration + evaluation steps
 };
 
+// The most tasks one evaluator runs (GaConfig's tasks_per_genome bound).
+inline constexpr int kMaxEvaluatorTasks = 64;
+
 class GenomeEvaluator {
  public:
   // `max_tasks` bounds how many tasks one Evaluate call may run.
@@ -163,8 +170,9 @@ class GenomeEvaluator {
                           absl::Span<const TaskSpec> tasks,
                           std::vector<TaskTrajectory>* trajectories,
                           std::vector<FloatVector>* updated_policies);
+  // Segment `segment` of the exploration (the whole of it with one update).
   template <typename Env>
-  void Explore(const Genome& genome, int num_tasks,
+  void Explore(const Genome& genome, int num_tasks, int segment,
                std::vector<TaskTrajectory>* trajectories);
   template <typename Env>
   void EvaluationEpisode(const Genome& genome, TaskState& task,
@@ -177,7 +185,8 @@ class GenomeEvaluator {
   std::vector<std::unique_ptr<TaskState>> tasks_;
   StepScratch scratch_;
   FloatVector x_, mu_, inst_action_, inst_sup_;
-  FloatVector policy_;  // the learning copy of the genome's policy
+  FloatVector policy_;    // the learning copy of the genome's policy
+  FloatVector policies_;  // per task, with more than one update
   PpoUpdater updater_;
   EvaluatorTimings timings_;
 };

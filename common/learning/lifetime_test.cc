@@ -56,6 +56,42 @@ TEST(LifetimeTest, InstinctIsUntouchedAndOnlyThePolicyLearns) {
   for (int k = 0; k < 4; ++k) ExpectSameResult(again.tasks[k], first.tasks[k]);
 }
 
+// Several updates per lifetime: each task explores with its own policy as
+// updated so far, so a task's result must not depend on its companions,
+// the instinct stays untouched, and the lifetime differs from one update's.
+TEST(LifetimeTest, SeveralUpdatesKeepTasksApartAndTheInstinctFixed) {
+  LifetimeConfig config;
+  config.exploration_steps = 600;
+  config.updates = 3;
+  GenomeEvaluator ev(config, 4), other(config, 4);
+  const Genome g = TestGenome(2);
+  const Genome copy = g;
+  std::vector<FloatVector> updated;
+  const std::vector<TaskSpec> tasks = FourTasks(7);
+  const GenomeResult r = ev.Evaluate(g, tasks, nullptr, &updated);
+  EXPECT_EQ(HashGenome(g), HashGenome(copy));
+  ASSERT_EQ(updated.size(), 4u);
+  for (const auto& p : updated) {
+    EXPECT_NE(std::memcmp(p.data(), g.params.data(), 4 * p.size()), 0);
+  }
+  // The rollout holds one segment.
+  EXPECT_EQ(ev.rollout(0).steps, 200);
+  const GenomeResult again = other.Evaluate(g, tasks);
+  for (int k = 0; k < 4; ++k) ExpectSameResult(r.tasks[k], again.tasks[k]);
+  for (int k = 0; k < 4; ++k) {
+    const GenomeResult alone = ev.Evaluate(g, {tasks[k]});
+    ExpectSameResult(alone.tasks[0], r.tasks[k]);
+  }
+  LifetimeConfig one = config;
+  one.updates = 1;
+  GenomeEvaluator single(one, 4);
+  std::vector<FloatVector> single_policies;
+  single.Evaluate(g, tasks, nullptr, &single_policies);
+  EXPECT_NE(std::memcmp(single_policies[0].data(), updated[0].data(),
+                        4 * updated[0].size()),
+            0);
+}
+
 TEST(LifetimeTest, SameSeedIsBitIdenticalOtherSeedDiffers) {
   LifetimeConfig config;
   config.exploration_steps = 300;
