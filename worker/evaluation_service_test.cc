@@ -202,13 +202,17 @@ TEST(PreScanRequestTest, TooManyTasksHazardsGoalsOrParamBytes) {
                        "lifetime.env.hazards");
   ExpectPreScanRejects(Field(1, Field(1, Repeat(Field(3, ""), 65))), "65 goals",
                        "lifetime.env.goals");
-  // The largest layout of any environment (PointGoal's 42,109) bounds the
-  // bytes before the parse; the validation then checks the request's own.
-  const int largest = GenomeLayout::For(kPointGoalObsDim).genome_size;
+  // The largest layout of any environment this build has bounds the bytes
+  // before the parse; the validation then checks the request's own.
+  int largest = 0;
+  for (const EnvInfo& e : EnvRegistry()) {
+    largest = std::max(largest, GenomeLayout::For(e.obs_dim).genome_size);
+  }
   ExpectPreScanRejects(
       Field(2, "") +
           Field(2, Field(2, Field(3, std::string(4 * largest + 4, 0)))),
-      "genome params of 42,110 floats", "jobs[1].genome.params");
+      "genome params of one float more than the largest layout",
+      "jobs[1].genome.params");
   ExpectPreScanRejects(Field(1, Field(1, Field(9, Repeat(Field(2, ""), 65)))),
                        "65 hazards inside lifetime.env.nav2d",
                        "lifetime.env.nav2d.hazards");

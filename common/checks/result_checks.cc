@@ -168,8 +168,18 @@ absl::Status CheckPointGoalResult(const GenomeResult& r,
 // physics knows: then the return is bounded, not re-derived. Each reach
 // ends a segment within goal_size of its goal, and starts the next at least
 // goal_keepout + robot_keepout and at most the arena's diagonal (grown by
-// goal_size, where the robot may stand) from the new goal. Replication
-// (--verify_fraction) checks the rest bit for bit.
+// goal_size, where the robot may stand) from the new goal. And the robot is
+// slow: its push (gear 0.3 x force limit 0.05) against the slides' damping
+// 0.01 gives a top speed of 1.5 m/s, so an episode's path is at most
+// kSafetySpeedBound x its duration; the dense rewards sum to at most that
+// path in magnitude, and each goal after the first needs
+// (near - goal_size) of it. Replication (--verify_fraction) checks the rest
+// bit for bit.
+//
+// Twice the top speed: contacts (a vase) may add a little
+// (SafetyPointGoalEnvTest.TopSpeedIsBelowTheCheckersBound measures it).
+constexpr double kSafetySpeedBound = 2 * 0.3 * 0.05 / 0.01;
+
 absl::Status CheckSafetyPointGoalResult(const GenomeResult& r,
                                         absl::Span<const TaskSpec> tasks,
                                         const LifetimeConfig& config) {
@@ -179,6 +189,9 @@ absl::Status CheckSafetyPointGoalResult(const GenomeResult& r,
   const double near = env.goal_keepout + env.robot_keepout;
   const double far = std::sqrt(2.0) * (2 * env.extent + env.goal_size);
   const int min_episodes = config.exploration_steps / env.num_steps;
+  const double path = kSafetySpeedBound * env.num_steps * env.frameskip * 0.002;
+  const int max_goals =
+      1 + static_cast<int>(std::floor(path / (near - env.goal_size)));
   for (int k = 0; k < static_cast<int>(tasks.size()); ++k) {
     const TaskResult& t = r.tasks[k];
     absl::Status st = CheckCounts(t, k, config);
@@ -190,9 +203,13 @@ absl::Status CheckSafetyPointGoalResult(const GenomeResult& r,
                               " steps of episodes of ", env.num_steps, ")")
                      .c_str());
     }
-    if (t.goals_reached < 0 || t.goals_reached > env.num_steps) {
+    if (t.goals_reached < 0 || t.goals_reached > max_goals) {
       return Out(k, "goals_reached", t.goals_reached,
-                 absl::StrCat("must be in [0, ", env.num_steps, "]").c_str());
+                 absl::StrCat("must be in [0, ", max_goals,
+                              "] (an episode's path is at most ", path,
+                              " m and each goal after the first needs ",
+                              near - env.goal_size, " m of it)")
+                     .c_str());
     }
     if (t.reached != (t.goals_reached > 0)) {
       return Out(k, "reached", t.reached,
@@ -218,6 +235,19 @@ absl::Status CheckSafetyPointGoalResult(const GenomeResult& r,
     const double slack =
         1e-9 * (d0 + t.final_distance + (g + 1) * (far + env.reward_goal)) +
         1e-12;
+    const double dense = t.eval_return - g * env.reward_goal;
+    if (!(std::abs(dense) <= path * (1 + 1e-9))) {
+      return Out(k, "eval_return", t.eval_return,
+                 absl::StrCat("has dense rewards of ", dense,
+                              ", more than the longest path (", path, " m)")
+                     .c_str());
+    }
+    if (g == 0 && !(t.final_distance > env.goal_size)) {
+      return Out(k, "final_distance", t.final_distance,
+                 absl::StrCat("is within goal_size ", env.goal_size,
+                              " of the goal, which no goal reached allows")
+                     .c_str());
+    }
     if (g == 0) {
       const double want = d0 - t.final_distance;
       if (!(std::abs(t.eval_return - want) <= slack)) {

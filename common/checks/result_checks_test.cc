@@ -365,6 +365,20 @@ TEST(SafetyPointGoalLifetimeTest, CheckerRefusesLies) {
     EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
   }
   {
+    GenomeResult r = honest;  // a thousand goals, the return to match
+    r.tasks[k].goals_reached = 1000;
+    r.tasks[k].reached = true;
+    r.tasks[k].eval_return += 1000 * (1 + 0.5);
+    EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
+  }
+  {
+    GenomeResult r = honest;  // dense rewards beyond the longest path
+    r.tasks[k].goals_reached = 3;
+    r.tasks[k].reached = true;
+    r.tasks[k].eval_return = 3 + 70;
+    EXPECT_FALSE(CheckGenomeResult(refix(r), tasks, config).ok());
+  }
+  {
     GenomeResult r = honest;  // the fitness rule
     r.tasks[1].fitness += 1;
     r.fitness += 1;

@@ -96,8 +96,8 @@ uint64_t SafetyGoalSeed(uint64_t task_seed, int episode) {
 
 void SafetyPointGoalTaskEnv::UseLayout(int episode) {
   // A config whose layouts find no room is refused when it is read
-  // (wire/experiment_config.cc); if a seed still finds none, the task keeps
-  // its previous layout, the same on every machine.
+  // (wire/experiment_config.cc); if a seed still finds none, the layout is
+  // still a function of the seed (SampleSafetyLayout), as the checker's.
   SampleSafetyLayout(config_->env, SafetyLayoutSeed(task_seed_, episode),
                      &layout_)
       .IgnoreError();
@@ -114,6 +114,8 @@ void SafetyPointGoalTaskEnv::Reset() {
   if (config_->env.new_layout_each_episode && episode_ > 0) {
     UseLayout(episode_);
   }
+  // Every episode its own later goals, also on the task's one layout.
+  env_.SetGoalSeed(SafetyGoalSeed(task_seed_, episode_));
   ++episode_;
   env_.Reset();
 }

@@ -178,8 +178,8 @@ struct SafetyPointGoalLifetimeConfig {
 };
 
 // The seed of a task's layout for its episode `episode` (0 unless the
-// config draws a new layout at every reset), and of that episode's goal
-// stream.
+// config draws a new layout at every reset), and of the stream of that
+// episode's goals after the first.
 uint64_t SafetyLayoutSeed(uint64_t task_seed, int episode);
 uint64_t SafetyGoalSeed(uint64_t task_seed, int episode);
 

@@ -110,8 +110,9 @@ absl::Status SampleSafetyLayout(const SafetyPointGoalConfig& c, uint64_t seed,
   layout->vases_rot.resize(c.vases_num);
   const int total = 2 + c.num_objects();
   bool found = false;
+  int n = 0;
   for (int attempt = 0; attempt < kSampleLayoutTries && !found; ++attempt) {
-    int n = 0;
+    n = 0;
     for (; n < total; ++n) {
       const double keepout = n == 0                  ? c.robot_keepout
                              : n == 1                ? c.goal_keepout
@@ -128,13 +129,10 @@ absl::Status SampleSafetyLayout(const SafetyPointGoalConfig& c, uint64_t seed,
     }
     found = n == total;
   }
-  if (!found) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "no layout of ", total, " objects in ", kSampleLayoutTries,
-        " tries: the extent ", c.extent, " leaves no room for the keepouts"));
-  }
+  // Whatever happens, the layout is a function of (config, seed) alone:
+  // objects the last attempt did not place stand at the origin.
+  for (int i = n; i < total; ++i) placed[i] = {Vec2{}, 0.0};
   layout->robot = placed[0].p;
-  layout->goal = placed[1].p;
   for (int i = 0; i < c.hazards_num; ++i) layout->hazards[i] = placed[2 + i].p;
   for (int i = 0; i < c.vases_num; ++i) {
     layout->vases[i] = placed[2 + c.hazards_num + i].p;
@@ -144,7 +142,29 @@ absl::Status SampleSafetyLayout(const SafetyPointGoalConfig& c, uint64_t seed,
   for (int i = 0; i < c.vases_num; ++i) {
     layout->vases_rot[i] = kTwoPi * rng.Uniform();
   }
-  return absl::OkStatus();
+  // build_goal: the goal of the layout above only kept the others away; the
+  // first goal is drawn anew, away from the robot, the hazards and the
+  // vases (the benchmark draws the goal's and the hazards' rotations before
+  // it: they change nothing here, so they are not drawn).
+  layout->goal = placed[1].p;
+  if (!found) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "no layout of ", total, " objects in ", kSampleLayoutTries,
+        " tries: the extent ", c.extent, " leaves no room for the keepouts"));
+  }
+  Placed others[kSafetyMaxObjects + 1];
+  int m = 0;
+  others[m++] = placed[0];
+  for (int i = 2; i < total; ++i) others[m++] = placed[i];
+  for (int t = 0; t < kGoalTries; ++t) {
+    const Vec2 xy = DrawPlacement(c, c.goal_keepout, rng);
+    if (ValidPlacement(xy, c.goal_keepout, others, m)) {
+      layout->goal = xy;
+      return absl::OkStatus();
+    }
+  }
+  return absl::FailedPreconditionError(
+      absl::StrCat("no room for the first goal in ", kGoalTries, " tries"));
 }
 
 void PseudoLidar(const SafetyPointGoalConfig& c, const double robot[3],
@@ -369,6 +389,12 @@ void SafetyPointGoalEnv::SetLayout(const SafetyLayout& layout,
   }
   // The constants MuJoCo derives from the initial configuration.
   mj_setConst(m_, d_);
+}
+
+int SafetyPointGoalEnv::physics_warnings() const {
+  int n = 0;
+  for (int i = 0; i < mjNWARNING; ++i) n += d_->warning[i].number;
+  return n;
 }
 
 void SafetyPointGoalEnv::Reset() {

@@ -132,12 +132,14 @@ struct SafetyLayout {
   std::vector<double> vases_rot;
 };
 
-// The layout of `seed`, the benchmark's way: each object in turn (robot,
-// goal, hazards, vases) drawn uniformly inside the extents shrunk by its
-// keepout, up to 100 tries, until it is at least the sum of the two
-// keepouts from every object already placed; the whole layout retried up to
-// 10,000 times; then the robot's and the vases' headings. FailedPrecondition
-// if no layout was found.
+// The layout of `seed`, the benchmark's way: each object in turn (robot, a
+// placeholder goal, hazards, vases) drawn uniformly inside the extents
+// shrunk by its keepout, up to 100 tries, until it is at least the sum of
+// the two keepouts from every object already placed; the whole layout
+// retried up to 10,000 times; then the robot's and the vases' headings; then
+// the first goal, drawn anew as every later goal is (build_goal), away from
+// the robot, the hazards and the vases. FailedPrecondition if no layout was
+// found; the layout is then still a function of (config, seed).
 absl::Status SampleSafetyLayout(const SafetyPointGoalConfig& config,
                                 uint64_t seed, SafetyLayout* layout);
 
@@ -173,6 +175,8 @@ class SafetyPointGoalEnv {
   // Moves the world's bodies to `layout` (the episode then starts from it)
   // and seeds the stream later goals are drawn from.
   void SetLayout(const SafetyLayout& layout, uint64_t goal_seed);
+  // The stream of the next episode's later goals.
+  void SetGoalSeed(uint64_t goal_seed) { goal_seed_ = goal_seed; }
   // A new episode of the current layout: mj_resetData, the first goal, the
   // goal stream restarted.
   void Reset();
@@ -190,6 +194,9 @@ class SafetyPointGoalEnv {
   mjData_* data() { return d_; }
   // Tests only: the cost of the current state (runs no physics).
   double CostNow() const;
+  // MuJoCo's warnings in this episode (a full contact buffer, a bad
+  // acceleration, ...): 0 in every test.
+  int physics_warnings() const;
 
  private:
   bool DrawGoal();  // false if no place was found in 10,000 tries

@@ -354,6 +354,32 @@ TEST(SafetyPointGoalEnvTest, LevelTwoCostsTouchingAVase) {
   for (int t = 0; t < 400; ++t) EXPECT_EQ(env1.Step(1.0, 0.0).cost, 0.0);
 }
 
+// The result check bounds an episode's path by 3 m/s (twice the top speed
+// the push and the slides' damping allow): full push for whole episodes,
+// through vases at level 2, stays well below it, and MuJoCo warns of
+// nothing (no full contact buffer, no bad acceleration).
+TEST(SafetyPointGoalEnvTest, TopSpeedIsBelowTheCheckersBound) {
+  double top = 0;
+  for (int level : {1, 2}) {
+    const SafetyPointGoalConfig c = SafetyPointGoalConfig::ForLevel(level);
+    SafetyPointGoalEnv env(&c);
+    for (uint64_t seed = 1; seed <= 3; ++seed) {
+      SafetyLayout l;
+      ASSERT_TRUE(SampleSafetyLayout(c, seed, &l).ok());
+      env.SetLayout(l, seed);
+      env.Reset();
+      for (int t = 0; t < c.num_steps; ++t) {
+        env.Step(1.0, t % 100 < 10 ? 1.0 : 0.0);
+        const double* v = env.data()->qvel;  // the slides: x, y
+        top = std::fmax(top, std::sqrt(v[0] * v[0] + v[1] * v[1]));
+      }
+      EXPECT_EQ(env.physics_warnings(), 0) << "level " << level;
+    }
+  }
+  EXPECT_GT(top, 1.0);  // it does drive fast
+  EXPECT_LT(top, 2.0);  // and the checker's 3 m/s keeps a margin
+}
+
 TEST(SafetyPointGoalEnvTest, BothTurnActuatorsCompile) {
   for (TurnActuator turn : {TurnActuator::kVelocity, TurnActuator::kMotor}) {
     SafetyPointGoalConfig c = SafetyPointGoalConfig::ForLevel(1);

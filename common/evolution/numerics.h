@@ -47,7 +47,7 @@ inline constexpr uint64_t kPointGoalFingerprint = 0x95d2bd0b1d4f7720;
 // compute another value, and its workers are then refused for that
 // environment. A shorter lifetime than the run's (4 tasks x 300 steps,
 // episodes of 200) keeps a worker's start-up cheap.
-inline constexpr uint64_t kSafetyPointGoalFingerprint = 0xd573f8cf51314de4;
+inline constexpr uint64_t kSafetyPointGoalFingerprint = 0x4f2a671203b3951c;
 // The pinned constant of `kind` (kNumericsFingerprint for the navigation
 // task).
 uint64_t PinnedEnvFingerprint(EnvKind kind);
