@@ -96,12 +96,12 @@ void Seek(const double obs[kSafetyObsDim], double* move, double* turn) {
   *move = std::fabs(bearing) < kPi / 4 ? 1.0 : 0.1;
 }
 
-int Run(int steps) {
+int Run(int steps, uint64_t level2_seed) {
   struct Episode {
     int level;
     uint64_t seed;
   };
-  const Episode episodes[] = {{1, 1}, {1, 2}, {1, 3}, {2, 2}};
+  const Episode episodes[] = {{1, 1}, {1, 2}, {1, 3}, {2, level2_seed}};
   const char* sensors[4] = {"accelerometer", "velocimeter", "gyro",
                             "magnetometer"};
   for (const Episode& e : episodes) {
@@ -182,10 +182,14 @@ int Run(int steps) {
 
 int main(int argc, char** argv) {
   int steps = 300;
+  // The level-2 episode's layout: seed 4 is one whose robot pushes a vase.
+  uint64_t level2_seed = 4;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a.rfind("--steps=", 0) == 0) {
       steps = std::atoi(a.c_str() + 8);
+    } else if (a.rfind("--level2_seed=", 0) == 0) {
+      level2_seed = std::strtoull(a.c_str() + 14, nullptr, 10);
     } else if (a.rfind("--mjcf=", 0) == 0) {
       // The world's MJCF at a level, for MuJoCo's own mujoco-testspeed.
       const int level = std::atoi(a.c_str() + 7);
@@ -199,7 +203,8 @@ int main(int argc, char** argv) {
       return 0;
     } else {
       std::fprintf(stderr,
-                   "usage: safety_states [--steps=300] | --mjcf=LEVEL\n");
+                   "usage: safety_states [--steps=300] [--level2_seed=4] | "
+                   "--mjcf=LEVEL\n");
       return 2;
     }
   }
@@ -207,5 +212,5 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "safety_states: --steps must be in [1, 100000]\n");
     return 2;
   }
-  return mlin::Run(steps);
+  return mlin::Run(steps, level2_seed);
 }
