@@ -249,6 +249,63 @@ TEST(ExperimentConfigEnvTest, PointGoalResolvesWithItsDefaultsAndLayout) {
   EXPECT_FALSE(ExportLifetime(x->lifetime).env().has_hazard_layout());
 }
 
+#if MLIN_WITH_MUJOCO
+TEST(ExperimentConfigEnvTest, SafetyPointGoalLevelsSwitchesAndExport) {
+  auto x = ResolveExperiment(*ParseExperimentText(
+      "lifetime { updates: 2 env { safety_point_goal { level: 2 "
+      "new_layout_each_episode: true turn_actuator: TURN_ACTUATOR_MOTOR "
+      "violation_penalty: 0.1 } } }"));
+  ASSERT_TRUE(x.ok()) << x.status();
+  const LifetimeConfig& l = x->lifetime;
+  EXPECT_EQ(l.env_kind, EnvKind::kSafetyPointGoal);
+  EXPECT_EQ(l.updates, 2);
+  const SafetyPointGoalConfig& e = l.safety_point_goal.env;
+  EXPECT_EQ(e.level, 2);
+  EXPECT_EQ(e.hazards_num, 10);  // suite.py goal2
+  EXPECT_EQ(e.vases_num, 10);
+  EXPECT_EQ(e.extent, 2.0);
+  EXPECT_TRUE(e.constrain_vases);
+  EXPECT_TRUE(e.new_layout_each_episode);
+  EXPECT_EQ(e.turn, TurnActuator::kMotor);
+  EXPECT_EQ(e.num_steps, 1000);
+  EXPECT_EQ(l.safety_point_goal.violation_penalty, 0.1);
+  EXPECT_TRUE(l.safety_point_goal.penalty_in_reward);
+  EXPECT_EQ(x->ga.init.obs_dim, 60);
+  auto back = ResolveLifetime(ExportLifetime(l));
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(ExportLifetime(*back).SerializeAsString(),
+            ExportLifetime(l).SerializeAsString());
+  // One update is the paper's and is not written out.
+  auto one = ResolveExperiment(
+      *ParseExperimentText("lifetime { env { safety_point_goal { } } }"));
+  ASSERT_TRUE(one.ok());
+  EXPECT_EQ(one->lifetime.safety_point_goal.env.level, 1);
+  EXPECT_EQ(one->lifetime.safety_point_goal.env.hazards_num, 8);
+  EXPECT_FALSE(ExportLifetime(one->lifetime).has_updates());
+  for (const char* bad : {
+           "lifetime { env { safety_point_goal { level: 3 } } }",
+           "lifetime { env { safety_point_goal { num_steps: 0 } } }",
+           "lifetime { env { safety_point_goal { frameskip: 0 } } }",
+           "lifetime { env { safety_point_goal { violation_penalty: -1 } } }",
+           "lifetime { env { max_action: 0.2 safety_point_goal { } } }",
+       }) {
+    auto r = ResolveExperiment(*ParseExperimentText(bad));
+    EXPECT_FALSE(r.ok()) << bad;
+    EXPECT_NE(r.status().message().find("lifetime.env"), std::string::npos)
+        << r.status();
+    RecordCase("config file", bad, r.status());
+  }
+  auto uneven = ResolveExperiment(*ParseExperimentText(
+      "lifetime { exploration_steps: 2000 updates: 3 env { safety_point_goal "
+      "{ } } }"));
+  ASSERT_FALSE(uneven.ok());
+  EXPECT_NE(uneven.status().message().find("lifetime.updates"),
+            std::string::npos);
+  RecordCase("config file", "lifetime.updates: 3 of 2000 exploration steps",
+             uneven.status());
+}
+#endif
+
 TEST(ExperimentConfigEnvTest, Nav2dNestedEqualsTopLevelAndExportsAsBefore) {
   auto top = ResolveExperiment(*ParseExperimentText(
       "lifetime { env { hazard_layout: HAZARD_LAYOUT_NONE max_action: 0.05 } "
