@@ -27,7 +27,8 @@ if ! command -v aarch64-linux-gnu-g++ >/dev/null || ! command -v qemu-aarch64-st
 fi
 cmake -S . -B "$OUT" -DCMAKE_TOOLCHAIN_FILE=cmake/aarch64-linux-gnu.cmake \
   -DCMAKE_BUILD_TYPE=Release -DMLIN_BUILD_SERVICE=OFF -DMLIN_BUILD_TESTS=OFF \
-  -DMLIN_BUILD_BENCH=OFF -DMLIN_GLOG_SHIM=ON -DMLIN_WITH_MUJOCO=OFF >/dev/null
+  -DMLIN_BUILD_BENCH=OFF -DMLIN_GLOG_SHIM=ON \
+  -DMLIN_WITH_MUJOCO=OFF >/dev/null
 cmake --build "$OUT" -j"$(nproc)" --target mlin_eval >/dev/null
 PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
 fail=0
@@ -41,4 +42,9 @@ for env in nav2d point_goal; do
     fail=1
   fi
 done
+# safety_point_goal is not covered, and cannot be: its physics bits come
+# through the C library's libm (MuJoCo's, and the lidar's atan2), which is
+# another on arm64, and gcc contracts into FMA by default there; the
+# environment's supported fleet is x86-64 with FMA (SPEC §7, docs/DEPLOY.md).
+echo "skip aarch64, safety_point_goal: MuJoCo's bits depend on the CPU family and libm (SPEC §7); built without MuJoCo"
 exit $fail
