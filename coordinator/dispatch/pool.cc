@@ -206,10 +206,16 @@ std::string WorkerPool::EnvironmentMismatch(const v1::WorkerInfo& info,
                             " (an older build?)")
              : absl::StrFormat(
                    "refused: environment %s differs (worker: fingerprint "
-                   "%016x, %d parameters; coordinator: %016x, %d)",
+                   "%016x, %d parameters%s; coordinator: %016x, %d%s)",
                    name, theirs->fingerprint(), theirs->param_count(),
+                   theirs->engine().empty()
+                       ? ""
+                       : absl::StrCat(", ", theirs->engine()),
                    mine ? mine->fingerprint() : 0,
-                   mine ? mine->param_count() : 0);
+                   mine ? mine->param_count() : 0,
+                   mine && !mine->engine().empty()
+                       ? absl::StrCat(", ", mine->engine())
+                       : "");
 }
 
 WorkerPool::ProbeOutcome WorkerPool::ApplyProbe(Worker* w,
