@@ -11,7 +11,7 @@ parameters) the parameters are, in order:
     instinct   10 -> 100 -> 100, heads action (2) and suppression (2)
 
 Another environment (docs/SPEC.md §6; PointGoal: 36 observations, 42,109
-parameters) changes only the first layers' input size and has layout
+parameters; Safety Gym's PointGoal1, §7: 60 observations, 49,309) changes only the first layers' input size and has layout
 version 2; the count names the observation size (3 x 100 parameters per
 input). Each layer is its weight matrix, out x in, stored column-major (element
 (o, i) at o + out * i), then its bias of `out` values. `load_genome` gives

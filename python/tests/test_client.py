@@ -129,6 +129,18 @@ def test_load_genome_round_trips_the_layout(run):
         mlin.parse_genome(raw[:-4])
 
 
+def test_safety_point_goal_genomes_have_their_own_layout():
+    # docs/SPEC.md §7: a Safety Gym PointGoal1 champion (committed) has 60
+    # observation inputs, layout version 2 and 49,309 parameters.
+    path = os.path.join(ROOT, "results", "safety", "mlin_safety_s1", "champion.mlg")
+    raw = open(path, "rb").read()
+    g = mlin.load_genome(path)
+    assert g.obs_dim == 60 and g.params.shape == (49309,)
+    assert g.to_bytes() == raw
+    assert g.layers["actor.l1"].weight.shape == (100, 60)
+    assert g.layout == mlin.layout(60)
+
+
 def test_point_goal_genomes_have_their_own_layout():
     # docs/SPEC.md §6: a PointGoal champion (committed) has 36 observation
     # inputs, layout version 2 and 42,109 parameters.
