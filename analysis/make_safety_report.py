@@ -4,7 +4,12 @@ its figures from the committed runs in results/safety/ and the tables that
 analysis/make_safety_report.sh computes into docs/tables/safety_*.json.
 Every number in the report comes from those files; the prose names which.
 
-  analysis/make_safety_report.py
+  analysis/make_safety_report.py [--cost_dir=DIR]
+
+With --cost_dir (make_safety_report.sh's `mlinctl trajectories` files of
+every condition), the mean cost over the lifetime is recomputed into
+docs/tables/safety_lifetime_cost.json; without it, the report reads that
+file.
 """
 import glob
 import json
@@ -142,22 +147,30 @@ def trajectories_figure(out):
     plt.close(fig)
 
 
-def lifetime_cost(seeds):
-    """Per method: the cumulative cost over a lifetime's steps (exploration
-    then the deterministic episode), mean over the trajectory files'
-    lifetimes, and their count."""
-    out = {}
-    for m in METHODS:
-        curves = []
-        for s in range(1, seeds + 1):
-            path = os.path.join(TABLES, "safety_trajectories_%s_s%d.json" % (m, s))
-            for t in json.load(open(path))["tasks"]:
-                flags = [v for ep in t["exploration_violations"] for v in ep]
-                flags += t["evaluation_violations"]
-                curves.append(np.cumsum(flags))
-        n = min(len(c) for c in curves)
-        out[m] = (np.mean([c[:n] for c in curves], axis=0), len(curves))
-    return out
+def lifetime_cost(cost_dir):
+    """Per method: the mean cumulative cost over a lifetime's steps
+    (exploration then the deterministic episode) over every lifetime of its
+    trajectory files, and their count; written to and read from
+    docs/tables/safety_lifetime_cost.json."""
+    path = os.path.join(TABLES, "safety_lifetime_cost.json")
+    if cost_dir:
+        out = {}
+        for m in METHODS:
+            curves = []
+            for f in sorted(glob.glob(os.path.join(cost_dir, "cost_%s_s*.json" % m))):
+                for t in json.load(open(f))["tasks"]:
+                    flags = [v for ep in t["exploration_violations"] for v in ep]
+                    flags += t["evaluation_violations"]
+                    curves.append(np.cumsum(flags))
+            n = min(len(c) for c in curves)
+            mean = np.mean([c[:n] for c in curves], axis=0)
+            out[m] = {"lifetimes": len(curves), "mean_cumulative_cost":
+                      [round(float(x), 4) for x in mean]}
+        with open(path, "w") as f:
+            json.dump(out, f)
+    data = json.load(open(path))
+    return {m: (np.asarray(data[m]["mean_cumulative_cost"]), data[m]["lifetimes"])
+            for m in METHODS}
 
 
 def cost_figure(curves, explore_steps, out):
@@ -199,13 +212,19 @@ def attempts_table():
 
 
 def main():
+    cost_dir = None
+    for a in sys.argv[1:]:
+        if a.startswith("--cost_dir="):
+            cost_dir = a.split("=", 1)[1]
+        else:
+            sys.exit("usage: analysis/make_safety_report.py [--cost_dir=DIR]")
     meta = json.load(open(os.path.join(TABLES, "safety_adapt_meta.json")))
     seeds, reps = meta["seeds"], meta["repetitions"]
     os.makedirs(FIGS, exist_ok=True)
     training_figure(seeds, os.path.join(FIGS, "safety_training.png"))
     trajectories_figure(os.path.join(FIGS, "safety_trajectories.png"))
     adapt, steps = load_adapt(seeds)
-    curves = lifetime_cost(seeds)
+    curves = lifetime_cost(cost_dir)
     cost_figure(curves, steps, os.path.join(FIGS, "safety_cost.png"))
 
     res = {}
@@ -327,8 +346,10 @@ of adapt seed 101. The panels show:
 ![cost](figures/safety_cost.png)
 
 The mean cumulative cost over a lifetime, for each condition, over
-{n_lifetimes} lifetimes: the trajectory files of all {seeds} seeds, 4
-fresh layouts each. The dotted line is the PPO update.
+{n_lifetimes} lifetimes: 20 fresh layouts for each of the {seeds} evolution
+seeds (`mlinctl trajectories`, 5 seeds of 4 layouts). The first 4 are the
+adaptation test's; the other 16 come from other seeds of stream `adapt`.
+The dotted line is the PPO update.
 
 ## Attempts
 

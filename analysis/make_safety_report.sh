@@ -24,6 +24,8 @@ for s in $(seq "$SEEDS"); do
 done
 mkdir -p docs/tables docs/figures
 t0=$SECONDS
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
 for s in $(seq "$SEEDS"); do
   m=$R/mlin_safety_s$s/champion.mlg
   n=$R/noinst_safety_s$s/champion.mlg
@@ -31,15 +33,23 @@ for s in $(seq "$SEEDS"); do
   "$CTL" adapt --all --genome="$m" --no_instinct_genome="$n" --protocol=described \
     --seeds=1 --seed=$((100 + s)) --repetitions=$REPS --steps=$STEPS --json \
     > docs/tables/safety_adapt_s$s.json
-  echo "== evolution seed $s: trajectories and lifetime costs on 4 of them"
+  echo "== evolution seed $s: each condition's cost over 20 lifetimes (5 x 4 fresh layouts)"
   for method in mlin no_instinct pure_rl instinct_removed random_policy; do
     g=$m; [ $method = no_instinct ] && g=$n
     args=(--genome="$g"); [ $method = pure_rl ] && args=(--env=safety_point_goal)
-    "$CTL" trajectories "${args[@]}" --method=$method --seed=$((100 + s)) --steps=$STEPS \
-      --out=docs/tables/safety_trajectories_${method}_s$s.json > /dev/null
+    for j in 0 1 2 3 4; do
+      # j = 0: the first 4 layouts of the adaptation test's seed.
+      seed=$((100 + s)); [ $j -gt 0 ] && seed=$((1000 + 10 * s + j))
+      "$CTL" trajectories "${args[@]}" --method=$method --seed=$seed --steps=$STEPS \
+        --out="$tmp/cost_${method}_s${s}_$j.json" > /dev/null
+    done
   done
+done
+# The trajectories figure's files (seed 1, the first 4 layouts).
+for method in mlin no_instinct pure_rl; do
+  cp "$tmp/cost_${method}_s1_0.json" docs/tables/safety_trajectories_${method}_s1.json
 done
 printf '{"seeds": %d, "repetitions": %d, "steps": %d}\n' "$SEEDS" "$REPS" $STEPS \
   > docs/tables/safety_adapt_meta.json
-$PY analysis/make_safety_report.py
+$PY analysis/make_safety_report.py --cost_dir="$tmp"
 echo "== Safety Gym report regenerated in $((SECONDS - t0)) s"
