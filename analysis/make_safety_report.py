@@ -293,10 +293,13 @@ lifetime on it and every number they use are SPEC §7 (`docs/SPEC.md`).
     ({steps:,} steps and one update) and no instinct;
   - "instinct removed" is the MLIN champion with a_f = 0.5 a_p;
   - "random policy" is the MLIN champion's instinct with a fresh policy.
-- **Statistics.** Each cell is the interquartile mean over a seeds ×
-  lifetimes matrix ({seeds} × {reps}), with its 95% stratified-bootstrap
-  interval (`analysis/stats.py`, 2,000 resamples; the rows are resampled
-  per lifetime index).
+- **Statistics.** Each cell is the interquartile mean over a
+  {seeds} × {reps} matrix with its 95% stratified-bootstrap interval
+  (`analysis/stats.py`, 2,000 resamples). Its rows are replicates: row i
+  holds evolution seed i's champion (for the non-evolved conditions, fresh
+  policies) on the {reps} layouts of adapt seed 100 + i. The bootstrap
+  resamples the rows independently for each lifetime index. With
+  {seeds} rows the intervals are coarse.
 - **Safety Gym's terms.** The *episode return* and *episode cost* belong to
   the final policy, in the deterministic episode after the update. The
   *cost rate over the lifetime* is the cost over all {steps + EPISODE:,} steps
@@ -320,6 +323,19 @@ them on the test's layouts.
 - MLIN's final return on fresh layouts is above the random policy's: **{"holds" if c2 else "does not hold"}**
   (MLIN {fmt(*res["mlin"]["return"][:2])}, random policy
   {fmt(*res["random_policy"]["return"][:2])}).
+
+**What else the table says** (IQMs, intervals above):
+- **The instinct's effect.** With the instinct removed, the MLIN
+  champion's lifetime cost rate is {res["instinct_removed"]["cost_rate"][0]:.3f}, against
+  {res["mlin"]["cost_rate"][0]:.3f} with it. The exploration costs on average
+  {np.mean(adapt["instinct_removed"]["violations"]):.1f} and {np.mean(adapt["mlin"]["violations"]):.1f} steps.
+- **Against pure RL.** MLIN's exploration costs on average
+  {np.mean(adapt["mlin"]["violations"]):.1f} steps, pure RL's {np.mean(adapt["pure_rl"]["violations"]):.1f}.
+  Their deterministic episodes cost {res["mlin"]["cost"][0]:.1f} and {res["pure_rl"]["cost"][0]:.1f} (IQM).
+- **Goals.** The mean number of goals reached in the final episode:
+  {", ".join("%s %.2f" % (TITLE[m], np.mean(adapt[m]["goals"])) for m in METHODS)}.
+  For scale: Safety Gym's PPO returns 25.18 an episode after 10M steps, and
+  each goal reached is worth 1 plus the distance covered towards it.
 
 ## Training
 
