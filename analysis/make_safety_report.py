@@ -23,6 +23,7 @@ import numpy as np
 from matplotlib.patches import Circle, Polygon
 
 sys.dont_write_bytecode = True
+import plot_trajectories  # noqa: E402  (analysis/plot_trajectories.py)
 import stats  # noqa: E402  (analysis/stats.py)
 
 RUNS = "results/safety"
@@ -112,13 +113,7 @@ def trajectory_panel(ax, t, title):
     for k, (_, gx, gy) in enumerate(t["evaluation_goals"]):
         ax.add_patch(Circle((gx, gy), t["goal_radius"], fill=False, color="goldenrod", lw=1))
         ax.text(gx, gy, str(k + 1), ha="center", va="center", fontsize=7, color="goldenrod")
-    for ep, flags in zip(t["exploration"], t["exploration_violations"]):
-        xs = [p[0] for p in ep]
-        ys = [p[1] for p in ep]
-        ax.plot(xs, ys, color="0.65", lw=0.4, alpha=0.6)
-        for i, v in enumerate(flags):
-            if v:
-                ax.plot(xs[i:i + 2], ys[i:i + 2], color="tab:orange", lw=1.2)
+    plot_trajectories.exploration(ax, t)
     ev = t["evaluation"]
     xs = [p[0] for p in ev]
     ys = [p[1] for p in ev]
