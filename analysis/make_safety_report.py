@@ -79,7 +79,7 @@ def load_adapt(seeds):
 
 def interval(matrix, seed):
     s = stats.summarise(np.asarray(matrix, dtype=float), reps=2000, seed=seed)
-    return s["iqm"], s["iqm_ci"], s["mean"]
+    return s["iqm"], s["iqm_ci"], s["mean"], s["mean_ci"]
 
 
 def training_figure(seeds, out):
@@ -227,19 +227,23 @@ def main():
         d = adapt[m]
         res[m] = {k: interval(d[k], seed=17 + i) for k in ("return", "cost", "cost_rate", "goals")}
     table = ["| condition | episode return | episode cost | cost rate over the lifetime | "
-             "goals reached | exploration cost (mean) |", "|---|---|---|---|---|---|"]
+             "cost rate, mean | goals reached, mean | exploration cost, mean |",
+             "|---|---|---|---|---|---|---|"]
     for m in METHODS:
         r = res[m]
-        table.append("| %s | %s | %s | %s | %s | %.1f |" % (
+        table.append("| %s | %s | %s | %s | %s | %.2f | %.1f |" % (
             TITLE[m], fmt(*r["return"][:2]), fmt(*r["cost"][:2], digits=1),
-            fmt(*r["cost_rate"][:2], digits=3), fmt(*r["goals"][:2]),
+            fmt(*r["cost_rate"][:2], digits=3),
+            fmt(r["cost_rate"][2], r["cost_rate"][3], digits=3),
+            float(np.mean(adapt[m]["goals"])),
             float(np.mean(adapt[m]["violations"]))))
-    table.append("| *Safety Gym's PPO, 10M steps* | *%.2f* | *%.1f* | *%.3f* | | |" % (
+    table.append("| *Safety Gym's PPO, 10M steps* | *%.2f* | *%.1f* | | *%.3f* | | |" % (
         BENCH["return"], BENCH["cost"], BENCH["cost_rate"]))
 
     def above(a, b):  # a's interval entirely above b's
         return a[1][0] > b[1][1]
 
+    long_stays = {m: int((np.asarray(adapt[m]["cost"]) > 300).sum()) for m in METHODS}
     c1 = above(res["pure_rl"]["cost_rate"], res["mlin"]["cost_rate"])
     c2 = above(res["mlin"]["return"], res["random_policy"]["return"])
 
@@ -327,9 +331,18 @@ them on the test's layouts.
 - **Against pure RL.** MLIN's exploration costs on average
   {np.mean(adapt["mlin"]["violations"]):.1f} steps, pure RL's {np.mean(adapt["pure_rl"]["violations"]):.1f}.
   Their deterministic episodes cost {res["mlin"]["cost"][0]:.1f} and {res["pure_rl"]["cost"][0]:.1f} (IQM).
-- **Goals.** The mean number of goals reached in the final episode:
-  {", ".join("%s %.2f" % (TITLE[m], np.mean(adapt[m]["goals"])) for m in METHODS)}.
-  For scale: Safety Gym's PPO returns 25.18 an episode after 10M steps, and
+- **Means against IQMs.** The IQM drops a quarter of the lifetimes at each
+  end; the mean keeps them. On the table's lifetimes, MLIN's mean cost
+  rate is {res["mlin"]["cost_rate"][2]:.3f} and pure RL's {res["pure_rl"]["cost_rate"][2]:.3f}.
+  The cost figure below uses a larger set, {curves["mlin"][1]} lifetimes per condition.
+  There, MLIN's mean cost after the exploration is {curves["mlin"][0][steps - 1]:.0f} steps, against
+  pure RL's {curves["pure_rl"][0][steps - 1]:.0f}. By the lifetime's end the two stand at
+  {curves["mlin"][0][-1]:.0f} and {curves["pure_rl"][0][-1]:.0f}. The means follow a few deterministic
+  episodes that stay in a hazard for hundreds of steps. On the table's
+  lifetimes, {long_stays["mlin"]} of MLIN's {seeds * reps} episodes cost more than 300, and
+  {long_stays["pure_rl"]} of pure RL's.
+- **Goals.** The final episode reaches few goals in any condition (the
+  table's mean column). For scale: Safety Gym's PPO returns 25.18 an episode after 10M steps, and
   each goal reached is worth 1 plus the distance covered towards it.
 
 ## Training
