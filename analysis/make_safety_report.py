@@ -375,7 +375,7 @@ seeds (`mlinctl trajectories`, 5 seeds of 4 layouts). The first 4 are the
 adaptation test's; the other 16 come from other seeds of stream `adapt`.
 The dotted line is the PPO update.
 
-## Attempts
+## The runs
 
 Every evolution of this experiment, as committed in `results/safety/`:
 
