@@ -10,9 +10,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${1:-build}
 # The navigation task's fingerprint and every other environment's
-# (common/evolution/numerics.h: kNumericsFingerprint, kPointGoalFingerprint).
+# (common/evolution/numerics.h: kNumericsFingerprint, kPointGoalFingerprint,
+# kSafetyPointGoalFingerprint; the last where the build has MuJoCo: its
+# physics depends on the C library, not on mlin's kernel path or -march).
 PINNED=$(sed -n 's/.*kNumericsFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
 PINNED_PG=$(sed -n 's/.*kPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
+PINNED_SG=$(sed -n 's/.*kSafetyPointGoalFingerprint = 0x\([0-9a-f]*\);.*/\1/p' common/evolution/numerics.h)
 [ -n "$PINNED" ] && [ -n "$PINNED_PG" ] || { echo "FAIL: no pinned fingerprints in common/evolution/numerics.h"; exit 1; }
 fail=0
 check() {  # check LABEL FINGERPRINT [PINNED]
@@ -24,6 +27,9 @@ for k in avx512 avx2 portable; do
     check "$BUILD, MLIN_KERNELS=$k" "$out"
     check "$BUILD, MLIN_KERNELS=$k, point_goal" \
       "$(MLIN_KERNELS=$k "$BUILD/tools/mlin_eval" --numerics --env=point_goal)" "$PINNED_PG"
+    if sg=$(MLIN_KERNELS=$k "$BUILD/tools/mlin_eval" --numerics --env=safety_point_goal 2>/dev/null); then
+      check "$BUILD, MLIN_KERNELS=$k, safety_point_goal" "$sg" "$PINNED_SG"
+    fi
   else
     echo "skip $BUILD, MLIN_KERNELS=$k: $out"
   fi
@@ -37,4 +43,7 @@ cmake --build "$OTHER" -j"$(nproc)" --target mlin_eval >/dev/null
 check "$OTHER (MLIN_ARCH=native)" "$("$OTHER/tools/mlin_eval" --numerics)"
 check "$OTHER (MLIN_ARCH=native), point_goal" \
   "$("$OTHER/tools/mlin_eval" --numerics --env=point_goal)" "$PINNED_PG"
+if sg=$("$OTHER/tools/mlin_eval" --numerics --env=safety_point_goal 2>/dev/null); then
+  check "$OTHER (MLIN_ARCH=native), safety_point_goal" "$sg" "$PINNED_SG"
+fi
 exit $fail
