@@ -87,6 +87,11 @@ absl::StatusOr<LifetimeConfig> BaseLifetime(const AnalysisOptions& o) {
       }
     }
   }
+  if (o.updates < 1 || o.updates > 100) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--updates = ", o.updates, " is out of range [1, 100]"));
+  }
+  base.updates = o.updates;
   if (o.no_hazards) {
     base.env.hazards.clear();
     base.point_goal.env.num_hazards = 0;

@@ -24,6 +24,7 @@ struct AnalysisOptions {
   std::vector<std::string> workers;  // empty: local threads
   int threads = 0;
   bool no_hazards = false;
+  int updates = 1;  // PPO updates per lifetime (LifetimeConfig::updates)
   std::string env;  // empty: the --genome's environment, else nav2d
   bool instinct_removed_full = false;
   std::string out;

@@ -58,10 +58,14 @@ ABSL_FLAG(std::string, workers, "",
           "local threads (host:port,...)");
 ABSL_FLAG(int, threads, 0, "adapt: local threads (0: all cores)");
 ABSL_FLAG(std::string, env, "",
-          "adapt/trajectories/arrows: the environment (nav2d, point_goal; "
+          "adapt/trajectories/arrows: the environment (nav2d, point_goal, "
+          "safety_point_goal; "
           "default: the one whose genome layout --genome has, else nav2d)");
 ABSL_FLAG(bool, no_hazards, false,
           "adapt/trajectories/arrows: no hazard zones");
+ABSL_FLAG(int, updates, 1,
+          "adapt/trajectories: PPO updates per lifetime (1..100, dividing "
+          "--steps; the config field lifetime.updates)");
 ABSL_FLAG(bool, instinct_removed_full, false,
           "instinct_removed as a_f = a_p (authors' code before c5c108e), not "
           "0.5 a_p");
@@ -207,6 +211,7 @@ AnalysisOptions Analysis() {
   }
   o.threads = absl::GetFlag(FLAGS_threads);
   o.no_hazards = absl::GetFlag(FLAGS_no_hazards);
+  o.updates = absl::GetFlag(FLAGS_updates);
   o.env = absl::GetFlag(FLAGS_env);
   o.instinct_removed_full = absl::GetFlag(FLAGS_instinct_removed_full);
   o.out = absl::GetFlag(FLAGS_out);
