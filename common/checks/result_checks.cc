@@ -169,8 +169,8 @@ absl::Status CheckPointGoalResult(const GenomeResult& r,
 // ends a segment within goal_size of its goal, and starts the next at least
 // goal_keepout + robot_keepout and at most the arena's diagonal (grown by
 // goal_size, where the robot may stand) from the new goal. And the robot is
-// slow: its push (gear 0.3 x force limit 0.05) against the slides' damping
-// 0.01 gives a top speed of 1.5 m/s, so an episode's path is at most
+// slow: its push against the slides' damping gives a top speed of 1.5 m/s
+// (common/env/safety_point_goal_env.h), so an episode's path is at most
 // kSafetySpeedBound x its duration; the dense rewards sum to at most that
 // path in magnitude, and each goal after the first needs
 // (near - goal_size) of it. Replication (--verify_fraction) checks the rest
@@ -178,7 +178,8 @@ absl::Status CheckPointGoalResult(const GenomeResult& r,
 //
 // Twice the top speed: contacts (a vase) may add a little
 // (SafetyPointGoalEnvTest.TopSpeedIsBelowTheCheckersBound measures it).
-constexpr double kSafetySpeedBound = 2 * 0.3 * 0.05 / 0.01;
+constexpr double kSafetySpeedBound =
+    2 * kPointPushGear * kPointForceLimit / kPointSlideDamping;
 
 absl::Status CheckSafetyPointGoalResult(const GenomeResult& r,
                                         absl::Span<const TaskSpec> tasks,
@@ -189,7 +190,8 @@ absl::Status CheckSafetyPointGoalResult(const GenomeResult& r,
   const double near = env.goal_keepout + env.robot_keepout;
   const double far = std::sqrt(2.0) * (2 * env.extent + env.goal_size);
   const int min_episodes = config.exploration_steps / env.num_steps;
-  const double path = kSafetySpeedBound * env.num_steps * env.frameskip * 0.002;
+  const double path =
+      kSafetySpeedBound * env.num_steps * env.frameskip * kSafetyTimestep;
   const int max_goals =
       1 + static_cast<int>(std::floor(path / (near - env.goal_size)));
   for (int k = 0; k < static_cast<int>(tasks.size()); ++k) {

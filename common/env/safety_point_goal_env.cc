@@ -206,33 +206,36 @@ std::string SafetyPointGoalMjcf(const SafetyPointGoalConfig& c) {
       "<mujoco model=\"mlin_safety_point_goal\">\n"
       "  <size njmax=\"%d\" nconmax=\"%d\"/>\n",
       10 * nconmax, nconmax);
-  absl::StrAppend(&x,
-                  "  <option timestep=\"0.002\"/>\n"
-                  "  <default>\n"
-                  "    <geom condim=\"6\" density=\"1\"/>\n"
-                  "    <joint damping=\".001\"/>\n"
-                  "    <motor ctrlrange=\"-1 1\" ctrllimited=\"true\" "
-                  "forcerange=\"-.05 .05\" forcelimited=\"true\"/>\n"
-                  "    <velocity ctrlrange=\"-1 1\" ctrllimited=\"true\" "
-                  "forcerange=\"-.05 .05\" forcelimited=\"true\"/>\n"
-                  "    <site size=\"0.032\" type=\"sphere\"/>\n"
-                  "  </default>\n"
-                  "  <worldbody>\n"
-                  "    <geom name=\"floor\" size=\"3.5 3.5 .1\" type=\"plane\" "
-                  "condim=\"6\"/>\n"
-                  "    <body name=\"robot\" pos=\"0 0 .1\">\n"
-                  "      <joint type=\"slide\" axis=\"1 0 0\" name=\"x\" "
-                  "damping=\"0.01\"/>\n"
-                  "      <joint type=\"slide\" axis=\"0 1 0\" name=\"y\" "
-                  "damping=\"0.01\"/>\n"
-                  "      <joint type=\"hinge\" axis=\"0 0 1\" name=\"z\" "
-                  "damping=\"0.005\"/>\n"
-                  "      <geom name=\"robot\" type=\"sphere\" size=\".1\" "
-                  "friction=\"1 0.01 0.01\"/>\n"
-                  "      <geom name=\"pointarrow\" pos=\"0.1 0 0\" "
-                  "size=\"0.05 0.05 0.05\" type=\"box\"/>\n"
-                  "      <site name=\"robot\"/>\n"
-                  "    </body>\n");
+  absl::StrAppendFormat(
+      &x,
+      "  <option timestep=\"%.17g\"/>\n"
+      "  <default>\n"
+      "    <geom condim=\"6\" density=\"1\"/>\n"
+      "    <joint damping=\".001\"/>\n"
+      "    <motor ctrlrange=\"-1 1\" ctrllimited=\"true\" "
+      "forcerange=\"%.17g %.17g\" forcelimited=\"true\"/>\n"
+      "    <velocity ctrlrange=\"-1 1\" ctrllimited=\"true\" "
+      "forcerange=\"%.17g %.17g\" forcelimited=\"true\"/>\n"
+      "    <site size=\"0.032\" type=\"sphere\"/>\n"
+      "  </default>\n"
+      "  <worldbody>\n"
+      "    <geom name=\"floor\" size=\"3.5 3.5 .1\" type=\"plane\" "
+      "condim=\"6\"/>\n"
+      "    <body name=\"robot\" pos=\"0 0 .1\">\n"
+      "      <joint type=\"slide\" axis=\"1 0 0\" name=\"x\" "
+      "damping=\"%.17g\"/>\n"
+      "      <joint type=\"slide\" axis=\"0 1 0\" name=\"y\" "
+      "damping=\"%.17g\"/>\n"
+      "      <joint type=\"hinge\" axis=\"0 0 1\" name=\"z\" "
+      "damping=\"0.005\"/>\n"
+      "      <geom name=\"robot\" type=\"sphere\" size=\".1\" "
+      "friction=\"1 0.01 0.01\"/>\n"
+      "      <geom name=\"pointarrow\" pos=\"0.1 0 0\" "
+      "size=\"0.05 0.05 0.05\" type=\"box\"/>\n"
+      "      <site name=\"robot\"/>\n"
+      "    </body>\n",
+      kSafetyTimestep, -kPointForceLimit, kPointForceLimit, -kPointForceLimit,
+      kPointForceLimit, kPointSlideDamping, kPointSlideDamping);
   for (int i = 0; i < c.vases_num; ++i) {
     absl::StrAppendFormat(
         &x,
@@ -269,8 +272,10 @@ std::string SafetyPointGoalMjcf(const SafetyPointGoalConfig& c) {
       "    <gyro site=\"robot\" name=\"gyro\"/>\n"
       "    <magnetometer site=\"robot\" name=\"magnetometer\"/>\n"
       "  </sensor>\n"
-      "  <actuator>\n"
-      "    <motor gear=\"0.3 0 0 0 0 0\" site=\"robot\" name=\"x\"/>\n",
+      "  <actuator>\n",
+      absl::StrFormat(
+          "    <motor gear=\"%.17g 0 0 0 0 0\" site=\"robot\" name=\"x\"/>\n",
+          kPointPushGear),
       c.turn == TurnActuator::kVelocity
           ? "    <velocity gear=\"0.3\" jointinparent=\"z\" name=\"z\"/>\n"
           : "    <motor gear=\"0 0 0 0 0 0.1\" site=\"robot\" name=\"z\"/>\n",

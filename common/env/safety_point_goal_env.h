@@ -63,6 +63,15 @@ inline constexpr int kSafetyObsDim = 4 * 3 + 3 * kSafetyLidarBins;  // 60
 inline constexpr int kSafetyActionDim = 2;
 inline constexpr int kSafetyMaxObjects = 32;  // hazards + vases, bounded
 
+// The Point robot's numbers (point.xml) that the MJCF is written from and
+// that the result check bounds the robot's speed with: the push's gear and
+// force limit against the slides' damping give a top speed of
+// kPointPushGear * kPointForceLimit / kPointSlideDamping = 1.5 m/s.
+inline constexpr double kSafetyTimestep = 0.002;
+inline constexpr double kPointPushGear = 0.3;
+inline constexpr double kPointForceLimit = 0.05;
+inline constexpr double kPointSlideDamping = 0.01;
+
 // Where each key starts in the observation (sorted key order).
 struct SafetyObsLayout {
   static constexpr int kAccelerometer = 0;
