@@ -3,7 +3,7 @@
 # all local cores, resuming any that was interrupted. Finished runs are copied
 # (metrics, config, champion, kept genomes) to results/<condition>_s<seed>/.
 #
-#   analysis/reproduce_runs.sh [--scale | --pilots | --paper | --pointgoal | --safety] [--snapshot] [build_dir]
+#   analysis/reproduce_runs.sh [--scale | --pilots | --paper | --pointgoal | --safety | --safety_u4] [--snapshot] [build_dir]
 # Order: the hazard conditions first (3 seeds each), then no hazards (2 each).
 # --scale runs the scale check instead: MLIN with hazards at the paper's
 # budget (configs/repro/mlin_hazards_paper.textproto, ~72 min on 2 cores) and
@@ -14,10 +14,13 @@
 # --safety runs the Safety Gym PointGoal1 experiment (configs/safety/,
 # SPEC §7): three seeds each of MLIN and of meta-learning without instincts,
 # interleaved, ~25 min each on 2 cores; copied to results/safety/.
+# --safety_u4 runs the same experiment's second design, 4 PPO updates per
+# lifetime at population 48 x 50 generations (configs/safety/*_u4, ~15 min
+# each on 2 cores); copied to results/safety_u4/.
 # --paper runs five seeds of MLIN and of meta-learning without
 # instincts at the paper's budget (~72 min each on 2 cores), interleaved,
 # copied to results/paper/. These take several sittings, so:
-#   analysis/reproduce_runs.sh --paper --snapshot   (or --safety --snapshot)
+#   analysis/reproduce_runs.sh --paper --snapshot   (or --safety[_u4] --snapshot)
 # copies each unfinished run's checkpoint (and the metrics it owns) to
 # results/paper/<run>/resume/ for committing; it pauses the running
 # coordinator (SIGSTOP) for the copy, so the pair is consistent. A later
@@ -51,6 +54,12 @@ elif [ "${1:-}" = "--safety" ]; then
   CONFDIR=configs/safety
   RUNS=(mlin_safety:1 noinst_safety:1 mlin_safety:2 noinst_safety:2
         mlin_safety:3 noinst_safety:3)
+elif [ "${1:-}" = "--safety_u4" ]; then
+  shift
+  OUTROOT=results/safety_u4
+  CONFDIR=configs/safety
+  RUNS=(mlin_safety_u4:1 noinst_safety_u4:1 mlin_safety_u4:2 noinst_safety_u4:2
+        mlin_safety_u4:3 noinst_safety_u4:3)
 elif [ "${1:-}" = "--paper" ]; then
   shift
   OUTROOT=results/paper
