@@ -11,6 +11,7 @@ target_link_libraries(mlin_coordinator_lib PUBLIC mlin_population_evaluator
 
 # The gRPC parts: remote dispatch and the progress service.
 add_library(mlin_coordinator_rpc remote_evaluator.cc coordinator_service.cc
+  run_setup.cc run_manager.cc
   http_endpoints.cc)
 target_link_libraries(mlin_coordinator_rpc PUBLIC mlin_coordinator_lib mlin_dispatch mlin_rpc
   mlin_wire mlin_http absl::flat_hash_map absl::flat_hash_set

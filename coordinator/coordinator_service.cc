@@ -1,9 +1,13 @@
 #include "coordinator/coordinator_service.h"
 
+#include <algorithm>
 #include <chrono>
 #include <utility>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/time.h"
+#include "proto/grpc_util.h"
 
 namespace mlin {
 
@@ -11,7 +15,8 @@ namespace {
 
 bool Ended(const v1::RunStatus& s) {
   return s.state() == v1::RUN_STATE_FINISHED ||
-         s.state() == v1::RUN_STATE_FAILED;
+         s.state() == v1::RUN_STATE_FAILED ||
+         s.state() == v1::RUN_STATE_CANCELLED;
 }
 
 }  // namespace
@@ -87,9 +92,57 @@ class CoordinatorServiceImpl::WatchReactor
   bool finished_ ABSL_GUARDED_BY(mu_) = false;
 };
 
+absl::StatusOr<const RunMonitor*> SingleRunHost::Find(
+    const std::string& run) const {
+  if (run.empty()) return monitor_;
+  const std::string name = monitor_->Status().run_name();
+  if (run != name) {
+    return absl::NotFoundError(absl::StrCat(
+        "run: no run named '", run, "' (this coordinator runs '", name, "')"));
+  }
+  return monitor_;
+}
+
+absl::StatusOr<v1::SubmitRunResponse> SingleRunHost::Submit(
+    const v1::SubmitRunRequest&) {
+  return absl::FailedPreconditionError(
+      "this coordinator runs one experiment; submit runs to one started with "
+      "--serve --runs_root=DIR");
+}
+
+v1::RunList SingleRunHost::List() const {
+  const v1::RunStatus s = monitor_->Status();
+  v1::RunList list;
+  v1::RunSummary* r = list.add_runs();
+  r->set_name(s.run_name());
+  r->set_state(s.state());
+  r->set_generation(s.generation());
+  r->set_generations_total(s.generations_total());
+  r->set_has_best(s.has_last());
+  r->set_best(s.last().best());
+  r->set_eta_seconds(s.eta_seconds());
+  r->set_weight(1);
+  r->set_message(s.message());
+  return list;
+}
+
+absl::Status SingleRunHost::Cancel(const std::string&) {
+  return absl::FailedPreconditionError(
+      "this coordinator runs one experiment: stop it with SIGTERM (its last "
+      "checkpoint stays; continue with --resume)");
+}
+
 CoordinatorServiceImpl::CoordinatorServiceImpl(const RunMonitor* monitor,
                                                int max_watchers)
-    : monitor_(monitor), max_watchers_(max_watchers) {
+    : own_host_(std::make_unique<SingleRunHost>(monitor)),
+      host_(own_host_.get()),
+      max_watchers_(max_watchers) {
+  absl::MutexLock lock(&join_mu_);
+  broadcaster_ = std::thread([this] { Broadcast(); });
+}
+
+CoordinatorServiceImpl::CoordinatorServiceImpl(RunHost* host, int max_watchers)
+    : host_(host), max_watchers_(max_watchers) {
   absl::MutexLock lock(&join_mu_);
   broadcaster_ = std::thread([this] { Broadcast(); });
 }
@@ -100,7 +153,7 @@ void CoordinatorServiceImpl::Stop() {
   {
     absl::MutexLock lock(&mu_);
     stopping_ = true;
-    for (WatchReactor* w : watchers_) w->End(grpc::Status::OK);
+    for (auto& [w, monitor] : watchers_) w->End(grpc::Status::OK);
   }
   // Joined here, not at destruction: once Stop returns nothing reads the
   // monitor (whose evaluator the caller may free next).
@@ -119,55 +172,78 @@ void CoordinatorServiceImpl::Remove(WatchReactor* w) {
 }
 
 void CoordinatorServiceImpl::Broadcast() {
-  using Clock = std::chrono::steady_clock;
-  uint64_t seen = monitor_->version();
-  Clock::time_point last_sent{};
+  // Every 50 ms (at most ~20 updates a second; Stop is seen as soon), each
+  // watched run whose status changed: its status, built once, to its
+  // streams.
+  absl::flat_hash_map<const RunMonitor*, uint64_t> seen;
   for (;;) {
+    std::vector<const RunMonitor*> watched;
     {
-      absl::MutexLock lock(&mu_);
-      if (stopping_) return;
-    }
-    // Bounded waits: Stop is seen within 200 ms.
-    const uint64_t now_version =
-        monitor_->WaitForChange(seen, std::chrono::milliseconds(200));
-    if (now_version == seen) continue;
-    // At most ~20 updates a second: changes within 50 ms go as one.
-    const auto since = Clock::now() - last_sent;
-    if (since < std::chrono::milliseconds(50)) {
       absl::MutexLock lock(&mu_);
       auto stopping = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
         return stopping_;
       };
-      mu_.AwaitWithTimeout(
-          absl::Condition(&stopping),
-          absl::FromChrono(std::chrono::milliseconds(50) - since));
-    }
-    {
-      absl::MutexLock lock(&mu_);
+      mu_.AwaitWithTimeout(absl::Condition(&stopping), absl::Milliseconds(50));
       if (stopping_) return;
+      for (const auto& [w, monitor] : watchers_) watched.push_back(monitor);
     }
-    seen = monitor_->version();
-    auto s = std::make_shared<const v1::RunStatus>(monitor_->Status());
-    last_sent = Clock::now();
+    std::sort(watched.begin(), watched.end());
+    watched.erase(std::unique(watched.begin(), watched.end()), watched.end());
+    absl::flat_hash_map<const RunMonitor*, std::shared_ptr<const v1::RunStatus>>
+        fresh;
+    absl::flat_hash_map<const RunMonitor*, uint64_t> still;
+    for (const RunMonitor* m : watched) {
+      const uint64_t version = m->version();
+      auto it = seen.find(m);
+      // A run first watched now is sent too: its streams got a status when
+      // they opened, and it may have changed since (a repeat is harmless).
+      if (it == seen.end() || it->second != version) {
+        fresh[m] = std::make_shared<const v1::RunStatus>(m->Status());
+      }
+      still[m] = version;
+    }
+    seen = std::move(still);
+    if (fresh.empty()) continue;
     absl::MutexLock lock(&mu_);
-    for (WatchReactor* w : watchers_) w->Send(s);
+    for (const auto& [w, monitor] : watchers_) {
+      auto it = fresh.find(monitor);
+      if (it != fresh.end()) w->Send(it->second);
+    }
   }
 }
 
-grpc::ServerUnaryReactor* CoordinatorServiceImpl::GetStatus(
-    grpc::CallbackServerContext* ctx, const v1::StatusRequest*,
-    v1::RunStatus* out) {
-  *out = monitor_->Status();
+namespace {
+
+// The unary handlers' answer: `st` as gRPC's.
+grpc::ServerUnaryReactor* Answer(grpc::CallbackServerContext* ctx,
+                                 const absl::Status& st) {
   grpc::ServerUnaryReactor* r = ctx->DefaultReactor();
-  r->Finish(grpc::Status::OK);
+  r->Finish(ToGrpcStatus(st));
   return r;
 }
 
+}  // namespace
+
+grpc::ServerUnaryReactor* CoordinatorServiceImpl::GetStatus(
+    grpc::CallbackServerContext* ctx, const v1::StatusRequest* request,
+    v1::RunStatus* out) {
+  auto monitor = host_->Find(request->run());
+  if (!monitor.ok()) return Answer(ctx, monitor.status());
+  *out = (*monitor)->Status();
+  return Answer(ctx, absl::OkStatus());
+}
+
 grpc::ServerWriteReactor<v1::RunStatus>* CoordinatorServiceImpl::Watch(
-    grpc::CallbackServerContext*, const v1::WatchRequest*) {
+    grpc::CallbackServerContext*, const v1::WatchRequest* request) {
+  auto monitor = host_->Find(request->run());
   absl::MutexLock lock(&mu_);
-  if (stopping_ || static_cast<int>(watchers_.size()) >= max_watchers_) {
+  if (!monitor.ok() || stopping_ ||
+      static_cast<int>(watchers_.size()) >= max_watchers_) {
     auto* refused = new WatchReactor(nullptr, nullptr);
+    if (!monitor.ok()) {
+      refused->End(ToGrpcStatus(monitor.status()));
+      return refused;
+    }
     refused->End(grpc::Status(
         stopping_ ? grpc::StatusCode::UNAVAILABLE
                   : grpc::StatusCode::RESOURCE_EXHAUSTED,
@@ -181,31 +257,49 @@ grpc::ServerWriteReactor<v1::RunStatus>* CoordinatorServiceImpl::Watch(
   // The first status now, under mu_: the broadcast thread, which sends
   // under mu_ too, cannot send this stream an older one after it.
   auto* w = new WatchReactor(
-      this, std::make_shared<const v1::RunStatus>(monitor_->Status()));
-  watchers_.insert(w);
+      this, std::make_shared<const v1::RunStatus>((*monitor)->Status()));
+  watchers_.emplace(w, *monitor);
   return w;
 }
 
 grpc::ServerUnaryReactor* CoordinatorServiceImpl::GetChampion(
-    grpc::CallbackServerContext* ctx, const v1::ChampionRequest*,
+    grpc::CallbackServerContext* ctx, const v1::ChampionRequest* request,
     v1::Champion* out) {
-  grpc::ServerUnaryReactor* r = ctx->DefaultReactor();
-  if (!monitor_->Champion(out)) {
-    r->Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE,
-                           "no generation has completed yet"));
-  } else {
-    r->Finish(grpc::Status::OK);
+  auto monitor = host_->Find(request->run());
+  if (!monitor.ok()) return Answer(ctx, monitor.status());
+  if (!(*monitor)->Champion(out)) {
+    return Answer(ctx,
+                  absl::UnavailableError("no generation has completed yet"));
   }
-  return r;
+  return Answer(ctx, absl::OkStatus());
 }
 
 grpc::ServerUnaryReactor* CoordinatorServiceImpl::ListWorkers(
     grpc::CallbackServerContext* ctx, const v1::WorkersRequest*,
     v1::WorkerList* out) {
-  *out = monitor_->Workers();
-  grpc::ServerUnaryReactor* r = ctx->DefaultReactor();
-  r->Finish(grpc::Status::OK);
-  return r;
+  *out = host_->Workers();
+  return Answer(ctx, absl::OkStatus());
+}
+
+grpc::ServerUnaryReactor* CoordinatorServiceImpl::SubmitRun(
+    grpc::CallbackServerContext* ctx, const v1::SubmitRunRequest* request,
+    v1::SubmitRunResponse* out) {
+  auto submitted = host_->Submit(*request);
+  if (submitted.ok()) *out = *std::move(submitted);
+  return Answer(ctx, submitted.status());
+}
+
+grpc::ServerUnaryReactor* CoordinatorServiceImpl::ListRuns(
+    grpc::CallbackServerContext* ctx, const v1::ListRunsRequest*,
+    v1::RunList* out) {
+  *out = host_->List();
+  return Answer(ctx, absl::OkStatus());
+}
+
+grpc::ServerUnaryReactor* CoordinatorServiceImpl::CancelRun(
+    grpc::CallbackServerContext* ctx, const v1::CancelRunRequest* request,
+    v1::CancelRunResponse*) {
+  return Answer(ctx, host_->Cancel(request->name()));
 }
 
 }  // namespace mlin

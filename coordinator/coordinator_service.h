@@ -1,5 +1,8 @@
 // The coordinator's gRPC face: status, a server-streaming watch, the
-// champion and the worker list, all read from a RunMonitor.
+// champion and the worker list, all read from a run's RunMonitor, and the
+// runs themselves (submit, list, cancel) where the coordinator hosts many.
+// A RunHost says which runs there are: one (the single-run coordinator) or
+// the service's (run_manager.h).
 //
 // Every method uses the callback API, so no call holds a thread while it
 // waits: a Watch stream is a reactor that one broadcast thread feeds (the
@@ -12,20 +15,56 @@
 #define MLIN_COORDINATOR_COORDINATOR_SERVICE_H_
 
 #include <memory>
+#include <string>
 #include <thread>
 
 #include "absl/base/thread_annotations.h"
-#include "absl/container/flat_hash_set.h"
+#include "absl/container/flat_hash_map.h"
+#include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
 #include "coordinator/evolution.h"
 #include "mlin/v1/service.grpc.pb.h"
 
 namespace mlin {
 
+// The runs a coordinator serves. Thread-safe; a monitor it returns lives as
+// long as the host.
+class RunHost {
+ public:
+  virtual ~RunHost() = default;
+  // The run named `run` (empty: the only one); NOT_FOUND or
+  // INVALID_ARGUMENT, naming the field `run`, otherwise.
+  virtual absl::StatusOr<const RunMonitor*> Find(
+      const std::string& run) const = 0;
+  virtual v1::WorkerList Workers() const = 0;
+  virtual absl::StatusOr<v1::SubmitRunResponse> Submit(
+      const v1::SubmitRunRequest& request) = 0;
+  virtual v1::RunList List() const = 0;
+  virtual absl::Status Cancel(const std::string& name) = 0;
+};
+
+// The single-run coordinator's host: its one run; submitting and cancelling
+// are refused (FAILED_PRECONDITION).
+class SingleRunHost : public RunHost {
+ public:
+  explicit SingleRunHost(const RunMonitor* monitor) : monitor_(monitor) {}
+  absl::StatusOr<const RunMonitor*> Find(const std::string& run) const override;
+  v1::WorkerList Workers() const override { return monitor_->Workers(); }
+  absl::StatusOr<v1::SubmitRunResponse> Submit(
+      const v1::SubmitRunRequest& request) override;
+  v1::RunList List() const override;
+  absl::Status Cancel(const std::string& name) override;
+
+ private:
+  const RunMonitor* monitor_;
+};
+
 class CoordinatorServiceImpl final : public v1::Coordinator::CallbackService {
  public:
   static constexpr int kDefaultMaxWatchers = 256;
   explicit CoordinatorServiceImpl(const RunMonitor* monitor,
+                                  int max_watchers = kDefaultMaxWatchers);
+  explicit CoordinatorServiceImpl(RunHost* host,
                                   int max_watchers = kDefaultMaxWatchers);
   ~CoordinatorServiceImpl() override;
 
@@ -35,16 +74,26 @@ class CoordinatorServiceImpl final : public v1::Coordinator::CallbackService {
   void Stop();
 
   grpc::ServerUnaryReactor* GetStatus(grpc::CallbackServerContext* ctx,
-                                      const v1::StatusRequest*,
+                                      const v1::StatusRequest* request,
                                       v1::RunStatus* out) override;
   grpc::ServerWriteReactor<v1::RunStatus>* Watch(
-      grpc::CallbackServerContext* ctx, const v1::WatchRequest*) override;
+      grpc::CallbackServerContext* ctx,
+      const v1::WatchRequest* request) override;
   grpc::ServerUnaryReactor* GetChampion(grpc::CallbackServerContext* ctx,
-                                        const v1::ChampionRequest*,
+                                        const v1::ChampionRequest* request,
                                         v1::Champion* out) override;
   grpc::ServerUnaryReactor* ListWorkers(grpc::CallbackServerContext* ctx,
                                         const v1::WorkersRequest*,
                                         v1::WorkerList* out) override;
+  grpc::ServerUnaryReactor* SubmitRun(grpc::CallbackServerContext* ctx,
+                                      const v1::SubmitRunRequest* request,
+                                      v1::SubmitRunResponse* out) override;
+  grpc::ServerUnaryReactor* ListRuns(grpc::CallbackServerContext* ctx,
+                                     const v1::ListRunsRequest*,
+                                     v1::RunList* out) override;
+  grpc::ServerUnaryReactor* CancelRun(grpc::CallbackServerContext* ctx,
+                                      const v1::CancelRunRequest* request,
+                                      v1::CancelRunResponse*) override;
 
   int watchers() const;
 
@@ -54,10 +103,13 @@ class CoordinatorServiceImpl final : public v1::Coordinator::CallbackService {
   void Broadcast();  // the broadcast thread
   void Remove(WatchReactor* w);
 
-  const RunMonitor* monitor_;
+  std::unique_ptr<SingleRunHost> own_host_;  // the monitor constructor's
+  RunHost* host_;
   const int max_watchers_;
   mutable absl::Mutex mu_;
-  absl::flat_hash_set<WatchReactor*> watchers_ ABSL_GUARDED_BY(mu_);
+  // Each open stream and the monitor of the run it watches.
+  absl::flat_hash_map<WatchReactor*, const RunMonitor*> watchers_
+      ABSL_GUARDED_BY(mu_);
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   absl::Mutex join_mu_;  // Stop may be called twice (and at destruction)
   std::thread broadcaster_ ABSL_GUARDED_BY(join_mu_);

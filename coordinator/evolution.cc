@@ -82,17 +82,15 @@ bool RunMonitor::Champion(v1::Champion* out) const {
 }
 
 void RunMonitor::SetEvaluator(const PopulationEvaluator* e) {
-  absl::MutexLock lock(&mu_);
+  absl::MutexLock lock(&evaluator_mu_);
   evaluator_ = e;
 }
 
 v1::WorkerList RunMonitor::Workers() const {
-  const PopulationEvaluator* e;
-  {
-    absl::MutexLock lock(&mu_);
-    e = evaluator_;
-  }
-  return e ? e->Workers() : v1::WorkerList();
+  // Held through the call: once SetEvaluator(nullptr) returns, nothing
+  // reads the old evaluator, which may then be freed.
+  absl::MutexLock lock(&evaluator_mu_);
+  return evaluator_ ? evaluator_->Workers() : v1::WorkerList();
 }
 
 namespace {

@@ -46,6 +46,8 @@ class RunMonitor {
   void SetChampion(const v1::Champion& c);
   bool Champion(v1::Champion* out) const;
 
+  // The evaluator whose workers Workers() lists (null: none). Setting
+  // another waits for a Workers() call in progress.
   void SetEvaluator(const PopulationEvaluator* e);
   v1::WorkerList Workers() const;
 
@@ -55,7 +57,9 @@ class RunMonitor {
   uint64_t version_ ABSL_GUARDED_BY(mu_) = 0;
   v1::Champion champion_ ABSL_GUARDED_BY(mu_);
   bool has_champion_ ABSL_GUARDED_BY(mu_) = false;
-  const PopulationEvaluator* evaluator_ ABSL_GUARDED_BY(mu_) = nullptr;
+  mutable absl::Mutex evaluator_mu_;
+  const PopulationEvaluator* evaluator_ ABSL_GUARDED_BY(evaluator_mu_) =
+      nullptr;
 };
 
 // The JSON metrics line of one generation (floats round-trip: %.17g).

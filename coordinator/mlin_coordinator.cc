@@ -3,8 +3,11 @@
 //
 //   mlin_coordinator --config=configs/quick.textproto [--run_dir=DIR]
 //       [--workers=host:port,...] [--listen=127.0.0.1:50050] [--resume]
+//   mlin_coordinator --serve --runs_root=DIR --workers=host:port,...
 //
 // With no --workers it evaluates on its own threads (the embedded default).
+// --serve hosts many runs, submitted over gRPC, on one fleet
+// (run_manager.h).
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -28,6 +31,8 @@
 #include "coordinator/evolution.h"
 #include "coordinator/http_endpoints.h"
 #include "coordinator/remote_evaluator.h"
+#include "coordinator/run_manager.h"
+#include "coordinator/run_setup.h"
 #include "coordinator/tensorboard.h"
 #include "glog/logging.h"
 #include "google/protobuf/text_format.h"
@@ -106,6 +111,16 @@ ABSL_FLAG(bool, testonly_unchecked_champion, false,
 ABSL_FLAG(double, startup_resolve_s, 120,
           "at start, how long every --workers name may take to resolve before "
           "the coordinator gives up");
+ABSL_FLAG(bool, serve, false,
+          "host many runs (SubmitRun over gRPC: mlinctl submit/sweep) under "
+          "--runs_root, sharing --workers; resumes every unfinished run there");
+ABSL_FLAG(std::string, runs_root, "",
+          "--serve: the directory holding one run dir per run");
+ABSL_FLAG(int, max_active_runs, 16,
+          "--serve: most runs with work left at once [1, 1000]");
+ABSL_FLAG(int64_t, max_queued_genomes, int64_t{1} << 20,
+          "--serve: most genomes in the active runs' generations together "
+          "(the sum of their populations) [1, 2^31]");
 ABSL_FLAG(std::string, testonly_crash_at, "",
           "testing only: GENERATION:MOMENT, exit with code 86 at that moment "
           "(a result count, metrics, between_renames, checkpointed); see "
@@ -114,46 +129,9 @@ ABSL_FLAG(std::string, testonly_crash_at, "",
 namespace mlin {
 namespace {
 
-// The last generation's genomes are lineages of generations - 1 steps, and
-// one may have to go whole: within what a worker replays for one request
-// (kMaxReplayWorkPerRequest), or no worker will take it.
-absl::Status CheckRemoteDepth(const Experiment& x) {
-  const GenomeLayout layout = x.lifetime.genome_layout();
-  if (ReplayWork(x.ga.generations - 1, layout) <= kMaxReplayWorkPerRequest) {
-    return absl::OkStatus();
-  }
-  return absl::InvalidArgumentError(absl::StrCat(
-      "evolution.generations = ", x.ga.generations,
-      " is too many for remote workers: a last-generation genome is a lineage "
-      "of ",
-      x.ga.generations - 1, " mutation steps, and a worker replays at most ",
-      kMaxReplayWorkPerRequest / layout.genome_size, " steps of ",
-      layout.genome_size,
-      " parameters per request; run it on local threads, or as shorter runs"));
-}
-
 int Fail(const std::string& msg) {
   std::fprintf(stderr, "mlin_coordinator: %s\n", msg.c_str());
   return 1;
-}
-
-// What differs between the checkpoint's config and the one given on
-// resume, except the fields a resume may change (evolution.generations: a
-// run may be extended or cut short). Empty: compatible.
-std::string ResumeConfigDifferences(const v1::ExperimentConfig& checkpoint,
-                                    const v1::ExperimentConfig& given) {
-  google::protobuf::util::MessageDifferencer d;
-  d.IgnoreField(
-      v1::EvolutionConfig::descriptor()->FindFieldByName("generations"));
-  std::string report;
-  d.ReportDifferencesToString(&report);
-  if (d.Compare(checkpoint, given)) return "";
-  std::vector<std::string> lines;
-  for (absl::string_view l : absl::StrSplit(report, '\n', absl::SkipEmpty())) {
-    if (absl::StartsWith(l, "ignored:")) continue;  // the changeable field
-    lines.emplace_back(l);
-  }
-  return absl::StrJoin(lines, "; ");
 }
 
 // --workers entries, each host:port with a valid port.
@@ -218,6 +196,10 @@ struct CoordinatorFlags {
               crash_at = absl::GetFlag(FLAGS_testonly_crash_at);
   std::string workers_flag = absl::GetFlag(FLAGS_workers);
   std::vector<std::string> workers;  // --workers, parsed by ValidateFlags
+  std::string runs_root = absl::GetFlag(FLAGS_runs_root);
+  bool serve = absl::GetFlag(FLAGS_serve);
+  int max_active_runs = absl::GetFlag(FLAGS_max_active_runs);
+  int64_t max_queued_genomes = absl::GetFlag(FLAGS_max_queued_genomes);
   bool resume = absl::GetFlag(FLAGS_resume), check = absl::GetFlag(FLAGS_check),
        worker_streams = absl::GetFlag(FLAGS_worker_streams),
        unchecked_champion = absl::GetFlag(FLAGS_testonly_unchecked_champion);
@@ -251,6 +233,9 @@ absl::Status ValidateFlags(CoordinatorFlags* f) {
       {"--resolve_interval", f->resolve_interval, 0.1, 86400},
       {"--linger_s", f->linger_s, 0, 864000},
       {"--max_watchers", static_cast<double>(f->max_watchers), 1, 100000},
+      {"--max_active_runs", static_cast<double>(f->max_active_runs), 1, 1000},
+      {"--max_queued_genomes", static_cast<double>(f->max_queued_genomes), 1,
+       2147483648.0},
   };
   for (const auto& r : ranges) {
     if (!(r.value >= r.lo && r.value <= r.hi)) {
@@ -266,26 +251,32 @@ absl::Status ValidateFlags(CoordinatorFlags* f) {
     if (!parsed.ok()) return parsed.status();
     f->workers = *std::move(parsed);
   }
-  return absl::OkStatus();
-}
-
-// --config as given: its message and its text (empty path: none).
-struct GivenConfig {
-  bool present = false;
-  v1::ExperimentConfig proto;
-  std::string text;
-};
-
-absl::Status LoadGivenConfig(const std::string& path, GivenConfig* c) {
-  if (path.empty()) return absl::OkStatus();
-  auto p = LoadExperimentFile(path);
-  if (!p.ok()) return p.status();
-  c->proto = *p;
-  c->present = true;
-  std::ifstream in(path);
-  std::stringstream buf;
-  buf << in.rdbuf();
-  c->text = buf.str();
+  if (f->serve) {
+    if (f->runs_root.empty()) {
+      return absl::InvalidArgumentError("--serve needs --runs_root=DIR");
+    }
+    if (f->workers.empty()) {
+      return absl::InvalidArgumentError(
+          "--serve needs --workers (the runs share a fleet of workers; start "
+          "mlin_worker processes, e.g. scripts/local_cluster.sh)");
+    }
+    const std::pair<const char*, bool> single_run_only[] = {
+        {"--config", !f->config.empty()},
+        {"--run_dir", !f->run_dir.empty()},
+        {"--resume", f->resume},
+        {"--check", f->check},
+        {"--tensorboard_dir", !f->tensorboard_dir.empty()}};
+    for (const auto& [flag, set] : single_run_only) {
+      if (set) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            flag,
+            " is for a single run; with --serve, runs are submitted "
+            "(mlinctl submit/sweep) and resumed from --runs_root"));
+      }
+    }
+  } else if (!f->runs_root.empty()) {
+    return absl::InvalidArgumentError("--runs_root is for --serve");
+  }
   return absl::OkStatus();
 }
 
@@ -346,124 +337,20 @@ absl::Status CheckBeforeWriting(const CoordinatorFlags& f,
   return absl::OkStatus();
 }
 
-// A resume's --config against the checkpoint's: the same but for
-// evolution.generations, which it may raise past the completed generation
-// (written into the checkpoint's config).
-absl::Status ApplyResumeConfig(const v1::ExperimentConfig& given,
-                               const std::string& run_dir,
-                               v1::Checkpoint* checkpoint) {
-  const std::string diff = ResumeConfigDifferences(checkpoint->config(), given);
-  if (!diff.empty()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "--config differs from the config of the run in ", run_dir, ": ", diff,
-        " (a resume may change only evolution.generations; resume "
-        "without --config, or start a new --run_dir)"));
-  }
-  if (given.evolution().generations() !=
-      checkpoint->config().evolution().generations()) {
-    LOG(INFO) << "evolution.generations changes on resume: "
-              << checkpoint->config().evolution().generations() << " -> "
-              << given.evolution().generations();
-  }
-  // A --config that leaves generations unset keeps the run's.
-  if (given.evolution().has_generations()) {
-    if (given.evolution().generations() <= checkpoint->generation()) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "--config sets evolution.generations = ",
-          given.evolution().generations(), ", but the run in ", run_dir,
-          " has completed generation ", checkpoint->generation(),
-          ": to go on, evolution.generations must be at least ",
-          checkpoint->generation() + 2));
-    }
-    checkpoint->mutable_config()->mutable_evolution()->set_generations(
-        given.evolution().generations());
-  }
-  return absl::OkStatus();
-}
-
-// The run dir, claimed and read: its store and lock, the experiment, and a
-// resume's checkpoint (validated).
-struct RunSetup {
-  std::string run_dir;
-  std::unique_ptr<RunStore> store;
-  std::unique_ptr<RunDirLock> lock;  // one coordinator per run dir
-  Experiment experiment;
-  v1::Checkpoint checkpoint;
-  bool resuming = false;
-};
-
-// The checkpoint to resume, when --resume finds one (its config then is the
-// run's, in `given`).
-absl::Status LoadResume(const std::string& run_dir, GivenConfig* given,
-                        RunSetup* setup) {
-  auto c = setup->store->LoadCheckpoint();
-  if (c.status().code() == absl::StatusCode::kNotFound) {
-    LOG(INFO) << "no checkpoint in " << run_dir << ": starting fresh";
-    return absl::OkStatus();
-  }
-  if (!c.ok()) return c.status();
-  setup->checkpoint = *std::move(c);
-  setup->resuming = true;
-  if (given->present) {
-    if (absl::Status st =
-            ApplyResumeConfig(given->proto, run_dir, &setup->checkpoint);
-        !st.ok()) {
-      return st;
-    }
-  }
-  given->proto = setup->checkpoint.config();
-  given->present = true;
-  return absl::OkStatus();
-}
-
-absl::Status OpenRun(const CoordinatorFlags& f, GivenConfig given,
-                     RunSetup* setup) {
-  const std::string& run_dir = setup->run_dir;
-  setup->store = std::make_unique<RunStore>(run_dir, DefaultFileSystem());
-  RunStore& store = *setup->store;
-  if (absl::Status st = store.Init(); !st.ok()) return st;
-  auto lock = RunDirLock::Acquire(run_dir);
-  if (!lock.ok()) return lock.status();
-  setup->lock = *std::move(lock);
-  if (!f.resume && (DefaultFileSystem()->Exists(store.CheckpointPath()) ||
-                    DefaultFileSystem()->Exists(store.PrevCheckpointPath()))) {
-    return absl::AlreadyExistsError(
-        "run dir " + run_dir +
-        " already holds a run: continue it with --resume, or choose "
-        "another --run_dir");
-  }
-  if (f.resume) {
-    if (absl::Status st = LoadResume(run_dir, &given, setup); !st.ok()) {
-      return st;
-    }
-  }
-  if (!given.present) {
-    return absl::InvalidArgumentError(
-        "--config is required (no checkpoint to resume)");
-  }
-  auto experiment = ResolveExperiment(given.proto);
-  if (!experiment.ok()) return experiment.status();
-  setup->experiment = *std::move(experiment);
-  const Experiment& x = setup->experiment;
-  if (absl::Status st = CheckCrashPointFits(x.ga.population); !st.ok()) {
-    return st;
-  }
-  if (setup->resuming) {
-    // Before anything serves or runs: a crafted checkpoint is refused here.
-    if (absl::Status st = ValidateCheckpoint(setup->checkpoint, x.ga);
-        !st.ok()) {
-      return st;
-    }
-  }
-  if (setup->resuming && store.HasConfig()) return absl::OkStatus();
-  // A resumed run dir without its config.textproto (copied from a
-  // checkpoint and its metrics alone, say) gets the checkpoint's config,
-  // which is the run's.
-  if (given.text.empty() || setup->resuming) {
-    given.text.clear();
-    google::protobuf::TextFormat::PrintToString(given.proto, &given.text);
-  }
-  return store.WriteConfig(given.text);
+// What remote evaluation takes from the flags (every run's, in --serve).
+RemoteEvaluator::Options RemoteOptions(const CoordinatorFlags& f, int threads) {
+  RemoteEvaluator::Options o;
+  o.targets = f.workers;
+  o.resolve_interval_s = f.resolve_interval;
+  o.min_deadline_s = f.min_deadline_s;
+  o.max_jobs_per_call = f.max_jobs_per_call;
+  o.use_streams = f.worker_streams;
+  o.call_trace_path = f.call_trace;
+  o.local = LocalWorkerInfo(threads);
+  LOG(INFO) << "coordinator " << NumericsDescription(o.local.numerics_hash())
+            << ", " << o.local.isa()
+            << "; workers must report the same fingerprint";
+  return o;
 }
 
 absl::StatusOr<std::unique_ptr<PopulationEvaluator>> MakeEvaluator(
@@ -480,17 +367,7 @@ absl::StatusOr<std::unique_ptr<PopulationEvaluator>> MakeEvaluator(
     return std::unique_ptr<PopulationEvaluator>(std::move(local));
   }
   if (absl::Status st = CheckRemoteDepth(x); !st.ok()) return st;
-  RemoteEvaluator::Options o;
-  o.targets = f.workers;
-  o.resolve_interval_s = f.resolve_interval;
-  o.min_deadline_s = f.min_deadline_s;
-  o.max_jobs_per_call = f.max_jobs_per_call;
-  o.use_streams = f.worker_streams;
-  o.call_trace_path = f.call_trace;
-  o.local = LocalWorkerInfo(threads);
-  LOG(INFO) << "coordinator " << NumericsDescription(o.local.numerics_hash())
-            << ", " << o.local.isa()
-            << "; workers must report the same fingerprint";
+  RemoteEvaluator::Options o = RemoteOptions(f, threads);
   o.lifetime = x.lifetime;
   return std::make_unique<RemoteEvaluator>(std::move(o));
 }
@@ -627,6 +504,47 @@ int ServeAndRun(const CoordinatorFlags& f, RunSetup* setup,
   return st.ok() ? 0 : 1;
 }
 
+// --serve: the runs under --runs_root, resumed, and the service that takes
+// more; until SIGTERM (every run's last checkpoint stays).
+int ServeRuns(const CoordinatorFlags& f) {
+  if (absl::Status st = WaitForWorkersToResolve(f.workers, f.startup_resolve_s);
+      !st.ok()) {
+    return Fail(std::string(st.message()));
+  }
+  RunManager::Options o;
+  o.runs_root = f.runs_root;
+  int threads = f.threads;
+  if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  o.evaluator = RemoteOptions(f, threads);
+  // Unary calls: each run keeps its own calls to every worker, and a
+  // worker takes few streams (mlin_worker --max_streams), so one stream per
+  // run per worker would refuse the runs past that many.
+  o.evaluator.use_streams = false;
+  o.verify_fraction = f.verify_fraction;
+  o.max_active_runs = f.max_active_runs;
+  o.max_queued_genomes = f.max_queued_genomes;
+  RunManager manager(std::move(o));
+  if (absl::Status st = manager.ResumeAll(); !st.ok()) {
+    return Fail(std::string(st.message()));
+  }
+  CoordinatorServiceImpl service(&manager, f.max_watchers);
+  auto server = StartServer(f.listen, {&service}, kMaxMessageBytes);
+  if (!server.ok()) return Fail(std::string(server.status().message()));
+  LOG(INFO) << "mlin_coordinator serving runs on port " << server->port
+            << "; runs root " << f.runs_root;
+  if (!f.port_file.empty()) {
+    if (absl::Status st = WritePortFile(f.port_file, server->port); !st.ok())
+      LOG(ERROR) << st;
+  }
+  // SIGTERM/SIGINT end the process at once: every run's last checkpoint is
+  // intact, and the next --serve on this root resumes it.
+  const int sig = WaitForTerminationSignal();
+  LOG(WARNING) << "signal " << sig
+               << ": stopping; every run's last checkpoint is intact (a "
+                  "--serve on the same --runs_root resumes them)";
+  std::_Exit(128 + sig);
+}
+
 // Exit codes: 2 for a flag out of range, 1 for any other failure, 0 when
 // the run finished (or --check passed).
 int Main() {
@@ -636,6 +554,7 @@ int Main() {
                  std::string(st.message()).c_str());
     return 2;
   }
+  if (flags.serve) return ServeRuns(flags);
   GivenConfig given;
   if (absl::Status st = LoadGivenConfig(flags.config, &given); !st.ok()) {
     return Fail(std::string(st.message()));
@@ -652,7 +571,8 @@ int Main() {
       !st.ok()) {
     return Fail(std::string(st.message()));
   }
-  if (absl::Status st = OpenRun(flags, std::move(given), &setup); !st.ok()) {
+  if (absl::Status st = OpenRun(flags.resume, std::move(given), &setup);
+      !st.ok()) {
     return Fail(std::string(st.message()));
   }
   auto evaluator = MakeEvaluator(flags, setup.experiment);

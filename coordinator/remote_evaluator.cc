@@ -4,6 +4,7 @@
 #include <chrono>
 #include <utility>
 
+#include "absl/cleanup/cleanup.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "glog/logging.h"
@@ -29,11 +30,43 @@ RemoteEvaluator::RemoteEvaluator(Options options)
     : options_(std::move(options)),
       run_(dispatch::MakeRunConfig(options_.lifetime)),
       pool_(PoolOptions(options_)) {
+  if (options_.broker) {
+    broker_id_ = options_.broker->Register(options_.run_name, options_.share);
+  }
   MaybeResolve(Clock::now());
 }
 
 // The transport (destroyed first) cancels and drains every call.
-RemoteEvaluator::~RemoteEvaluator() = default;
+RemoteEvaluator::~RemoteEvaluator() {
+  if (options_.broker) options_.broker->Unregister(broker_id_);
+}
+
+void RemoteEvaluator::ApplyBroker(Generation* gen) {
+  dispatch::SlotBroker& broker = *options_.broker;
+  std::vector<dispatch::SlotBroker::WorkerView> up;
+  std::vector<Worker*> up_workers;
+  for (auto& w : pool_.workers()) {
+    std::string why;
+    if (w->state == WorkerState::kQuarantined) {
+      broker.Quarantine(w->address, w->instance, w->note);
+      continue;
+    }
+    if (broker.Quarantined(w->address, w->instance, &why)) {
+      verifier_.Quarantine(w.get(), absl::StrCat("by another run: ", why), gen);
+      continue;
+    }
+    if (w->state != WorkerState::kUp) continue;
+    up.push_back({w->address, w->slots});
+    up_workers.push_back(w.get());
+  }
+  std::vector<int> grants;
+  const int demand = static_cast<int>(gen->jobs.size()) - gen->done;
+  broker.Update(broker_id_, demand, up, &grants);
+  for (size_t i = 0; i < up_workers.size(); ++i) {
+    up_workers[i]->excluded = grants[i] == 0;
+    up_workers[i]->capacity = grants[i] > 0 ? grants[i] : up_workers[i]->slots;
+  }
+}
 
 void RemoteEvaluator::MaybeResolve(Clock::time_point now) {
   {
@@ -343,6 +376,7 @@ absl::Status RemoteEvaluator::DispatchRound(
   std::vector<int> here;  // jobs only the coordinator can take now
   {
     absl::MutexLock lock(&mu_);
+    if (options_.broker) ApplyBroker(gen);
     if (absl::Status st = Dispatch(gen); !st.ok()) return st;
     if (absl::Status st = FindStranded(gen, &here, now); !st.ok()) return st;
   }
@@ -439,6 +473,13 @@ absl::Status RemoteEvaluator::EvaluateAll(
     const std::vector<EvalJob>& jobs, std::vector<GenomeResult>* results,
     const std::function<void(int)>& progress) {
   Generation gen;
+  // A run sharing the fleet wants no slots once its generation is in (nor
+  // when it failed): they go to the other runs while it breeds.
+  absl::Cleanup release = [this] {
+    if (!options_.broker) return;
+    std::vector<int> none;
+    options_.broker->Update(broker_id_, 0, {}, &none);
+  };
   if (absl::Status st = BeginGeneration(jobs, results, &gen); !st.ok()) {
     return st;
   }
@@ -455,6 +496,9 @@ absl::Status RemoteEvaluator::EvaluateAll(
     return gen.done == total;
   };
   while (!finished()) {
+    if (options_.cancel && options_.cancel->load()) {
+      return absl::CancelledError("the run was cancelled");
+    }
     if (absl::Status st = DispatchRound(&gen, report); !st.ok()) return st;
     if (finished()) break;
     if (absl::Status st = WaitForEvents(&gen, report); !st.ok()) return st;

@@ -52,6 +52,7 @@
 #ifndef MLIN_COORDINATOR_REMOTE_EVALUATOR_H_
 #define MLIN_COORDINATOR_REMOTE_EVALUATOR_H_
 
+#include <atomic>
 #include <memory>
 #include <string>
 #include <vector>
@@ -62,6 +63,7 @@
 #include "coordinator/dispatch/population_evaluator.h"
 #include "coordinator/dispatch/run_config.h"
 #include "coordinator/dispatch/scheduler.h"
+#include "coordinator/dispatch/slot_broker.h"
 #include "coordinator/dispatch/transport.h"
 #include "coordinator/dispatch/verifier.h"
 #include "mlin/v1/service.grpc.pb.h"
@@ -98,6 +100,15 @@ class RemoteEvaluator : public PopulationEvaluator {
     std::string call_trace_path;
     v1::WorkerInfo local;  // the coordinator's own fingerprint
     LifetimeConfig lifetime;
+    // A run of several sharing one fleet (mlin_coordinator --serve): the
+    // broker deals it its slots, and a worker quarantined by any run is
+    // quarantined for this one (slot_broker.h). Null: the fleet is the
+    // run's alone.
+    dispatch::SlotBroker* broker = nullptr;
+    std::string run_name;
+    dispatch::SlotBroker::Share share;
+    // Set: EvaluateAll stops, CANCELLED, within one dispatch round.
+    const std::atomic<bool>* cancel = nullptr;
   };
   explicit RemoteEvaluator(Options options);
   ~RemoteEvaluator() override;
@@ -137,6 +148,9 @@ class RemoteEvaluator : public PopulationEvaluator {
   absl::Status WaitForEvents(Generation* gen,
                              const std::function<void(int)>& report)
       ABSL_LOCKS_EXCLUDED(mu_);
+  // A run sharing the fleet: the fleet-wide quarantine both ways, the run's
+  // demand told and its grants applied to the workers' capacities.
+  void ApplyBroker(Generation* gen) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The generation's logs (latencies, lineage and wire figures, timings)
   // and the call trace.
   void EndGeneration() ABSL_LOCKS_EXCLUDED(mu_);
@@ -179,6 +193,7 @@ class RemoteEvaluator : public PopulationEvaluator {
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   Options options_;
+  int broker_id_ = 0;                 // options_.broker's id for this run
   const dispatch::RunConfig run_;     // this run's: every Generation carries it
   dispatch::Arbiter arbiter_{&run_};  // this run's; the dispatch thread's
   uint64_t epoch_ = 0;  // one per EvaluateAll; stale completions are dropped

@@ -14,11 +14,13 @@
 #include <cstdio>
 #include <fstream>
 #include <memory>
+#include <set>
 #include <string>
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
@@ -27,6 +29,7 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "mlin/v1/service.grpc.pb.h"
 #include "proto/grpc_util.h"
+#include "tools/mlinctl_runs.h"
 #include "wire/codec.h"
 
 ABSL_FLAG(std::string, coordinator, "127.0.0.1:50050",
@@ -52,7 +55,9 @@ ABSL_FLAG(int, steps, 0,
           "paper's figures)");
 ABSL_FLAG(uint64_t, seed, 1,
           "adapt/trajectories/arrows: seed of the lifetimes");
-ABSL_FLAG(int, seeds, 1, "adapt: independent seeds (seed, seed+1, ...)");
+ABSL_FLAG(std::string, seeds, "1",
+          "adapt: how many independent seeds (seed, seed+1, ...); sweep: the "
+          "seeds, e.g. 1-5 or 1,3,7");
 ABSL_FLAG(std::string, workers, "",
           "adapt: evaluate on these workers instead of "
           "local threads (host:port,...)");
@@ -70,8 +75,28 @@ ABSL_FLAG(bool, instinct_removed_full, false,
           "instinct_removed as a_f = a_p (authors' code before c5c108e), not "
           "0.5 a_p");
 ABSL_FLAG(int, grid, 21, "arrows: points per axis over [-0.5, 0.5]");
+ABSL_FLAG(std::string, run, "",
+          "status, watch, champion, cancel: the run, on a coordinator that "
+          "hosts several (--serve)");
+ABSL_FLAG(std::string, config, "", "submit, sweep: the run's config file");
+ABSL_FLAG(std::string, name, "",
+          "submit: the run's name; sweep: the runs' name prefix (default: the "
+          "config's name)");
+ABSL_FLAG(double, weight, 0,
+          "submit, sweep: the runs' share of the fleet (0, 1000] (0: 1)");
+ABSL_FLAG(int, priority, 0,
+          "submit, sweep: runs of a higher priority are served first "
+          "[-100, 100]");
+ABSL_FLAG(bool, wait, false, "submit, sweep: wait until the runs end");
 
 namespace mlin {
+
+// sweep's --set values, in order (main takes them out of argv).
+std::vector<std::string>& SetArgs() {
+  static std::vector<std::string> sets;
+  return sets;
+}
+
 namespace {
 
 constexpr const char* kUsage =
@@ -80,6 +105,14 @@ constexpr const char* kUsage =
     "  watch                  live progress until the run ends\n"
     "  champion --out=FILE    fetch the champion genome\n"
     "  workers                the workers and their state\n"
+    "  (status, watch and champion take --run=NAME on a coordinator that\n"
+    "   hosts several runs: mlin_coordinator --serve)\n"
+    "  submit --config=F [--name=N] [--weight=W] [--priority=P] [--wait]\n"
+    "                         submit a run to a --serve coordinator\n"
+    "  sweep --config=F --seeds=1-5 [--set field=v1,v2 ...] [--wait]\n"
+    "                         submit the grid; runs named by coordinates\n"
+    "  runs                   the runs: state, generation, best, slots, ETA\n"
+    "  cancel --run=NAME      stop a run (its last checkpoint stays)\n"
     "  adapt --method=M [--genome=FILE] [--protocol=P] [--json]\n"
     "                         the adaptation test of Tables 1-2 (local "
     "threads)\n"
@@ -141,7 +174,7 @@ std::string GenerationLine(const v1::GenerationSummary& g) {
 // made (once, in Main).
 struct CtlFlags {
   std::string coordinator = absl::GetFlag(FLAGS_coordinator),
-              out = absl::GetFlag(FLAGS_out);
+              out = absl::GetFlag(FLAGS_out), run = absl::GetFlag(FLAGS_run);
   double timeout_s = absl::GetFlag(FLAGS_timeout_s);
 };
 
@@ -204,7 +237,8 @@ AnalysisOptions Analysis() {
   o.repetitions = absl::GetFlag(FLAGS_repetitions);
   o.steps = absl::GetFlag(FLAGS_steps);
   o.seed = absl::GetFlag(FLAGS_seed);
-  o.seeds = absl::GetFlag(FLAGS_seeds);
+  // A count here (out of range, or not a number: refused, naming --seeds).
+  if (!absl::SimpleAtoi(absl::GetFlag(FLAGS_seeds), &o.seeds)) o.seeds = -1;
   for (absl::string_view w :
        absl::StrSplit(absl::GetFlag(FLAGS_workers), ',', absl::SkipEmpty())) {
     o.workers.emplace_back(w);
@@ -241,7 +275,9 @@ int Health(const CtlFlags& f, const std::shared_ptr<grpc::Channel>& channel) {
 
 int Status(const CtlFlags& f, v1::Coordinator::Stub* stub) {
   v1::RunStatus s;
-  grpc::Status st = stub->GetStatus(Context(f).get(), v1::StatusRequest(), &s);
+  v1::StatusRequest req;
+  req.set_run(f.run);
+  grpc::Status st = stub->GetStatus(Context(f).get(), req, &s);
   if (!st.ok()) return Unreachable(f.coordinator, st);
   std::printf("%s\n", StatusLine(s).c_str());
   return 0;
@@ -281,8 +317,9 @@ int Champion(const CtlFlags& f, grpc::Channel* channel,
     return 2;
   }
   v1::Champion c;
-  grpc::Status st =
-      stub->GetChampion(Context(f).get(), v1::ChampionRequest(), &c);
+  v1::ChampionRequest req;
+  req.set_run(f.run);
+  grpc::Status st = stub->GetChampion(Context(f).get(), req, &c);
   if (st.error_code() == grpc::StatusCode::UNAVAILABLE &&
       channel->GetState(false) == GRPC_CHANNEL_READY) {
     std::fprintf(stderr, "mlinctl: %s\n", st.error_message().c_str());
@@ -305,7 +342,9 @@ int Champion(const CtlFlags& f, grpc::Channel* channel,
 // of the generation in flight.
 int Watch(const CtlFlags& f, v1::Coordinator::Stub* stub) {
   grpc::ClientContext ctx;  // no deadline: a watch lasts the run
-  auto reader = stub->Watch(&ctx, v1::WatchRequest());
+  v1::WatchRequest req;
+  req.set_run(f.run);
+  auto reader = stub->Watch(&ctx, req);
   v1::RunStatus s;
   int last_printed = -1;
   const bool tty = isatty(fileno(stdout));
@@ -337,7 +376,8 @@ int Watch(const CtlFlags& f, v1::Coordinator::Stub* stub) {
   if (!st.ok() && state == v1::RUN_STATE_UNSPECIFIED)
     return Unreachable(f.coordinator, st);
   std::printf("%s\n", StatusLine(s).c_str());
-  if (state != v1::RUN_STATE_FINISHED && state != v1::RUN_STATE_FAILED) {
+  if (state != v1::RUN_STATE_FINISHED && state != v1::RUN_STATE_FAILED &&
+      state != v1::RUN_STATE_CANCELLED) {
     std::fprintf(
         stderr,
         "mlinctl: lost the coordinator at %s before the run ended%s%s\n",
@@ -369,7 +409,22 @@ int RunServerCommand(const std::string& command, const CtlFlags& f) {
   if (command == "status") return Status(f, stub.get());
   if (command == "workers") return Workers(f, stub.get());
   if (command == "champion") return Champion(f, channel.get(), stub.get());
-  return Watch(f, stub.get());
+  if (command == "watch") return Watch(f, stub.get());
+  RunsFlags r;
+  r.coordinator = f.coordinator;
+  r.config = absl::GetFlag(FLAGS_config);
+  r.name = absl::GetFlag(FLAGS_name);
+  r.run = f.run;
+  r.weight = absl::GetFlag(FLAGS_weight);
+  r.priority = absl::GetFlag(FLAGS_priority);
+  r.seeds = absl::GetFlag(FLAGS_seeds);
+  r.sets = SetArgs();
+  r.wait = absl::GetFlag(FLAGS_wait);
+  r.context = [&f] { return Context(f); };
+  if (command == "submit") return SubmitCommand(r, stub.get());
+  if (command == "sweep") return SweepCommand(r, stub.get());
+  if (command == "runs") return RunsCommand(r, stub.get());
+  return CancelCommand(r, stub.get());
 }
 
 // Exit codes: 2 for a usage error (an unknown command, a flag out of
@@ -382,6 +437,12 @@ int Main(const std::string& command) {
   const int steps = absl::GetFlag(FLAGS_steps);
   if (command == "adapt") {
     AnalysisOptions o = Analysis();
+    if (o.seeds < 1 || o.seeds > 1000) {
+      std::fprintf(stderr,
+                   "mlinctl: --seeds=%s: adapt takes a count in [1, 1000]\n",
+                   absl::GetFlag(FLAGS_seeds).c_str());
+      return 2;
+    }
     o.steps = steps == 0 ? 4000 : steps;
     return RunAdapt(o);
   }
@@ -391,8 +452,10 @@ int Main(const std::string& command) {
     return RunTrajectories(o);
   }
   if (command == "arrows") return RunArrows(Analysis());
-  if (command != "health" && command != "status" && command != "workers" &&
-      command != "champion" && command != "watch") {
+  const std::set<std::string> server_commands = {
+      "health", "status", "workers", "champion", "watch",
+      "submit", "sweep",  "runs",    "cancel"};
+  if (!server_commands.count(command)) {
     std::fprintf(stderr, "mlinctl: unknown command '%s'\n%s", command.c_str(),
                  kUsage);
     return 2;
@@ -410,7 +473,21 @@ int Main(const std::string& command) {
 
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(mlin::kUsage);
-  std::vector<char*> args = mlin::ParseFlags(argc, argv);
+  // --set may be given many times (sweep): taken out before the flags are
+  // parsed, in order.
+  std::vector<char*> rest;
+  for (int i = 0; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--set" && i + 1 < argc) {
+      mlin::SetArgs().push_back(argv[++i]);
+    } else if (a.rfind("--set=", 0) == 0) {
+      mlin::SetArgs().push_back(a.substr(6));
+    } else {
+      rest.push_back(argv[i]);
+    }
+  }
+  std::vector<char*> args =
+      mlin::ParseFlags(static_cast<int>(rest.size()), rest.data());
   if (args.size() != 2) {
     std::fprintf(stderr, "%s", mlin::kUsage);
     return 2;

@@ -268,6 +268,7 @@ WorkerPool::ProbeOutcome WorkerPool::ApplyProbe(Worker* w,
   // consecutive_failures is reset by a successful evaluation only: a
   // worker that answers probes but fails every call keeps backing off.
   w->capacity = std::clamp(info.threads(), 1, kMaxWorkerThreads);
+  w->slots = w->capacity;
   if (w->instance != 0 && w->instance != info.instance()) {
     // Another process at the same address: its cache is not the old one's,
     // nor its speed.

@@ -51,7 +51,11 @@ struct Worker {
   std::string address;
   std::unique_ptr<v1::Worker::Stub> stub;
   WorkerState state = WorkerState::kNew;
+  // Slots the run may use: what it reported (`slots`), or, when runs share
+  // the fleet (slot_broker.h), the run's grant; `excluded`: a grant of none.
   int capacity = 0;
+  int slots = 0;
+  bool excluded = false;
   int in_flight = 0;  // genomes in its calls
   int calls_in_flight = 0;
   // How long one of its genomes holds a slot (RecordIdleCall: a moving

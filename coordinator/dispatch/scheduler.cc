@@ -195,13 +195,13 @@ std::vector<Worker*> Scheduler::DispatchOrder(WorkerPool& pool,
     auto list = gen->preferred.find(w);
     if (list == gen->preferred.end() || list->second.empty()) continue;
     *owner++ = w;
-    if (w->state != WorkerState::kUp) continue;
+    if (w->state != WorkerState::kUp || w->excluded) continue;
     w->dispatch_serial = dispatch_serial_;
     up.push_back(w);
   }
   gen->owners.erase(owner, gen->owners.end());
   for (auto& w : pool.workers()) {
-    if (w->state != WorkerState::kUp) continue;
+    if (w->state != WorkerState::kUp || w->excluded) continue;
     if (w->dispatch_serial != dispatch_serial_) up.push_back(w.get());
   }
   return up;
@@ -272,8 +272,8 @@ void Scheduler::FindStranded(const WorkerPool& pool, Generation* gen,
     // the test is false, so the list stops growing (a thousand workers
     // would make this quadratic).
     if (eligible.size() <= 3 &&
-        (w->state == WorkerState::kUp || w->state == WorkerState::kNew ||
-         w->state == WorkerState::kProbing) &&
+        ((w->state == WorkerState::kUp && !w->excluded) ||
+         w->state == WorkerState::kNew || w->state == WorkerState::kProbing) &&
         std::none_of(eligible.begin(), eligible.end(),
                      [&](Worker* e) { return SameProcess(e, w.get()); })) {
       eligible.push_back(w.get());

@@ -11,7 +11,8 @@ except ImportError as e:  # the stubs are generated, not committed
 from mlin.genome import parse_genome
 
 RUN_STATES = {v: k for k, v in service_pb2.RunState.items()}
-DONE = (service_pb2.RUN_STATE_FINISHED, service_pb2.RUN_STATE_FAILED)
+DONE = (service_pb2.RUN_STATE_FINISHED, service_pb2.RUN_STATE_FAILED,
+        service_pb2.RUN_STATE_CANCELLED)
 
 
 class Champion:
