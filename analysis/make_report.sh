@@ -4,10 +4,18 @@
 # itself (from docs/REPRODUCTION.in.md), using the committed runs in
 # results/. With --run it first runs (or resumes) the evolutions:
 #
-#   analysis/make_report.sh [--run] [build_dir]
+#   analysis/make_report.sh [--run] [--paper_runs=DIR] [build_dir]
+#
+# --paper_runs=DIR reads the paper-budget runs from DIR instead of
+# results/paper/: the runs root of a --serve coordinator that ran them as a
+# sweep (README, "Reproducing the paper").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ "${1:-}" = "--run" ]; then shift; analysis/reproduce_runs.sh "${1:-build}"; fi
+PAPER_RUNS=results/paper
+arg=${1:-}
+if [ "${arg#--paper_runs=}" != "$arg" ]; then PAPER_RUNS=${arg#--paper_runs=}; shift; fi
+export MLIN_PAPER_RUNS=$PAPER_RUNS
 BUILD=${1:-build}
 CTL="$BUILD/tools/mlinctl"
 PY=/usr/bin/python3
@@ -40,8 +48,8 @@ done
 PAPER_SEEDS=10
 echo "== Tables 1-2 at the paper's budget: each finished seed's champions, $PAPER_SEEDS x 20 lifetimes"
 for s in 1 2 3 4 5; do
-  m=results/paper/mlin_hazards_paper_s$s
-  n=results/paper/noinst_hazards_paper_s$s
+  m=$PAPER_RUNS/mlin_hazards_paper_s$s
+  n=$PAPER_RUNS/noinst_hazards_paper_s$s
   [ -f "$m/champion.mlg" ] && [ ! -d "$m/resume" ] && [ -f "$n/champion.mlg" ] && \
     [ ! -d "$n/resume" ] || continue
   first=$((PAPER_SEEDS * (s - 1) + 1))

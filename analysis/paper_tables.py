@@ -37,7 +37,9 @@ ORDER = ["mlin", "no_instinct", "pure_rl", "instinct_removed", "random_policy"]
 TITLE = {"mlin": "MLIN", "no_instinct": "Meta-learning without instincts",
          "pure_rl": "Pure RL", "instinct_removed": "MLIN, instinct removed",
          "random_policy": "MLIN, random policy"}
-RUNS = "results/paper"
+# The paper-budget runs: results/paper/, or a --serve coordinator's runs
+# root (analysis/make_report.sh --paper_runs=DIR).
+RUNS = os.environ.get("MLIN_PAPER_RUNS", "results/paper")
 # A champion's mean rests on its few failed lifetimes (a walk into a zone, a
 # goal missed by far): they are rare and heavy-tailed, and 3 seeds x 20
 # lifetimes count too few of them to rank champions or set an interval.

@@ -15,7 +15,8 @@
 # SPEC §7): three seeds each of MLIN and of meta-learning without instincts,
 # interleaved, ~25 min each on 2 cores; copied to results/safety/.
 # --safety_u4 runs the same experiment's second design, 4 PPO updates per
-# lifetime at population 48 x 50 generations (configs/safety/*_u4, ~15 min
+# lifetime at population 48 x 50 generations
+# (configs/safety/mlin_safety_u4.textproto and its noinst_ twin, ~15 min
 # each on 2 cores); copied to results/safety_u4/.
 # --paper runs five seeds of MLIN and of meta-learning without
 # instincts at the paper's budget (~72 min each on 2 cores), interleaved,

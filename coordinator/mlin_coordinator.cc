@@ -257,8 +257,8 @@ absl::Status ValidateFlags(CoordinatorFlags* f) {
     }
     if (f->workers.empty()) {
       return absl::InvalidArgumentError(
-          "--serve needs --workers (the runs share a fleet of workers; start "
-          "mlin_worker processes, e.g. scripts/local_cluster.sh)");
+          "--serve needs --workers (the runs share a fleet of workers: start "
+          "mlin_worker processes and name them)");
     }
     const std::pair<const char*, bool> single_run_only[] = {
         {"--config", !f->config.empty()},
@@ -521,6 +521,7 @@ int ServeRuns(const CoordinatorFlags& f) {
   // run per worker would refuse the runs past that many.
   o.evaluator.use_streams = false;
   o.verify_fraction = f.verify_fraction;
+  o.unchecked_champion = f.unchecked_champion;
   o.max_active_runs = f.max_active_runs;
   o.max_queued_genomes = f.max_queued_genomes;
   RunManager manager(std::move(o));

@@ -146,6 +146,7 @@ void RunManager::Evolve(Run* r) {
   EvolutionRun run(r->setup.experiment, r->setup.store.get(),
                    r->evaluator.get(), &r->monitor);
   run.set_verify_fraction(options_.verify_fraction);
+  run.set_unchecked_champion(options_.unchecked_champion);
   const absl::Status st =
       run.Run(r->setup.resuming ? &r->setup.checkpoint : nullptr);
   std::string state;

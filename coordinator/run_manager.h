@@ -54,6 +54,7 @@ class RunManager : public RunHost {
     // fingerprint); each run sets its lifetime, name, share and cancel flag.
     RemoteEvaluator::Options evaluator;
     double verify_fraction = 0;
+    bool unchecked_champion = false;  // benchmarks (stub workers) only
     int max_active_runs = 16;
     int64_t max_queued_genomes = int64_t{1} << 20;
   };

@@ -31,6 +31,8 @@ sends it one Evaluate call per batch. Evaluate is forwarded, then changed accord
             does not (a new child), and a lineage stored with the lie is
             contradicted when a rebuild checks it
   invalid   every Evaluate answered INVALID_ARGUMENT
+  delay     unchanged, each answer held back 0-40 ms (drawn from its first
+            job's id): answers arrive in another order than they were sent
 
 The Python stubs are python/mlin's (python/mlin/stubs.py generates them
 from proto/mlin/v1/*.proto where the build has not). Needs /usr/bin/python3
@@ -39,9 +41,11 @@ with python3-grpcio and python3-protobuf.
 import argparse
 import math
 import os
+import random
 import signal
 import sys
 import threading
+import time
 
 SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.dont_write_bytecode = True  # no __pycache__ in the source tree
@@ -50,7 +54,7 @@ if os.path.join(SRC, "python") not in sys.path:
 from mlin import stubs  # noqa: E402
 
 MODES = ("honest", "nan", "inf", "huge", "absurd", "badsum", "negative", "evalviol", "lie",
-         "hashlie", "invalid", "noenv")
+         "hashlie", "invalid", "noenv", "delay")
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024  # above the C++ side's 16 MiB
 DEFAULT_VIOLATION_PENALTY = 10.0  # proto/mlin/v1/config.proto, SPEC default
 
@@ -145,6 +149,9 @@ class FakeWorker:
                     context.abort(grpc.StatusCode.INVALID_ARGUMENT,
                                   "fake worker rejects everything")
                 resp = fake._forward(fake.stub.Evaluate, request, context)
+                if fake.mode == "delay":
+                    first = request.jobs[0].id if request.jobs else 0
+                    time.sleep(random.Random(first).uniform(0, 0.04))
                 return corrupt(fake.mode, request, resp)
 
             def EvaluateStream(self, request_iterator, context):

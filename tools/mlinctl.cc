@@ -109,7 +109,7 @@ constexpr const char* kUsage =
     "   hosts several runs: mlin_coordinator --serve)\n"
     "  submit --config=F [--name=N] [--weight=W] [--priority=P] [--wait]\n"
     "                         submit a run to a --serve coordinator\n"
-    "  sweep --config=F --seeds=1-5 [--set field=v1,v2 ...] [--wait]\n"
+    "  sweep --config=F[,G...] --seeds=1-5 [--set field=v1,v2 ...] [--wait]\n"
     "                         submit the grid; runs named by coordinates\n"
     "  runs                   the runs: state, generation, best, slots, ETA\n"
     "  cancel --run=NAME      stop a run (its last checkpoint stays)\n"

@@ -189,17 +189,29 @@ int SubmitCommand(const RunsFlags& f, v1::Coordinator::Stub* stub) {
 }
 
 int SweepCommand(const RunsFlags& f, v1::Coordinator::Stub* stub) {
-  if (f.config.empty()) return Usage("sweep needs --config=FILE");
+  if (f.config.empty()) return Usage("sweep needs --config=FILE[,FILE...]");
   auto seeds = ParseSeeds(f.seeds);
   if (!seeds.ok()) return Usage(std::string(seeds.status().message()));
-  auto base = LoadExperimentFile(f.config);
-  if (!base.ok()) return Usage(std::string(base.status().message()));
-  const std::string base_name =
-      !f.name.empty() ? f.name : (base->name().empty() ? "mlin" : base->name());
-  auto runs = ExpandSweep(*base, base_name, *seeds, f.sets);
-  if (!runs.ok()) return Usage(std::string(runs.status().message()));
+  const std::vector<std::string> configs =
+      absl::StrSplit(f.config, ',', absl::SkipEmpty());
+  if (configs.size() > 1 && !f.name.empty()) {
+    return Usage("--name names the runs of one --config; with several, each "
+                 "config's name does");
+  }
+  // Every run of the grid, checked before any is submitted.
+  std::vector<SweepRun> all;
+  for (const std::string& path : configs) {
+    auto base = LoadExperimentFile(path);
+    if (!base.ok()) return Usage(std::string(base.status().message()));
+    const std::string base_name =
+        !f.name.empty() ? f.name
+                        : (base->name().empty() ? "mlin" : base->name());
+    auto runs = ExpandSweep(*base, base_name, *seeds, f.sets);
+    if (!runs.ok()) return Usage(std::string(runs.status().message()));
+    for (SweepRun& r : *runs) all.push_back(std::move(r));
+  }
   std::set<std::string> names;
-  for (const SweepRun& r : *runs) {
+  for (const SweepRun& r : all) {
     std::string text;
     google::protobuf::TextFormat::PrintToString(r.config, &text);
     std::string name;

@@ -2,12 +2,14 @@
 // (mlin_coordinator --serve): submit, sweep, runs, cancel.
 //
 //   mlinctl submit --config=F [--name=N] [--weight=W] [--priority=P] [--wait]
-//   mlinctl sweep --config=F --seeds=1-5 [--set field=v1,v2 ...] [--wait]
+//   mlinctl sweep --config=F[,G...] --seeds=1-5 [--set field=v1,v2 ...]
+//       [--wait]
 //   mlinctl runs
 //   mlinctl cancel --run=N
 //
-// A sweep is the grid of its seeds and every --set's values; each run is
-// named by its coordinates: <name>[_<field><value>...]_s<seed>, where
+// A sweep is the grid of its configs, seeds and every --set's values; each
+// run is named by its coordinates: <name>[_<field><value>...]_s<seed>
+// (<name>: --name, else the config's name), where
 // <field> is the last part of the field's path (evolution.population=16
 // gives "_population16").
 #ifndef MLIN_TOOLS_MLINCTL_RUNS_H_

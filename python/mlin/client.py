@@ -51,16 +51,18 @@ class Client:
     def __exit__(self, *exc):
         self.close()
 
-    def status(self):
-        """The run's RunStatus (state, generation, last summary, rates...)."""
-        return self._stub.GetStatus(service_pb2.StatusRequest(), timeout=self.timeout)
+    def status(self, run=""):
+        """The run's RunStatus (state, generation, last summary, rates...).
+        `run`: which run, on a coordinator that hosts several (--serve)."""
+        return self._stub.GetStatus(service_pb2.StatusRequest(run=run), timeout=self.timeout)
 
-    def watch(self, max_seconds=None):
-        """Yields a RunStatus now and on every change until the run finishes
-        or fails (the last one yielded says which). `max_seconds` bounds the
-        whole watch (None: until the run ends); past it grpc.RpcError
-        (DEADLINE_EXCEEDED) is raised."""
-        stream = self._stub.Watch(service_pb2.WatchRequest(), timeout=max_seconds)
+    def watch(self, max_seconds=None, run=""):
+        """Yields a RunStatus now and on every change until the run finishes,
+        fails or is cancelled (the last one yielded says which).
+        `max_seconds` bounds the whole watch (None: until the run ends);
+        past it grpc.RpcError (DEADLINE_EXCEEDED) is raised. `run` as for
+        status()."""
+        stream = self._stub.Watch(service_pb2.WatchRequest(run=run), timeout=max_seconds)
         try:
             for s in stream:
                 yield s
@@ -69,10 +71,32 @@ class Client:
         finally:
             stream.cancel()
 
-    def champion(self):
-        """The best genome so far (NOT_FOUND before the first generation)."""
-        return Champion(self._stub.GetChampion(service_pb2.ChampionRequest(),
+    def champion(self, run=""):
+        """The best genome so far (UNAVAILABLE before the first generation).
+        `run` as for status()."""
+        return Champion(self._stub.GetChampion(service_pb2.ChampionRequest(run=run),
                                                timeout=self.timeout))
+
+    # A coordinator that hosts many runs (mlin_coordinator --serve).
+
+    def submit(self, config_text, name="", weight=0.0, priority=0):
+        """Submits a run (an ExperimentConfig in text format); returns its
+        name. A bad request raises grpc.RpcError (INVALID_ARGUMENT naming the
+        field; ALREADY_EXISTS for a name taken; RESOURCE_EXHAUSTED past the
+        service's admission limits)."""
+        req = service_pb2.SubmitRunRequest(name=name, config_text=config_text,
+                                           weight=weight, priority=priority)
+        return self._stub.SubmitRun(req, timeout=self.timeout).name
+
+    def runs(self):
+        """Every run's RunSummary (name, state, generation, best, slots...)."""
+        return list(self._stub.ListRuns(service_pb2.ListRunsRequest(),
+                                        timeout=self.timeout).runs)
+
+    def cancel(self, name):
+        """Stops the run (its last checkpoint stays; a restart does not
+        resume it)."""
+        self._stub.CancelRun(service_pb2.CancelRunRequest(name=name), timeout=self.timeout)
 
     def workers(self):
         """The WorkerList (address, state, slots, evaluations...)."""

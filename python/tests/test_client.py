@@ -183,3 +183,76 @@ def test_installs_offline_into_a_venv(tmp_path):
                        capture_output=True, text=True, timeout=60, cwd=str(tmp_path))
     assert r.returncode == 0, r.stderr
     assert "site-packages" in r.stdout
+
+
+@pytest.fixture(scope="module")
+def service():
+    """A --serve coordinator over one worker; its address and runs root."""
+    tmp = tempfile.mkdtemp(prefix="mlin_py_service_")
+    logs, procs = [], []
+
+    def spawn(args, name):
+        log = open(os.path.join(tmp, name + ".log"), "w")
+        logs.append(log)
+        procs.append(subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log))
+        return procs[-1]
+
+    def port_of(p, pf):
+        def ready():
+            if p.poll() is not None:
+                raise AssertionError("%s exited: %s" % (p.args[0], p.returncode))
+            if os.path.exists(pf):
+                t = open(pf).read().strip()
+                return int(t) if t else None
+        return wait_for(ready, "port file " + pf)
+
+    wpf = os.path.join(tmp, "worker.port")
+    w = spawn([os.path.join(BUILD, "worker", "mlin_worker"), "--listen=127.0.0.1:0",
+               "--port_file=" + wpf, "--threads=1"], "worker")
+    wport = port_of(w, wpf)
+    root = os.path.join(tmp, "root")
+    cpf = os.path.join(tmp, "service.port")
+    c = spawn([os.path.join(BUILD, "coordinator", "mlin_coordinator"), "--serve",
+               "--runs_root=" + root, "--workers=127.0.0.1:%d" % wport,
+               "--listen=127.0.0.1:0", "--port_file=" + cpf, "--http_listen="], "service")
+    yield "127.0.0.1:%d" % port_of(c, cpf), root
+    for p in procs:
+        p.kill()
+        p.wait(timeout=30)
+    for log in logs:
+        log.close()
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_submit_list_watch_and_cancel_runs(service):
+    import grpc
+    address, root = service
+    pb = mlin.client.service_pb2
+    with open(os.path.join(ROOT, "configs", "tiny.textproto")) as f:
+        tiny = f.read()
+    with open(os.path.join(ROOT, "tests", "data", "slow.textproto")) as f:
+        slow = f.read().replace("generations: 8", "generations: 200")
+    with mlin.Client(address) as c:
+        assert c.submit(tiny, name="py_tiny", weight=2) == "py_tiny"
+        assert c.submit(slow, name="py_slow") == "py_slow"
+        states = [s.state for s in c.watch(max_seconds=TIMEOUT, run="py_tiny")]
+        assert states[-1] == pb.RUN_STATE_FINISHED
+        champ = c.champion(run="py_tiny")
+        with open(os.path.join(root, "py_tiny", "champion.mlg"), "rb") as f:
+            assert champ.genome == f.read()
+        runs = {r.name: r for r in c.runs()}
+        assert set(runs) == {"py_tiny", "py_slow"}
+        assert runs["py_tiny"].weight == 2 and runs["py_tiny"].has_best
+        c.cancel("py_slow")
+        last = list(c.watch(max_seconds=TIMEOUT, run="py_slow"))[-1]
+        assert last.state == pb.RUN_STATE_CANCELLED
+        with pytest.raises(grpc.RpcError) as e:
+            c.submit(tiny, name="py_tiny")
+        assert e.value.code() == grpc.StatusCode.ALREADY_EXISTS
+        with pytest.raises(grpc.RpcError) as e:
+            c.submit("evolution { population: 1 }", name="py_bad")
+        assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+        assert "config_text:" in e.value.details()
+        with pytest.raises(grpc.RpcError) as e:
+            c.status()  # two runs: name one
+        assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
