@@ -4,19 +4,30 @@ one fleet: the real coordinator against simulated workers (bench/stub_workers,
 another process), on 127.0.0.1 only.
 
   bench/service_share.py [--build_dir=build] [--workers=64] [--capacity=16]
-      [--delay_ms=200] [--generations=6] [--out=FILE.json]
+      [--delay_ms=200] [--generations=20] [--out=FILE.json]
 
 Two measurements, each on a fresh service and runs root:
 
   together   two runs of population 480 on workers x capacity slots (1,024 by
              default) submitted at once, against the same two one after the
              other: `share` = (one after the other / 2) / together, the time
-             of one run over the time the pair took. 1.0: together they
-             take the time of one.
-  fairness   two runs of population 4,096 (more than the slots) with weights
-             1 and 3 at once: the genomes each evaluated (RunStatus
-             evaluations_done) over the window in which both ran, and the
-             first's share of them against the ideal 0.25.
+             of one run over the time the pair took (1.0: together they
+             take the time of one), from submission to both runs' end; and
+             `steady_share`, the same over the generations after the first
+             (metrics.jsonl "seconds": the first generation of runs that
+             start together is dealt while their workers' probes come in,
+             each run's slots first packed on the few workers up).
+  fairness   two runs of population 3,072 (three times the slots: whole
+             rounds of both shares, 4 of 768 slots and 12 of 256) with
+             weights 1 and 3 at once: the genomes each evaluated (RunStatus
+             evaluations_done) over the window from both runs' first
+             completed generation to the first run's end, and the first's
+             share of them against the ideal 0.25; and the share of the
+             slots the broker granted it (ListRuns), sampled over the same
+             window. A population that is not whole rounds of a share
+             leaves part of its last round idle every generation (the run
+             holds its claim through it), which the evaluated share shows
+             and the granted share does not.
 
 The coordinator runs on CPU 0 and the stub on CPU 1 (taskset). Every wait is
 bounded by --timeout_s. The stub's answers are not lifetimes
@@ -135,17 +146,28 @@ def together(args, tmp, workers):
         s.submit("d", pop, gens, seed=2)
         s.wait(["d"], args.timeout_s)
         t_sequential = time.monotonic() - t0
+        def gen_seconds(names):
+            total = 0.0
+            for n in names:
+                with open(os.path.join(s.root, n, "metrics.jsonl")) as f:
+                    total += sum(json.loads(l)["seconds"] for l in f.read().splitlines()[1:])
+            return total
+        # Together: the two runs' generations overlap, so the pair's steady
+        # time is one run's (their mean); one after the other, the sum.
+        steady_together = gen_seconds(["a", "b"]) / 2
+        steady_sequential = gen_seconds(["c", "d"])
     finally:
         s.stop()
     slots = args.workers * args.capacity
     return {"measure": "together", "population": pop, "generations": gens, "slots": slots,
             "together_s": t_together, "one_after_the_other_s": t_sequential,
             "ideal_one_s": gens * args.delay_ms / 1000.0,
-            "share": (t_sequential / 2) / t_together}
+            "share": (t_sequential / 2) / t_together,
+            "steady_share": (steady_sequential / 2) / steady_together}
 
 
 def fairness(args, tmp, workers):
-    pop, gens = 4096, args.generations
+    pop, gens = 3072, 2 * args.generations
     s = Service(args, tmp, workers, "fairness")
     try:
         s.submit("w1", pop, gens, weight=1, seed=1)
@@ -155,26 +177,33 @@ def fairness(args, tmp, workers):
         while time.monotonic() < deadline:
             a = s.client.status(run="w1")
             b = s.client.status(run="w3")
+            granted = {r.name: r.slots for r in s.client.runs()}
             samples.append((time.monotonic(), a.evaluations_done, b.evaluations_done,
-                            a.state, b.state))
+                            a.state, b.state, a.generation, b.generation,
+                            granted.get("w1", 0), granted.get("w3", 0)))
             if a.state in mlin.client.DONE or b.state in mlin.client.DONE:
                 break
             time.sleep(0.1)
         s.wait(["w1", "w3"], args.timeout_s)
     finally:
         s.stop()
-    # The window: from both having evaluated a genome to the last sample
-    # before either ended.
-    both = [x for x in samples if x[1] > 0 and x[2] > 0 and
+    # The window: from both runs' first completed generation to the last
+    # sample before either ended.
+    both = [x for x in samples if x[5] >= 1 and x[6] >= 1 and
             x[3] not in mlin.client.DONE and x[4] not in mlin.client.DONE]
     if len(both) < 2:
         raise RuntimeError("no window in which both runs evaluated")
+    if os.environ.get("MLIN_SHARE_SAMPLES"):
+        for x in both:
+            print("%.2f %d %d" % (x[0] - both[0][0], x[1], x[2]), file=sys.stderr)
     first, last = both[0], both[-1]
     d1, d3 = last[1] - first[1], last[2] - first[2]
     return {"measure": "fairness", "population": pop, "weights": [1, 3],
             "slots": args.workers * args.capacity, "window_s": last[0] - first[0],
             "evaluated": [d1, d3], "share_of_weight_1": d1 / float(d1 + d3),
-            "ideal_share": 0.25}
+            "ideal_share": 0.25,
+            "granted_share_of_weight_1": sum(x[7] for x in both) /
+            float(max(1, sum(x[7] + x[8] for x in both)))}
 
 
 def main():
@@ -183,7 +212,7 @@ def main():
     ap.add_argument("--workers", type=int, default=64)
     ap.add_argument("--capacity", type=int, default=16)
     ap.add_argument("--delay_ms", type=float, default=200)
-    ap.add_argument("--generations", type=int, default=6)
+    ap.add_argument("--generations", type=int, default=20)
     ap.add_argument("--timeout_s", type=float, default=600)
     ap.add_argument("--out", default="")
     args = ap.parse_args()

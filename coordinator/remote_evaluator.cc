@@ -65,6 +65,7 @@ void RemoteEvaluator::ApplyBroker(Generation* gen) {
   for (size_t i = 0; i < up_workers.size(); ++i) {
     up_workers[i]->excluded = grants[i] == 0;
     up_workers[i]->capacity = grants[i] > 0 ? grants[i] : up_workers[i]->slots;
+    up_workers[i]->grant = grants[i];
   }
 }
 
@@ -476,9 +477,7 @@ absl::Status RemoteEvaluator::EvaluateAll(
   // A run sharing the fleet wants no slots once its generation is in (nor
   // when it failed): they go to the other runs while it breeds.
   absl::Cleanup release = [this] {
-    if (!options_.broker) return;
-    std::vector<int> none;
-    options_.broker->Update(broker_id_, 0, {}, &none);
+    if (options_.broker) options_.broker->SetDemand(broker_id_, 0);
   };
   if (absl::Status st = BeginGeneration(jobs, results, &gen); !st.ok()) {
     return st;

@@ -56,6 +56,9 @@ struct Worker {
   int capacity = 0;
   int slots = 0;
   bool excluded = false;
+  // A run sharing the fleet: its grant here (0: the fleet is the run's),
+  // the most genomes it keeps on this worker at once.
+  int grant = 0;
   int in_flight = 0;  // genomes in its calls
   int calls_in_flight = 0;
   // How long one of its genomes holds a slot (RecordIdleCall: a moving

@@ -245,13 +245,21 @@ void Scheduler::Dispatch(WorkerPool& pool, int max_jobs_per_call,
       static_cast<int>(up.size()), tickets, load,
       [&](int i) { return load_of(*up[i]); },
       [&](int i) {
-        return max_jobs_per_call == 0
-                   ? std::min(kMaxJobsPerRequest, up[i]->capacity)
-                   : std::min(kMaxJobsPerRequest,
-                              std::max(1, max_jobs_per_call));
+        const int cap =
+            max_jobs_per_call == 0
+                ? std::min(kMaxJobsPerRequest, up[i]->capacity)
+                : std::min(kMaxJobsPerRequest, std::max(1, max_jobs_per_call));
+        const Worker& w = *up[i];
+        return w.grant > 0 ? std::min(cap, std::max(1, w.grant - w.in_flight))
+                           : cap;
       },
       [&](int i, int max) {
         if (failed) return 0;  // the run stops: send nothing more
+        // A run sharing the fleet keeps at most its grant on a worker.
+        if (up[i]->grant > 0) {
+          max = std::min(max, up[i]->grant - up[i]->in_flight);
+          if (max <= 0) return 0;
+        }
         std::vector<int> batch = TakeBatch(up[i], max, gen);
         const int sent = static_cast<int>(batch.size());
         if (sent == 0) return 0;

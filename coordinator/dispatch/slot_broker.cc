@@ -96,14 +96,35 @@ void SlotBroker::Allocate() {
   for (const auto& [address, f] : fleet) total += f.first;
   const std::vector<double> target = Targets(demand, share, total);
   std::vector<int> given(ids.size(), 0);
+  // First, each worker's slots in proportion to the shares (the run's
+  // target over the fleet's slots), so a run's slots are spread over the
+  // fleet rather than packed on its first workers: a run that comes back
+  // from breeding then finds its part of every worker free, not workers
+  // filled by the others. Each run carries its rounding from worker to
+  // worker, so its total comes out at its target.
+  std::vector<double> carry(ids.size(), 0.0);
+  std::map<std::string, int> left;
   for (const auto& [address, f] : fleet) {
-    const std::vector<size_t>& eligible = f.second;
-    for (int slot = 0; slot < f.first; ++slot) {
-      // The run furthest below its share; then, once every share is met,
-      // the run furthest below what it wants (no slot idles while one does).
+    int free = f.first;
+    for (size_t k : f.second) {
+      if (target[k] <= 0 || free == 0) continue;
+      const double want = f.first * target[k] / total + carry[k];
+      const int g = std::min(free, std::max(0, static_cast<int>(want)));
+      carry[k] = want - g;
+      free -= g;
+      given[k] += g;
+      if (g > 0) grants_[{address, ids[k]}] += g;
+    }
+    left[address] = free;
+  }
+  // Then the slots rounding or a run's missing workers left: to the run
+  // furthest below its share among those the worker is up for, then to the
+  // run furthest below what it wants (no slot idles while one does).
+  for (const auto& [address, f] : fleet) {
+    for (int& free = left[address]; free > 0; --free) {
       size_t best = ids.size();
-      double best_gap = 0;
-      for (size_t k : eligible) {
+      double best_gap = 0.5;  // a rounding's remainder is not a want
+      for (size_t k : f.second) {
         const double gap = target[k] - given[k];
         if (gap > best_gap) {
           best = k;
@@ -111,9 +132,10 @@ void SlotBroker::Allocate() {
         }
       }
       if (best == ids.size()) {
-        for (size_t k : eligible) {
+        best_gap = 0;
+        for (size_t k : f.second) {
           const double gap = static_cast<double>(demand[k] - given[k]);
-          if (gap > best_gap) {
+          if (gap > best_gap && demand[k] > target[k]) {
             best = k;
             best_gap = gap;
           }
@@ -127,12 +149,30 @@ void SlotBroker::Allocate() {
   for (size_t k = 0; k < ids.size(); ++k) runs_[ids[k]].slots = given[k];
 }
 
+void SlotBroker::Claim(Run* r, int demand, Clock::time_point now) const {
+  demand = std::max(0, demand);
+  if (demand >= r->held || now >= r->held_until) {
+    r->held = demand;
+    r->held_until = now + std::chrono::duration_cast<Clock::duration>(
+                              std::chrono::duration<double>(hold_s_));
+  }
+  r->demand = std::max(demand, r->held);
+}
+
+void SlotBroker::SetDemand(int id, int demand, Clock::time_point now) {
+  absl::MutexLock lock(&mu_);
+  auto it = runs_.find(id);
+  CHECK(it != runs_.end()) << "SetDemand of a run not registered";
+  Claim(&it->second, demand, now);
+  Allocate();
+}
+
 void SlotBroker::Update(int id, int demand, const std::vector<WorkerView>& up,
-                        std::vector<int>* grants) {
+                        std::vector<int>* grants, Clock::time_point now) {
   absl::MutexLock lock(&mu_);
   auto it = runs_.find(id);
   CHECK(it != runs_.end()) << "Update of a run not registered";
-  it->second.demand = std::max(0, demand);
+  Claim(&it->second, demand, now);
   it->second.up = up;
   Allocate();
   grants->assign(up.size(), 0);

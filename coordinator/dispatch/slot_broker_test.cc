@@ -2,6 +2,7 @@
 // workers a run may use, and the fleet-wide quarantine.
 #include "coordinator/dispatch/slot_broker.h"
 
+#include <chrono>
 #include <string>
 #include <vector>
 
@@ -59,7 +60,11 @@ TEST(SlotBroker, TwoRunsOfFourHundredEightyShareAThousandSlots) {
   const int c = b.Register("c", {});
   const auto fleet = Fleet(64, 16);
   std::vector<int> ga, gc;
+  // Alone, a run's slots are spread over the fleet, not packed on its first
+  // workers: the other, when it comes, finds its part of every worker.
   b.Update(a, 480, fleet, &ga);
+  EXPECT_EQ(Sum(ga), 480);
+  for (int g : ga) EXPECT_LE(g, 8);
   b.Update(c, 480, fleet, &gc);
   b.Update(a, 480, fleet, &ga);
   EXPECT_EQ(Sum(ga), 480);
@@ -94,8 +99,35 @@ TEST(SlotBroker, NoSlotIdlesWhileARunWantsIt) {
   EXPECT_EQ(Sum(ga), 0);
   EXPECT_EQ(Sum(gc), 32);
   b.Unregister(a);
-  b.Update(c, 5, fleet, &gc);
+  // A fall in want is held (AClaimOutlivesAFallInWantByTheHold); past the
+  // hold the claim is the want.
+  b.Update(c, 5, fleet, &gc,
+           SlotBroker::Clock::now() + std::chrono::seconds(2));
   EXPECT_EQ(Sum(gc), 5);
+}
+
+TEST(SlotBroker, AClaimOutlivesAFallInWantByTheHold) {
+  // b's generation ends (want 0: it breeds): for the hold, its claim
+  // stands and a gets no more than its share; past it, a gets the fleet.
+  SlotBroker br(/*hold_s=*/1.0);
+  const int a = br.Register("a", {});
+  const int b = br.Register("b", {});
+  const auto fleet = Fleet(4, 8);
+  const SlotBroker::Clock::time_point t0{};
+  std::vector<int> ga, gb;
+  br.Update(a, 100, fleet, &ga, t0);
+  br.Update(b, 100, fleet, &gb, t0);
+  br.SetDemand(b, 0, t0 + std::chrono::milliseconds(100));
+  br.Update(a, 100, fleet, &ga, t0 + std::chrono::milliseconds(200));
+  EXPECT_EQ(Sum(ga), 16);
+  br.SetDemand(b, 0, t0 + std::chrono::milliseconds(1200));
+  br.Update(a, 100, fleet, &ga, t0 + std::chrono::milliseconds(1300));
+  EXPECT_EQ(Sum(ga), 32);
+  // b's next generation claims its share again at once.
+  br.Update(b, 100, fleet, &gb, t0 + std::chrono::milliseconds(1400));
+  br.Update(a, 100, fleet, &ga, t0 + std::chrono::milliseconds(1400));
+  EXPECT_EQ(Sum(ga), 16);
+  EXPECT_EQ(Sum(gb), 16);
 }
 
 TEST(SlotBroker, ARunGetsOnlyWorkersUpForIt) {
