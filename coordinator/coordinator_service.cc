@@ -281,9 +281,30 @@ grpc::ServerUnaryReactor* CoordinatorServiceImpl::ListWorkers(
   return Answer(ctx, absl::OkStatus());
 }
 
+absl::Status CoordinatorServiceImpl::CheckSubmitter(
+    grpc::CallbackServerContext* ctx, const char* method) const {
+  if (submit_cn_.empty()) return absl::OkStatus();
+  std::string seen;
+  auto auth = ctx->auth_context();
+  if (auth && auth->IsPeerAuthenticated()) {
+    for (const auto& v : auth->FindPropertyValues("x509_common_name")) {
+      const std::string cn(v.data(), v.size());
+      if (cn == submit_cn_) return absl::OkStatus();
+      seen = cn;
+    }
+  }
+  return absl::PermissionDeniedError(absl::StrCat(
+      method, " needs a client's certificate (common name \"", submit_cn_,
+      "\"; deploy/make_certs.sh writes client.crt): this peer's is ",
+      seen.empty() ? std::string("none") : absl::StrCat("\"", seen, "\"")));
+}
+
 grpc::ServerUnaryReactor* CoordinatorServiceImpl::SubmitRun(
     grpc::CallbackServerContext* ctx, const v1::SubmitRunRequest* request,
     v1::SubmitRunResponse* out) {
+  if (absl::Status st = CheckSubmitter(ctx, "SubmitRun"); !st.ok()) {
+    return Answer(ctx, st);
+  }
   auto submitted = host_->Submit(*request);
   if (submitted.ok()) *out = *std::move(submitted);
   return Answer(ctx, submitted.status());
@@ -299,6 +320,9 @@ grpc::ServerUnaryReactor* CoordinatorServiceImpl::ListRuns(
 grpc::ServerUnaryReactor* CoordinatorServiceImpl::CancelRun(
     grpc::CallbackServerContext* ctx, const v1::CancelRunRequest* request,
     v1::CancelRunResponse*) {
+  if (absl::Status st = CheckSubmitter(ctx, "CancelRun"); !st.ok()) {
+    return Answer(ctx, st);
+  }
   return Answer(ctx, host_->Cancel(request->name()));
 }
 

@@ -97,14 +97,24 @@ class CoordinatorServiceImpl final : public v1::Coordinator::CallbackService {
 
   int watchers() const;
 
+  // Under mutual TLS: SubmitRun and CancelRun only from a peer whose
+  // certificate's common name is `cn` (a client's, not a worker's or
+  // another node's); others are refused PERMISSION_DENIED. Empty (the
+  // default, and without TLS): anyone who can connect.
+  void set_submit_cn(std::string cn) { submit_cn_ = std::move(cn); }
+
   class WatchReactor;  // one open Watch stream
 
  private:
   void Broadcast();  // the broadcast thread
+  // set_submit_cn's check of the caller of `method`.
+  absl::Status CheckSubmitter(grpc::CallbackServerContext* ctx,
+                              const char* method) const;
   void Remove(WatchReactor* w);
 
   std::unique_ptr<SingleRunHost> own_host_;  // the monitor constructor's
   RunHost* host_;
+  std::string submit_cn_;
   const int max_watchers_;
   mutable absl::Mutex mu_;
   // Each open stream and the monitor of the run it watches.

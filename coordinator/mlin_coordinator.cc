@@ -121,6 +121,10 @@ ABSL_FLAG(int, max_active_runs, 16,
 ABSL_FLAG(int64_t, max_queued_genomes, int64_t{1} << 20,
           "--serve: most genomes in the active runs' generations together "
           "(the sum of their populations) [1, 2^31]");
+ABSL_FLAG(std::string, submit_cn, "mlin client",
+          "--serve under mutual TLS: SubmitRun and CancelRun only from a "
+          "certificate with this common name (deploy/make_certs.sh's "
+          "client.crt); workers' and nodes' certificates are refused");
 ABSL_FLAG(std::string, testonly_crash_at, "",
           "testing only: GENERATION:MOMENT, exit with code 86 at that moment "
           "(a result count, metrics, between_renames, checkpointed); see "
@@ -196,7 +200,8 @@ struct CoordinatorFlags {
               crash_at = absl::GetFlag(FLAGS_testonly_crash_at);
   std::string workers_flag = absl::GetFlag(FLAGS_workers);
   std::vector<std::string> workers;  // --workers, parsed by ValidateFlags
-  std::string runs_root = absl::GetFlag(FLAGS_runs_root);
+  std::string runs_root = absl::GetFlag(FLAGS_runs_root),
+              submit_cn = absl::GetFlag(FLAGS_submit_cn);
   bool serve = absl::GetFlag(FLAGS_serve);
   int max_active_runs = absl::GetFlag(FLAGS_max_active_runs);
   int64_t max_queued_genomes = absl::GetFlag(FLAGS_max_queued_genomes);
@@ -529,6 +534,15 @@ int ServeRuns(const CoordinatorFlags& f) {
     return Fail(std::string(st.message()));
   }
   CoordinatorServiceImpl service(&manager, f.max_watchers);
+  if (TlsEnabled()) {
+    if (f.submit_cn.empty()) {
+      return Fail("--submit_cn must name the clients' certificates");
+    }
+    service.set_submit_cn(f.submit_cn);
+    LOG(INFO) << "runs are submitted and cancelled only with a certificate "
+                 "of common name \""
+              << f.submit_cn << "\"";
+  }
   auto server = StartServer(f.listen, {&service}, kMaxMessageBytes);
   if (!server.ok()) return Fail(std::string(server.status().message()));
   LOG(INFO) << "mlin_coordinator serving runs on port " << server->port

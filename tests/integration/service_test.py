@@ -177,6 +177,30 @@ class ServiceTest(cluster.ClusterTest):
         self.assertEqual(r.returncode, 1)
         self.assertIn("a run named 'slow' exists", r.stderr)
 
+    def test_only_a_clients_certificate_submits_or_cancels_under_tls(self):
+        node = self.make_certs("ca")
+        d = os.path.join(self.tmp, "ca")
+        client = ["--tls_cert=" + os.path.join(d, "client.crt"),
+                  "--tls_key=" + os.path.join(d, "client.key"),
+                  "--tls_ca=" + os.path.join(d, "ca.crt")]
+        _, w = self.cluster.worker(threads=1, extra=node)
+        root = os.path.join(self.tmp, "root")
+        _, port = self.serve(root, [w], node)
+        # A node's (a worker's) certificate reads, but may not submit.
+        r = self.ctl(port, "submit", "--config=" + self.config("tiny"), tls=node)
+        self.assertEqual(r.returncode, 1)
+        self.assertIn('SubmitRun needs a client\'s certificate (common name "mlin client"',
+                      r.stderr)
+        self.assertIn('this peer\'s is "mlin node"', r.stderr)
+        self.assertFalse(os.path.exists(os.path.join(root, "tiny")))
+        r = self.ctl(port, "submit", "--config=" + self.config("tiny"), "--wait", tls=client)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(self.ctl(port, "runs", tls=node).returncode, 0)
+        r = self.ctl(port, "cancel", "--run=tiny", tls=node)
+        self.assertEqual(r.returncode, 1)
+        self.assertIn("CancelRun needs a client's certificate", r.stderr)
+        self.assert_like_alone(root, "tiny", 7)
+
     def test_a_liar_caught_by_one_run_is_quarantined_for_every_run(self):
         # Two honest workers and a liar; every genome is replicated, so the
         # first run hears the liar contradicted and quarantines it. The
