@@ -36,7 +36,6 @@ bounded by --timeout_s. The stub's answers are not lifetimes
 import argparse
 import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -46,7 +45,9 @@ import time
 SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.dont_write_bytecode = True
 sys.path.insert(0, os.path.join(SRC, "python"))
+sys.path.insert(0, os.path.join(SRC, "bench"))
 import mlin  # noqa: E402
+from coordinator_scale import cpu_model  # noqa: E402
 
 CONFIG = """name: "%(name)s"
 seed: %(seed)d
@@ -58,17 +59,6 @@ evolution {
   tasks_per_genome: 2
 }
 """
-
-
-def cpu_model():
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def wait_for(pred, what, timeout):

@@ -126,6 +126,12 @@ v1::RunList SingleRunHost::List() const {
   return list;
 }
 
+absl::Status SingleRunHost::Pause(const std::string&, bool) {
+  return absl::FailedPreconditionError(
+      "this coordinator runs one experiment: stop it with SIGTERM and "
+      "continue with --resume");
+}
+
 absl::Status SingleRunHost::Cancel(const std::string&) {
   return absl::FailedPreconditionError(
       "this coordinator runs one experiment: stop it with SIGTERM (its last "
@@ -324,6 +330,15 @@ grpc::ServerUnaryReactor* CoordinatorServiceImpl::CancelRun(
     return Answer(ctx, st);
   }
   return Answer(ctx, host_->Cancel(request->name()));
+}
+
+grpc::ServerUnaryReactor* CoordinatorServiceImpl::PauseRun(
+    grpc::CallbackServerContext* ctx, const v1::PauseRunRequest* request,
+    v1::PauseRunResponse*) {
+  if (absl::Status st = CheckSubmitter(ctx, "PauseRun"); !st.ok()) {
+    return Answer(ctx, st);
+  }
+  return Answer(ctx, host_->Pause(request->name(), request->paused()));
 }
 
 }  // namespace mlin

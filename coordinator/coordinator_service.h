@@ -17,6 +17,7 @@
 #include <memory>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "absl/base/thread_annotations.h"
 #include "absl/container/flat_hash_map.h"
@@ -41,22 +42,35 @@ class RunHost {
       const v1::SubmitRunRequest& request) = 0;
   virtual v1::RunList List() const = 0;
   virtual absl::Status Cancel(const std::string& name) = 0;
+  virtual absl::Status Pause(const std::string& name, bool paused) = 0;
+  // The run dir of the run Find would return (empty: unknown).
+  virtual std::string RunDir(const std::string& run) const = 0;
+  // Whether it hosts many runs (--serve): /metrics then labels every run's
+  // series with its name, and the dashboard lists the runs.
+  virtual bool Hosts() const { return false; }
+  // The runs whose series /metrics carries, at most `max`: those with work
+  // left first, then those ended most recently (a bounded label set).
+  virtual std::vector<std::string> MetricsRuns(int max) const { return {}; }
 };
 
 // The single-run coordinator's host: its one run; submitting and cancelling
 // are refused (FAILED_PRECONDITION).
 class SingleRunHost : public RunHost {
  public:
-  explicit SingleRunHost(const RunMonitor* monitor) : monitor_(monitor) {}
+  explicit SingleRunHost(const RunMonitor* monitor, std::string run_dir = "")
+      : monitor_(monitor), run_dir_(std::move(run_dir)) {}
   absl::StatusOr<const RunMonitor*> Find(const std::string& run) const override;
   v1::WorkerList Workers() const override { return monitor_->Workers(); }
   absl::StatusOr<v1::SubmitRunResponse> Submit(
       const v1::SubmitRunRequest& request) override;
   v1::RunList List() const override;
   absl::Status Cancel(const std::string& name) override;
+  absl::Status Pause(const std::string& name, bool paused) override;
+  std::string RunDir(const std::string&) const override { return run_dir_; }
 
  private:
   const RunMonitor* monitor_;
+  const std::string run_dir_;
 };
 
 class CoordinatorServiceImpl final : public v1::Coordinator::CallbackService {
@@ -94,6 +108,9 @@ class CoordinatorServiceImpl final : public v1::Coordinator::CallbackService {
   grpc::ServerUnaryReactor* CancelRun(grpc::CallbackServerContext* ctx,
                                       const v1::CancelRunRequest* request,
                                       v1::CancelRunResponse*) override;
+  grpc::ServerUnaryReactor* PauseRun(grpc::CallbackServerContext* ctx,
+                                     const v1::PauseRunRequest* request,
+                                     v1::PauseRunResponse*) override;
 
   int watchers() const;
 

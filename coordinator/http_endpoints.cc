@@ -224,34 +224,110 @@ std::string CoordinatorMetrics(const v1::RunStatus& s,
   return p.text();
 }
 
+std::string ServiceMetrics(const RunHost& host, const v1::WorkerInfo& local,
+                           int max_runs) {
+  PrometheusText p;
+  const v1::RunList list = host.List();
+  std::map<v1::RunState, int> by_state;
+  for (const v1::RunSummary& r : list.runs()) ++by_state[r.state()];
+  std::vector<std::pair<std::string, double>> states;
+  for (v1::RunState st :
+       {v1::RUN_STATE_STARTING, v1::RUN_STATE_RUNNING, v1::RUN_STATE_FINISHED,
+        v1::RUN_STATE_FAILED, v1::RUN_STATE_CANCELLED}) {
+    states.emplace_back(RunStateName(st), by_state[st]);
+  }
+  p.ByLabel("mlin_service_runs", "gauge", "The service's runs, by state.",
+            "state", states);
+  // Each listed run's series, labelled with its name: the runs with work
+  // left, then those ended most recently, at most max_runs of them.
+  for (const std::string& name : host.MetricsRuns(max_runs)) {
+    auto monitor = host.Find(name);
+    if (!monitor.ok()) continue;
+    const v1::RunStatus s = (*monitor)->Status();
+    p.SetCommonLabels({{"run", name}});
+    RunSeries(s, local, &p);
+    SummarySeries(s, &p);
+    LatencyAndCheckpointSeries(s, &p);
+  }
+  p.SetCommonLabels({});
+  WorkerSeries(host.Workers(), &p);
+  return p.text();
+}
+
+namespace {
+
+// The run a request names (?run=NAME; empty: the only one), or the error
+// the response should carry.
+absl::StatusOr<const RunMonitor*> RunOf(const RunHost& host,
+                                        const HttpRequest& req) {
+  auto it = req.params.find("run");
+  return host.Find(it == req.params.end() ? std::string() : it->second);
+}
+
+HttpResponse Refused(const absl::Status& st) {
+  HttpResponse r;
+  r.status = absl::IsNotFound(st) ? 404 : 400;
+  r.body = absl::StrCat(st.message(), "\n");
+  return r;
+}
+
+std::string RunParam(const HttpRequest& req) {
+  auto it = req.params.find("run");
+  return it == req.params.end() ? std::string() : it->second;
+}
+
+}  // namespace
+
 void AddCoordinatorEndpoints(HttpServer* server, const RunMonitor* monitor,
                              const std::string& run_dir,
                              const v1::WorkerInfo& local) {
+  AddRunHostEndpoints(
+      server, std::make_shared<const SingleRunHost>(monitor, run_dir), local);
+}
+
+void AddRunHostEndpoints(HttpServer* server,
+                         std::shared_ptr<const RunHost> host,
+                         const v1::WorkerInfo& local) {
   server->Get("/", [](const HttpRequest&) {
     HttpResponse r;
     r.content_type = "text/html; charset=utf-8";
     r.body = DashboardHtml();
     return r;
   });
-  server->Get("/metrics", [monitor, local](const HttpRequest&) {
+  server->Get("/metrics", [host, local](const HttpRequest&) {
     HttpResponse r;
     r.content_type = kPrometheusContentType;
-    r.body = CoordinatorMetrics(monitor->Status(), monitor->Workers(), local);
+    if (host->Hosts()) {
+      r.body = ServiceMetrics(*host, local, kMetricsRuns);
+      return r;
+    }
+    auto monitor = host->Find("");
+    if (!monitor.ok()) return Refused(monitor.status());
+    r.body = CoordinatorMetrics((*monitor)->Status(), host->Workers(), local);
     return r;
   });
-  server->Get("/api/status", [monitor](const HttpRequest&) {
+  server->Get("/api/runs", [host](const HttpRequest&) {
     HttpResponse r;
     r.content_type = "application/json";
-    r.body = ToJson(monitor->Status());
+    v1::RunList list = host->List();
+    r.body = ToJson(list);
     return r;
   });
-  server->Get("/api/workers", [monitor](const HttpRequest&) {
+  server->Get("/api/status", [host](const HttpRequest& req) {
+    auto monitor = RunOf(*host, req);
+    if (!monitor.ok()) return Refused(monitor.status());
     HttpResponse r;
     r.content_type = "application/json";
-    r.body = ToJson(monitor->Workers());
+    r.body = ToJson((*monitor)->Status());
     return r;
   });
-  server->Get("/api/generations", [run_dir](const HttpRequest& req) {
+  server->Get("/api/workers", [host](const HttpRequest&) {
+    HttpResponse r;
+    r.content_type = "application/json";
+    r.body = ToJson(host->Workers());
+    return r;
+  });
+  server->Get("/api/generations", [host](const HttpRequest& req) {
     HttpResponse r;
     auto since = IntParam(req, "since", 0, 0, 100000000);
     if (!since.ok()) {
@@ -259,15 +335,22 @@ void AddCoordinatorEndpoints(HttpServer* server, const RunMonitor* monitor,
       r.body = absl::StrCat(since.status().message(), "\n");
       return r;
     }
+    if (auto monitor = RunOf(*host, req); !monitor.ok()) {
+      return Refused(monitor.status());
+    }
     std::string text;
-    ReadFile(run_dir + "/metrics.jsonl", &text);  // none yet: []
+    ReadFile(host->RunDir(RunParam(req)) + "/metrics.jsonl",
+             &text);  // none yet: []
     r.content_type = "application/json";
     r.body = GenerationsJson(text, *since);
     return r;
   });
-  server->Get("/api/config", [run_dir](const HttpRequest&) {
+  server->Get("/api/config", [host](const HttpRequest& req) {
+    if (auto monitor = RunOf(*host, req); !monitor.ok()) {
+      return Refused(monitor.status());
+    }
     HttpResponse r;
-    if (!ReadFile(run_dir + "/config.textproto", &r.body)) {
+    if (!ReadFile(host->RunDir(RunParam(req)) + "/config.textproto", &r.body)) {
       r.status = 404;
       r.body = "no config.textproto in the run dir yet\n";
     }

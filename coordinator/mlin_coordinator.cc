@@ -378,12 +378,12 @@ absl::StatusOr<std::unique_ptr<PopulationEvaluator>> MakeEvaluator(
 }
 
 // The dashboard, its API and /metrics on --http_listen (empty: off).
-absl::Status StartHttp(const CoordinatorFlags& f, const RunMonitor* monitor,
-                       const std::string& run_dir, HttpServer* http) {
+absl::Status StartHttp(const CoordinatorFlags& f,
+                       std::shared_ptr<const RunHost> runs, HttpServer* http) {
   const std::string& hl = f.http_listen;
   if (hl.empty()) return absl::OkStatus();
   const v1::WorkerInfo local = LocalWorkerInfo(0);
-  AddCoordinatorEndpoints(http, monitor, run_dir, local);
+  AddRunHostEndpoints(http, std::move(runs), local);
   auto port = http->Start(hl);
   if (!port.ok() && hl == kDefaultHttpListen &&
       port.status().code() == absl::StatusCode::kUnavailable) {
@@ -474,7 +474,9 @@ int ServeAndRun(const CoordinatorFlags& f, RunSetup* setup,
       LOG(ERROR) << st;
   }
   HttpServer http;
-  if (absl::Status st = StartHttp(f, &monitor, setup->run_dir, &http);
+  if (absl::Status st = StartHttp(
+          f, std::make_shared<const SingleRunHost>(&monitor, setup->run_dir),
+          &http);
       !st.ok()) {
     return Fail(std::string(st.message()));
   }
@@ -550,6 +552,16 @@ int ServeRuns(const CoordinatorFlags& f) {
   if (!f.port_file.empty()) {
     if (absl::Status st = WritePortFile(f.port_file, server->port); !st.ok())
       LOG(ERROR) << st;
+  }
+  // The dashboard (the runs, each run's page) and /metrics (every run's
+  // series, labelled): the manager outlives the server (the process ends
+  // in _Exit below).
+  HttpServer http;
+  if (absl::Status st = StartHttp(
+          f, std::shared_ptr<const RunHost>(&manager, [](const RunHost*) {}),
+          &http);
+      !st.ok()) {
+    return Fail(std::string(st.message()));
   }
   // SIGTERM/SIGINT end the process at once: every run's last checkpoint is
   // intact, and the next --serve on this root resumes it.

@@ -43,6 +43,65 @@ v1::RunState StateFromFile(const std::string& text, std::string* message) {
   return v1::RUN_STATE_FAILED;
 }
 
+// Holds each generation while the run is paused (the monitor says so), then
+// evaluates on the run's evaluator. The rest is the evaluator's.
+class GatedEvaluator : public PopulationEvaluator {
+ public:
+  GatedEvaluator(PopulationEvaluator* inner, const std::atomic<bool>* paused,
+                 const std::atomic<bool>* cancel, RunMonitor* monitor,
+                 std::string name)
+      : inner_(inner),
+        paused_(paused),
+        cancel_(cancel),
+        monitor_(monitor),
+        name_(std::move(name)) {}
+
+  absl::Status EvaluateAll(const std::vector<EvalJob>& jobs,
+                           std::vector<GenomeResult>* results,
+                           const std::function<void(int)>& progress) override {
+    if (paused_->load() && !cancel_->load()) {
+      v1::RunState before = v1::RUN_STATE_RUNNING;
+      monitor_->Update([&](v1::RunStatus* s) {
+        before = s->state();
+        s->set_state(v1::RUN_STATE_PAUSED);
+        s->set_message(
+            absl::StrCat("paused between generations (resume: "
+                         "mlinctl resume --run=",
+                         name_, ")"));
+      });
+      LOG(INFO) << "run " << name_ << " paused";
+      while (paused_->load() && !cancel_->load()) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      }
+      monitor_->Update([&](v1::RunStatus* s) {
+        s->set_state(before);
+        s->clear_message();
+      });
+      LOG(INFO) << "run " << name_ << " resumed";
+    }
+    if (cancel_->load()) return absl::CancelledError("the run was cancelled");
+    return inner_->EvaluateAll(jobs, results, progress);
+  }
+  v1::WorkerList Workers() const override { return inner_->Workers(); }
+  int WorkersUp() const override { return inner_->WorkersUp(); }
+  int64_t Retries() const override { return inner_->Retries(); }
+  int64_t Verifications() const override { return inner_->Verifications(); }
+  int64_t Mismatches() const override { return inner_->Mismatches(); }
+  std::string Note() const override { return inner_->Note(); }
+  std::string Warning() const override { return inner_->Warning(); }
+  bool NeedsGenomes() const override { return inner_->NeedsGenomes(); }
+  void Counters(EvaluatorCounters* out) const override {
+    inner_->Counters(out);
+  }
+
+ private:
+  PopulationEvaluator* inner_;
+  const std::atomic<bool>* paused_;
+  const std::atomic<bool>* cancel_;
+  RunMonitor* monitor_;
+  const std::string name_;
+};
+
 }  // namespace
 
 RunManager::RunManager(Options options) : options_(std::move(options)) {}
@@ -127,6 +186,9 @@ absl::Status RunManager::StartRun(std::unique_ptr<Run> run, GivenConfig given,
   o.share.priority = r->spec.priority();
   o.cancel = &r->cancel;
   r->evaluator = std::make_unique<RemoteEvaluator>(std::move(o));
+  r->paused = r->spec.paused();
+  r->gate = std::make_unique<GatedEvaluator>(r->evaluator.get(), &r->paused,
+                                             &r->cancel, &r->monitor, name);
   r->monitor.SetEvaluator(r->evaluator.get());
   r->monitor.Update([&](v1::RunStatus* s) {
     s->set_run_name(name);
@@ -143,8 +205,8 @@ absl::Status RunManager::StartRun(std::unique_ptr<Run> run, GivenConfig given,
 }
 
 void RunManager::Evolve(Run* r) {
-  EvolutionRun run(r->setup.experiment, r->setup.store.get(),
-                   r->evaluator.get(), &r->monitor);
+  EvolutionRun run(r->setup.experiment, r->setup.store.get(), r->gate.get(),
+                   &r->monitor);
   run.set_verify_fraction(options_.verify_fraction);
   run.set_unchecked_champion(options_.unchecked_champion);
   const absl::Status st =
@@ -189,9 +251,36 @@ void RunManager::Release(Run* r) {
   r->monitor.SetEvaluator(nullptr);
   {
     absl::MutexLock lock(&mu_);
+    r->gate.reset();
     r->evaluator.reset();
+    r->ended_seq = ++ended_;
   }
   r->active = false;
+}
+
+std::string RunManager::RunDir(const std::string& run) const {
+  absl::MutexLock lock(&mu_);
+  std::string name = run;
+  if (name.empty() && runs_.size() == 1) name = runs_.begin()->first;
+  auto it = runs_.find(name);
+  return it == runs_.end() ? std::string() : it->second->setup.run_dir;
+}
+
+std::vector<std::string> RunManager::MetricsRuns(int max) const {
+  absl::MutexLock lock(&mu_);
+  std::vector<std::string> active;
+  std::vector<std::pair<int64_t, std::string>> ended;
+  for (const auto& [name, r] : runs_) {
+    if (r->active) {
+      active.push_back(name);
+    } else {
+      ended.emplace_back(r->ended_seq, name);
+    }
+  }
+  std::sort(ended.rbegin(), ended.rend());  // most recently ended first
+  for (const auto& e : ended) active.push_back(e.second);
+  if (static_cast<int>(active.size()) > max) active.resize(max);
+  return active;
 }
 
 absl::Status RunManager::ResumeAll() {
@@ -288,13 +377,7 @@ absl::StatusOr<v1::SubmitRunResponse> RunManager::Submit(
   if (absl::Status st = DefaultFileSystem()->MakeDirs(dir); !st.ok()) {
     return st;
   }
-  std::string spec_text;
-  google::protobuf::TextFormat::PrintToString(r->spec, &spec_text);
-  if (absl::Status st =
-          DefaultFileSystem()->WriteAtomic(dir + "/" + kServiceFile, spec_text);
-      !st.ok()) {
-    return st;
-  }
+  if (absl::Status st = WriteSpec(*r); !st.ok()) return st;
   if (absl::Status st = StartRun(std::move(r), std::move(given), false);
       !st.ok()) {
     return st;
@@ -373,6 +456,34 @@ absl::Status RunManager::Cancel(const std::string& name) {
   }
   r->cancelled_by_user = true;
   r->cancel = true;
+  return absl::OkStatus();
+}
+
+absl::Status RunManager::WriteSpec(const Run& r) const {
+  std::string text;
+  google::protobuf::TextFormat::PrintToString(r.spec, &text);
+  return DefaultFileSystem()->WriteAtomic(
+      options_.runs_root + "/" + r.name + "/" + kServiceFile, text);
+}
+
+absl::Status RunManager::Pause(const std::string& name, bool paused) {
+  absl::MutexLock lock(&mu_);
+  auto it = runs_.find(name);
+  if (it == runs_.end()) {
+    return absl::NotFoundError(absl::StrCat("name: no run named '", name,
+                                            "' (mlinctl runs lists them)"));
+  }
+  Run* r = it->second.get();
+  if (!r->active) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("run '", name, "' has ended (",
+                     RunStateName(r->monitor.Status().state()), ")"));
+  }
+  // Kept for a restart first: a pause the service forgot would be worse
+  // than one it could not make.
+  r->spec.set_paused(paused);
+  if (absl::Status st = WriteSpec(*r); !st.ok()) return st;
+  r->paused = paused;
   return absl::OkStatus();
 }
 

@@ -13,7 +13,8 @@
 // those of the same config run alone: its answers are placed by slot, so
 // who computed them, and when, changes no bit.
 //
-// A run that fails or is cancelled leaves the others running. The service
+// A run that fails, is cancelled or is paused (between generations, until
+// resumed; the pause outlives a restart) leaves the others running. The service
 // stops like the single-run coordinator (SIGTERM: at once, every run's last
 // checkpoint intact); at start it resumes every run without a `state`.
 //
@@ -84,6 +85,13 @@ class RunManager : public RunHost {
   v1::RunList List() const override ABSL_LOCKS_EXCLUDED(mu_);
   absl::Status Cancel(const std::string& name) override
       ABSL_LOCKS_EXCLUDED(mu_);
+  absl::Status Pause(const std::string& name, bool paused) override
+      ABSL_LOCKS_EXCLUDED(mu_);
+  std::string RunDir(const std::string& run) const override
+      ABSL_LOCKS_EXCLUDED(mu_);
+  bool Hosts() const override { return true; }
+  std::vector<std::string> MetricsRuns(int max) const override
+      ABSL_LOCKS_EXCLUDED(mu_);
 
   // Blocks until no run has work left or `timeout_s` passes; whether none
   // has (tests, and --serve_exit_when_done).
@@ -99,7 +107,12 @@ class RunManager : public RunHost {
     std::unique_ptr<RemoteEvaluator> evaluator;
     std::atomic<bool> cancel{false};  // stop: CancelRun, or the manager's end
     std::atomic<bool> cancelled_by_user{false};  // CancelRun
-    std::atomic<bool> active{true};              // work left, thread running
+    std::atomic<bool> paused{false};             // PauseRun
+    // The evaluator the evolution uses: `evaluator` behind a gate that
+    // holds each generation while the run is paused.
+    std::unique_ptr<PopulationEvaluator> gate;
+    std::atomic<bool> active{true};  // work left, thread running
+    int64_t ended_seq = 0;           // when it ended, in the service's order
     std::thread thread;
   };
   // Opens the run's dir (fresh, or resumed) and starts its thread.
@@ -107,6 +120,8 @@ class RunManager : public RunHost {
                         bool resume) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The run's thread: the evolution, then its state written.
   void Evolve(Run* run);
+  // Writes the run's service.textproto (its name, weight, priority, pause).
+  absl::Status WriteSpec(const Run& run) const;
   // An ended run's evaluator freed.
   void Release(Run* run) ABSL_LOCKS_EXCLUDED(mu_);
   int ActiveRuns() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
@@ -116,6 +131,7 @@ class RunManager : public RunHost {
   dispatch::SlotBroker broker_;
   mutable absl::Mutex mu_;
   std::map<std::string, std::unique_ptr<Run>> runs_ ABSL_GUARDED_BY(mu_);
+  int64_t ended_ ABSL_GUARDED_BY(mu_) = 0;  // runs ended so far
 };
 
 }  // namespace mlin

@@ -25,62 +25,27 @@ log() { echo "[smoke +$((SECONDS - T0))s] $*"; }
 fail() { echo "[smoke] FAILED: $*" >&2; exit 1; }
 deadline_check() { [ $((SECONDS - T0)) -lt "$LIMIT" ] || fail "over the ${LIMIT}s limit"; }
 
-# ---- tools
-missing=()
-command -v dockerd >/dev/null || missing+=(docker.io)
-command -v docker-compose >/dev/null || missing+=(docker-compose)
-command -v debootstrap >/dev/null || missing+=(debootstrap)
-if [ ${#missing[@]} -gt 0 ]; then
-  log "installing ${missing[*]}"
-  DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 install -y -q \
-    "${missing[@]}" >/dev/null
-fi
-
-# ---- daemon
-DOCKERD_PID=""
+. "$ROOT/deploy/docker_env.sh"
 TMPD=$(mktemp -d /tmp/mlin-smoke.XXXXXX)
 COMPOSE=(docker-compose -p "$PROJECT" -f "$ROOT/deploy/docker-compose.yml")
 cleanup() {
   rc=$?
-  if [ $rc -ne 0 ] && [ -n "${DOCKER_HOST:-}${DOCKERD_PID}" -o -S /var/run/docker.sock ]; then
+  if [ $rc -ne 0 ] && [ -n "${DOCKER_HOST:-}${DOCKERD_PID:-}" -o -S /var/run/docker.sock ]; then
     echo "---- container logs (failure)"; "${COMPOSE[@]}" logs --no-color --tail=80 2>&1 || true
   fi
   "${COMPOSE[@]}" down -v --remove-orphans >/dev/null 2>&1 || true
-  if [ -n "$DOCKERD_PID" ]; then kill "$DOCKERD_PID" 2>/dev/null || true; wait "$DOCKERD_PID" 2>/dev/null || true; fi
+  docker_daemon_stop
   rm -rf "$TMPD"
   exit $rc
 }
 trap cleanup EXIT
-if ! docker info >/dev/null 2>&1; then
-  log "starting dockerd"
-  dockerd --host "unix://$TMPD/docker.sock" --pidfile "$TMPD/docker.pid" \
-    --exec-root "$TMPD/exec" >"$TMPD/dockerd.log" 2>&1 &
-  DOCKERD_PID=$!
-  export DOCKER_HOST="unix://$TMPD/docker.sock"
-  for _ in $(seq 1 120); do docker info >/dev/null 2>&1 && break; sleep 0.5; done
-  docker info >/dev/null 2>&1 || { cat "$TMPD/dockerd.log"; fail "dockerd did not start"; }
-fi
 
-# ---- base image
-if ! docker image inspect debian:bookworm-slim >/dev/null 2>&1; then
-  if ! timeout 30 docker pull -q debian:bookworm-slim >/dev/null 2>&1; then
-    mkdir -p "$CACHE"
-    if [ ! -f "$CACHE/bookworm-minbase.tar" ]; then
-      log "debootstrap bookworm (cached in $CACHE)"
-      debootstrap --variant=minbase bookworm "$TMPD/rootfs" http://deb.debian.org/debian \
-        >"$TMPD/debootstrap.log" 2>&1 || { tail -20 "$TMPD/debootstrap.log"; fail "debootstrap"; }
-      tar -C "$TMPD/rootfs" -c . > "$CACHE/bookworm-minbase.tar.tmp"
-      mv "$CACHE/bookworm-minbase.tar.tmp" "$CACHE/bookworm-minbase.tar"
-      rm -rf "$TMPD/rootfs"
-    fi
-    docker import "$CACHE/bookworm-minbase.tar" debian:bookworm-slim >/dev/null
-  fi
-fi
+# ---- tools, daemon, base image, image
+docker_tools
+docker_daemon || fail "dockerd did not start"
+docker_base_image
 log "base image ready"
-
-# ---- image
-DOCKER_BUILDKIT=0 docker build -q -t "$IMAGE" -f deploy/Dockerfile . >"$TMPD/build.log" 2>&1 \
-  || { tail -40 "$TMPD/build.log"; fail "docker build"; }
+docker_image "$IMAGE"
 log "image $IMAGE built"
 deadline_check
 
@@ -158,16 +123,8 @@ fi
 docker cp "$("${COMPOSE[@]}" ps -q coordinator):/runs/smoke/metrics.jsonl" "$TMPD/metrics.jsonl"
 
 # ---- checks
-/usr/bin/python3 - "$TMPD/ref_metrics.jsonl" "$TMPD/metrics.jsonl" <<'EOP' || fail "metrics differ"
-import json, sys
-drop = {"seconds", "workers", "retries", "verifications", "mismatches"}
-load = lambda p: [{k: v for k, v in json.loads(l).items() if k not in drop} for l in open(p)]
-a, b = load(sys.argv[1]), load(sys.argv[2])
-assert len(a) == len(b) == 25, (len(a), len(b))
-for g, (x, y) in enumerate(zip(a, b)):
-    assert x == y, "generation %d: %s vs %s" % (g, x, y)
-print("[smoke] metrics identical to the local-threads run (%d generations)" % len(a))
-EOP
+deploy/same_run.py "$TMPD/ref_metrics.jsonl" "$TMPD/metrics.jsonl" 25 smoke \
+  || fail "metrics differ"
 GOT_SHA=$(sha256sum "$TMPD/champion.mlg" | cut -d' ' -f1)
 [ "$GOT_SHA" = "$REF_SHA" ] || fail "champion differs: $GOT_SHA vs $REF_SHA"
 echo "[smoke] champion byte-identical ($GOT_SHA)"

@@ -59,23 +59,47 @@ std::string PromValue(double v) {
 
 void PrometheusText::Family(absl::string_view name, absl::string_view type,
                             absl::string_view help) {
-  absl::StrAppend(&out_, "# HELP ", name, " ", EscapeHelp(help), "\n",
-                  "# TYPE ", name, " ", type, "\n");
+  for (size_t i = 0; i < groups_.size(); ++i) {
+    if (groups_[i].name == name) {
+      current_ = static_cast<int>(i);
+      return;
+    }
+  }
+  groups_.push_back(Group{std::string(name),
+                          absl::StrCat("# HELP ", name, " ", EscapeHelp(help),
+                                       "\n", "# TYPE ", name, " ", type, "\n"),
+                          ""});
+  current_ = static_cast<int>(groups_.size()) - 1;
 }
 
 void PrometheusText::Sample(absl::string_view name, const PromLabels& labels,
                             double value) {
-  absl::StrAppend(&out_, name);
-  if (!labels.empty()) {
-    out_ += '{';
-    for (size_t i = 0; i < labels.size(); ++i) {
-      if (i) out_ += ',';
-      absl::StrAppend(&out_, labels[i].first, "=\"",
-                      PromEscapeLabel(labels[i].second), "\"");
-    }
-    out_ += '}';
+  if (current_ < 0) {  // a sample before any family: a family of its own
+    groups_.push_back(Group{std::string(name), "", ""});
+    current_ = static_cast<int>(groups_.size()) - 1;
   }
-  absl::StrAppend(&out_, " ", PromValue(value), "\n");
+  std::string& out = groups_[current_].samples;
+  absl::StrAppend(&out, name);
+  if (!labels.empty() || !common_.empty()) {
+    out += '{';
+    bool first = true;
+    const PromLabels* sets[] = {&common_, &labels};
+    for (const PromLabels* set : sets) {
+      for (const auto& [k, v] : *set) {
+        if (!first) out += ',';
+        first = false;
+        absl::StrAppend(&out, k, "=\"", PromEscapeLabel(v), "\"");
+      }
+    }
+    out += '}';
+  }
+  absl::StrAppend(&out, " ", PromValue(value), "\n");
+}
+
+std::string PrometheusText::text() const {
+  std::string out;
+  for (const Group& g : groups_) absl::StrAppend(&out, g.header, g.samples);
+  return out;
 }
 
 void PrometheusText::Metric(absl::string_view name, absl::string_view type,

@@ -21,9 +21,15 @@ using PromLabels = std::vector<std::pair<std::string, std::string>>;
 
 class PrometheusText {
  public:
-  // Starts a family: `type` is counter, gauge or histogram.
+  // Starts a family: `type` is counter, gauge or histogram. A family
+  // started again (another run's series, say) is the same family: its
+  // samples join the first's, under one HELP and TYPE, as the format
+  // requires.
   void Family(absl::string_view name, absl::string_view type,
               absl::string_view help);
+  // Labels put first on every sample from here on (e.g. {run="a"} while one
+  // run's series are written); empty: none.
+  void SetCommonLabels(PromLabels labels) { common_ = std::move(labels); }
   // One sample of the family just started (name may add a suffix: a
   // histogram's _bucket, _sum, _count).
   void Sample(absl::string_view name, const PromLabels& labels, double value);
@@ -41,10 +47,16 @@ class PrometheusText {
                  const std::vector<double>& bounds,
                  const std::vector<long long>& counts, double sum);
 
-  const std::string& text() const { return out_; }
+  // The page: every family in the order first started.
+  std::string text() const;
 
  private:
-  std::string out_;
+  struct Group {
+    std::string name, header, samples;
+  };
+  std::vector<Group> groups_;
+  int current_ = -1;  // the family Sample writes to (index in groups_)
+  PromLabels common_;
 };
 
 // Escaped for a label value (backslash, double quote, newline).

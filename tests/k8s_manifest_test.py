@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 import unittest
 
 import yaml
@@ -225,6 +226,70 @@ class K8sManifestTest(unittest.TestCase):
             self.assertEqual(spec["securityContext"]["fsGroup"],
                              spec["securityContext"]["runAsUser"])
             self.assertEqual(vol["secret"]["defaultMode"], 0o440)
+
+    def test_service_overlay_serves_runs_on_the_same_workers(self):
+        overlay = os.path.join(SRC, "deploy", "k8s-service")
+        with open(os.path.join(overlay, "kustomization.yaml")) as f:
+            k = yaml.safe_load(f)
+        self.assertEqual(k["resources"], ["../k8s"])
+        merges = []
+        for patch in k["patches"]:
+            with open(os.path.join(overlay, patch["path"])) as f:
+                p = yaml.safe_load(f)
+            base = self.get("Deployment", p["metadata"]["name"])
+            merges.append((base, strategic_merge(base, p)))
+        kubectl = shutil.which("kubectl")
+        if kubectl:
+            r = subprocess.run([kubectl, "kustomize", overlay], capture_output=True,
+                               text=True, timeout=60)
+            self.assertEqual(r.returncode, 0, r.stderr)
+            for d in yaml.safe_load_all(r.stdout):
+                if d and d["kind"] == "Deployment" and d["metadata"]["name"] == "mlin-coordinator":
+                    merges.append((merges[0][0], d))
+        for base, merged in merges:
+            c = merged["spec"]["template"]["spec"]["containers"][0]
+            base_c = base["spec"]["template"]["spec"]["containers"][0]
+            cmd = c["command"]
+            self.assertIn("--serve", cmd)
+            for single in ("--config", "--run_dir", "--resume", "--linger_s"):
+                self.assertFalse(any(a == single or a.startswith(single + "=") for a in cmd),
+                                 single)
+            # The runs root is on the run volume; the workers are the base's.
+            mount = [m for m in c["volumeMounts"] if m["name"] == "runs"][0]["mountPath"]
+            self.assertTrue(flag(cmd, "--runs_root").startswith(mount + "/"))
+            self.assertEqual(flag(cmd, "--workers"), flag(base_c["command"], "--workers"))
+            self.assertEqual(flag(cmd, "--listen"), flag(base_c["command"], "--listen"))
+            self.assertEqual(flag(cmd, "--http_listen"), flag(base_c["command"], "--http_listen"))
+            # Probes, resources and the volume stay the base's.
+            for key in ("resources", "startupProbe", "readinessProbe", "livenessProbe"):
+                if key in base_c:
+                    self.assertEqual(c[key], base_c[key], key)
+        # The flags are the binary's: the service starts on them, with the
+        # addresses and the root moved to this machine's loopback and a temp
+        # dir (its flags are validated before it serves).
+        binary = os.path.join(BUILD, "coordinator", "mlin_coordinator")
+        if not os.path.exists(binary):
+            return
+        tmp = tempfile.mkdtemp(prefix="mlin_k8s_")
+        local = {"--runs_root": os.path.join(tmp, "root"), "--workers": "127.0.0.1:1",
+                 "--listen": "127.0.0.1:0", "--http_listen": "", "--startup_resolve_s": "5"}
+        args = [a if a.split("=", 1)[0] not in local else
+                "%s=%s" % (a.split("=", 1)[0], local[a.split("=", 1)[0]])
+                for a in merges[0][1]["spec"]["template"]["spec"]["containers"][0]["command"][1:]]
+        pf = os.path.join(tmp, "port")
+        p = subprocess.Popen([binary] + args + ["--port_file=" + pf],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while not os.path.exists(pf) and p.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            self.assertIsNone(p.poll(), "the service refused the overlay's flags")
+            self.assertTrue(os.path.exists(pf), "the service did not start")
+        finally:
+            p.kill()
+            err = p.communicate(timeout=30)[1]
+            shutil.rmtree(tmp, ignore_errors=True)
+        self.assertNotIn("out of range", err)
 
     def test_configmap_experiment_is_valid(self):
         cm = self.get("ConfigMap", "mlin-config")

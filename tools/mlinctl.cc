@@ -76,7 +76,8 @@ ABSL_FLAG(bool, instinct_removed_full, false,
           "0.5 a_p");
 ABSL_FLAG(int, grid, 21, "arrows: points per axis over [-0.5, 0.5]");
 ABSL_FLAG(std::string, run, "",
-          "status, watch, champion, cancel: the run, on a coordinator that "
+          "status, watch, champion, cancel, pause, resume: the run, on a "
+          "coordinator that "
           "hosts several (--serve)");
 ABSL_FLAG(std::string, config, "", "submit, sweep: the run's config file");
 ABSL_FLAG(std::string, name, "",
@@ -113,6 +114,8 @@ constexpr const char* kUsage =
     "                         submit the grid; runs named by coordinates\n"
     "  runs                   the runs: state, generation, best, slots, ETA\n"
     "  cancel --run=NAME      stop a run (its last checkpoint stays)\n"
+    "  pause --run=NAME, resume --run=NAME\n"
+    "                         hold a run between generations, or go on\n"
     "  adapt --method=M [--genome=FILE] [--protocol=P] [--json]\n"
     "                         the adaptation test of Tables 1-2 (local "
     "threads)\n"
@@ -424,6 +427,8 @@ int RunServerCommand(const std::string& command, const CtlFlags& f) {
   if (command == "submit") return SubmitCommand(r, stub.get());
   if (command == "sweep") return SweepCommand(r, stub.get());
   if (command == "runs") return RunsCommand(r, stub.get());
+  if (command == "pause") return PauseCommand(r, stub.get(), true);
+  if (command == "resume") return PauseCommand(r, stub.get(), false);
   return CancelCommand(r, stub.get());
 }
 
@@ -453,8 +458,8 @@ int Main(const std::string& command) {
   }
   if (command == "arrows") return RunArrows(Analysis());
   const std::set<std::string> server_commands = {
-      "health", "status", "workers", "champion", "watch",
-      "submit", "sweep",  "runs",    "cancel"};
+      "health", "status", "workers", "champion", "watch", "submit",
+      "sweep",  "runs",   "cancel",  "pause",    "resume"};
   if (!server_commands.count(command)) {
     std::fprintf(stderr, "mlinctl: unknown command '%s'\n%s", command.c_str(),
                  kUsage);

@@ -195,8 +195,9 @@ int SweepCommand(const RunsFlags& f, v1::Coordinator::Stub* stub) {
   const std::vector<std::string> configs =
       absl::StrSplit(f.config, ',', absl::SkipEmpty());
   if (configs.size() > 1 && !f.name.empty()) {
-    return Usage("--name names the runs of one --config; with several, each "
-                 "config's name does");
+    return Usage(
+        "--name names the runs of one --config; with several, each "
+        "config's name does");
   }
   // Every run of the grid, checked before any is submitted.
   std::vector<SweepRun> all;
@@ -252,6 +253,21 @@ int CancelCommand(const RunsFlags& f, v1::Coordinator::Stub* stub) {
   grpc::Status st = stub->CancelRun(f.context().get(), req, &resp);
   if (!st.ok()) return Failed(absl::StrCat("CancelRun ", f.run), st);
   std::printf("cancelling %s (its last checkpoint stays)\n", f.run.c_str());
+  return 0;
+}
+
+int PauseCommand(const RunsFlags& f, v1::Coordinator::Stub* stub, bool paused) {
+  const char* what = paused ? "pause" : "resume";
+  if (f.run.empty()) return Usage(absl::StrCat(what, " needs --run=NAME"));
+  v1::PauseRunRequest req;
+  req.set_name(f.run);
+  req.set_paused(paused);
+  v1::PauseRunResponse resp;
+  grpc::Status st = stub->PauseRun(f.context().get(), req, &resp);
+  if (!st.ok()) return Failed(absl::StrCat("PauseRun ", f.run), st);
+  std::printf(
+      paused ? "pausing %s (before its next generation)\n" : "resuming %s\n",
+      f.run.c_str());
   return 0;
 }
 

@@ -6,6 +6,7 @@
 //       [--wait]
 //   mlinctl runs
 //   mlinctl cancel --run=N
+//   mlinctl pause --run=N     (and resume --run=N)
 //
 // A sweep is the grid of its configs, seeds and every --set's values; each
 // run is named by its coordinates: <name>[_<field><value>...]_s<seed>
@@ -63,6 +64,8 @@ int SubmitCommand(const RunsFlags& f, v1::Coordinator::Stub* stub);
 int SweepCommand(const RunsFlags& f, v1::Coordinator::Stub* stub);
 int RunsCommand(const RunsFlags& f, v1::Coordinator::Stub* stub);
 int CancelCommand(const RunsFlags& f, v1::Coordinator::Stub* stub);
+// pause and resume (`paused`: which).
+int PauseCommand(const RunsFlags& f, v1::Coordinator::Stub* stub, bool paused);
 
 }  // namespace mlin
 

@@ -88,7 +88,8 @@ const char* RunStateName(v1::RunState s) {
       {v1::RUN_STATE_RUNNING, "running"},
       {v1::RUN_STATE_FINISHED, "finished"},
       {v1::RUN_STATE_FAILED, "failed"},
-      {v1::RUN_STATE_CANCELLED, "cancelled"}};
+      {v1::RUN_STATE_CANCELLED, "cancelled"},
+      {v1::RUN_STATE_PAUSED, "paused"}};
   for (const auto& [state, name] : kNames) {
     if (state == s) return name;
   }

@@ -12,7 +12,7 @@ from mlin.genome import parse_genome
 
 RUN_STATES = {v: k for k, v in service_pb2.RunState.items()}
 DONE = (service_pb2.RUN_STATE_FINISHED, service_pb2.RUN_STATE_FAILED,
-        service_pb2.RUN_STATE_CANCELLED)
+        service_pb2.RUN_STATE_CANCELLED)  # a paused run has not ended
 
 
 class Champion:
@@ -92,6 +92,16 @@ class Client:
         """Every run's RunSummary (name, state, generation, best, slots...)."""
         return list(self._stub.ListRuns(service_pb2.ListRunsRequest(),
                                         timeout=self.timeout).runs)
+
+    def pause(self, name, paused=True):
+        """Holds the run before its next generation (its slots go to the
+        other runs; the pause outlives a restart of the service); paused=False
+        resumes it."""
+        self._stub.PauseRun(service_pb2.PauseRunRequest(name=name, paused=paused),
+                            timeout=self.timeout)
+
+    def resume(self, name):
+        self.pause(name, paused=False)
 
     def cancel(self, name):
         """Stops the run (its last checkpoint stays; a restart does not

@@ -245,12 +245,12 @@ class HttpTest(it.ClusterTest):
         self.assertNotEqual(r.returncode, 0)
         self.assertIn("--http_listen=127.0.0.1:%d" % taken, r.stderr)
 
-    def dump_dom(self, port):
+    def dump_dom(self, port, page="/"):
         r = subprocess.run(
             [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
              "--disable-dev-shm-usage", "--no-first-run", "--user-data-dir=" +
              os.path.join(self.tmp, "chromium"), "--virtual-time-budget=4000",
-             "--dump-dom", "http://127.0.0.1:%d/" % port],
+             "--dump-dom", "http://127.0.0.1:%d%s" % (port, page)],
             capture_output=True, text=True, timeout=90)
         self.assertEqual(r.returncode, 0, r.stderr[-2000:])
         return r.stdout
@@ -300,6 +300,58 @@ class HttpTest(it.ClusterTest):
                  "--virtual-time-budget=4000",
                  "--screenshot=" + os.environ["MLIN_SCREENSHOT"],
                  "http://127.0.0.1:%d/" % hport], capture_output=True, timeout=90)
+
+    def test_a_service_lists_its_runs_and_labels_their_metrics(self):
+        _, w = self.cluster.worker(threads=1)
+        root = os.path.join(self.tmp, "root")
+        pf = os.path.join(self.tmp, "service.port")
+        hpf = os.path.join(self.tmp, "service.http")
+        p = self.cluster.spawn(
+            [it.binary("mlin_coordinator"), "--serve", "--runs_root=" + root,
+             "--workers=127.0.0.1:%d" % w, "--listen=127.0.0.1:0", "--port_file=" + pf,
+             "--http_listen=127.0.0.1:0", "--http_port_file=" + hpf], "service")
+        port, hport = it.read_port(pf, p), it.read_port(hpf, p)
+        r = self.ctl(port, "sweep", "--config=" + self.config("tiny"), "--seeds=1-2", "--wait",
+                     timeout_s=60)
+        self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
+        code, ctype, body = get(hport, "/api/runs")
+        self.assertEqual(code, 200)
+        runs = {x["name"]: x for x in json.loads(body)["runs"]}
+        self.assertEqual(set(runs), {"tiny_s1", "tiny_s2"})
+        self.assertEqual(runs["tiny_s2"]["state"], "RUN_STATE_FINISHED")
+        code, _, body = get(hport, "/api/status")
+        self.assertEqual(code, 400)
+        self.assertIn(b"run:", body)
+        self.assertEqual(get(hport, "/api/status?run=nope")[0], 404)
+        code, _, body = get(hport, "/api/status?run=tiny_s1")
+        self.assertEqual(code, 200)
+        self.assertEqual(json.loads(body)["runName"], "tiny_s1")
+        code, _, body = get(hport, "/api/generations?run=tiny_s2&since=1")
+        self.assertEqual(len(json.loads(body)), 4)
+        code, _, body = get(hport, "/api/config?run=tiny_s2")
+        self.assertIn(b"seed: 2", body)
+        code, ctype, body = get(hport, "/metrics")
+        self.assertEqual(code, 200)
+        if text_string_to_metric_families is not None:
+            page = samples(body.decode())
+            for name in ("tiny_s1", "tiny_s2"):
+                self.assertEqual(value(page, "mlin_generations_completed_total", run=name), 5)
+            self.assertEqual(value(page, "mlin_service_runs", state="finished"), 2)
+        if not os.path.exists(CHROMIUM):
+            if os.environ.get("MLIN_REQUIRE_BROWSER"):
+                self.fail(CHROMIUM + " is missing (apt-get install chromium)")
+            return
+        dom = self.dump_dom(hport)
+        self.assertIn('href="?run=tiny_s1"', dom)
+        self.assertIn('href="?run=tiny_s2"', dom)
+        for i in (0, 1):
+            curve = re.search(r'<path id="run-curve-%d" d="([^"]*)"[^>]*data-points="(\d+)"' % i,
+                              dom)
+            self.assertIsNotNone(curve, dom[:3000])
+            self.assertEqual(curve.group(2), "5")
+        one = self.dump_dom(hport, "/?run=tiny_s2")
+        self.assertRegex(one, r'id="generation"[^>]*>generation 5 of 5 done<')
+        self.assertRegex(one, r'<path id="curve-best" d="[^"]+"')
 
 
 if __name__ == "__main__":

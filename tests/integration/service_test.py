@@ -149,6 +149,36 @@ class ServiceTest(cluster.ClusterTest):
         self.assertEqual(self.runs(port), {"slow": "cancelled", "other": "finished"})
         self.assertNotIn("resumed", self.cluster.read_log("service2"))
 
+    def test_a_paused_run_holds_and_the_pause_survives_a_restart(self):
+        ports = self.workers(2)
+        root = os.path.join(self.tmp, "root")
+        p, port = self.serve(root, ports)
+        held = self.seed_config("held", 4, "generations: 5", "generations: 12")
+        self.assertEqual(self.ctl(port, "submit", "--config=" + held).returncode, 0)
+        wait_for(lambda: cluster.generations_done(os.path.join(root, "held")) >= 2,
+                 "two generations")
+        self.assertEqual(self.ctl(port, "pause", "--run=held").returncode, 0)
+        wait_for(lambda: self.runs(port).get("held") == "paused", "the pause", interval=0.05)
+        # Paused: no generation completes while a run beside it finishes.
+        done = cluster.generations_done(os.path.join(root, "held"))
+        r = self.ctl(port, "submit", "--config=" + self.config("tiny"), "--wait")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(cluster.generations_done(os.path.join(root, "held")), done)
+        self.assertEqual(self.runs(port)["held"], "paused")
+        st = self.ctl(port, "status", "--run=held")
+        self.assertIn("mlinctl resume --run=held", st.stdout)
+        # A restart keeps it paused; resumed, it ends as it would alone.
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=cluster.TIMEOUT)
+        _, port = self.serve(root, ports, name="service2")
+        wait_for(lambda: self.runs(port).get("held") == "paused", "the pause after the restart",
+                 interval=0.05)
+        self.assertEqual(cluster.generations_done(os.path.join(root, "held")), done)
+        self.assertEqual(self.ctl(port, "resume", "--run=held").returncode, 0)
+        wait_for(lambda: self.runs(port).get("held") == "finished", "the resumed run's end",
+                 interval=0.1)
+        self.assert_like_alone(root, "held", 4, "generations: 5", "generations: 12")
+
     def test_bad_requests_are_refused_before_anything_is_written(self):
         ports = self.workers(1)
         root = os.path.join(self.tmp, "root")
