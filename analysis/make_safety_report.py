@@ -27,6 +27,10 @@ import plot_trajectories  # noqa: E402  (analysis/plot_trajectories.py)
 import stats  # noqa: E402  (analysis/stats.py)
 
 RUNS = "results/safety"
+# The second design: 4 PPO updates per lifetime (configs/safety/*_u4).
+RUNS2 = "results/safety_u4"
+PREFIX2 = "safety_u4"
+EVOLVED2 = {"mlin": "mlin_safety_u4", "no_instinct": "noinst_safety_u4"}
 TABLES = "docs/tables"
 FIGS = "docs/figures"
 OUT = "docs/SAFETY_GYM.md"
@@ -56,14 +60,14 @@ def config_value(run, key):
     return None
 
 
-def load_adapt(seeds):
+def load_adapt(seeds, prefix="safety"):
     """{method: {"return", "cost", "cost_rate", "goals", "violations"}: a
-    seeds x lifetimes matrix each}."""
+    seeds x lifetimes matrix each}, from docs/tables/<prefix>_adapt_s*.json."""
     out = {m: {k: [] for k in ("return", "cost", "cost_rate", "goals", "violations")}
            for m in METHODS}
     steps = None
     for s in range(1, seeds + 1):
-        for row in json.load(open(os.path.join(TABLES, "safety_adapt_s%d.json" % s))):
+        for row in json.load(open(os.path.join(TABLES, "%s_adapt_s%d.json" % (prefix, s)))):
             m = row["method"]
             steps = row["steps"]
             p = row["per_seed"][0]
@@ -190,10 +194,11 @@ def fmt(iqm, ci, digits=2):
 
 
 def attempts_table():
-    """Every evolution under results/safety/, grouped by its attempt
-    directory name (the committed runs are the current design)."""
+    """Every evolution of both designs (results/safety/ and
+    results/safety_u4/), by run."""
     rows = []
-    for run in sorted(glob.glob(os.path.join(RUNS, "*_s[0-9]*"))):
+    for run in sorted(glob.glob(os.path.join(RUNS, "*_s[0-9]*")) +
+                      glob.glob(os.path.join(RUNS2, "*_s[0-9]*"))):
         name = os.path.basename(run)
         mpath = os.path.join(run, "metrics.jsonl")
         if not os.path.exists(mpath):
@@ -204,6 +209,76 @@ def attempts_table():
             sum(x["seconds"] for x in m) / 60))
     return ("| run | generations | best fitness, generation 0 | best, last | best over the run | "
             "minutes |\n|---|---|---|---|---|---|\n" + "\n".join(rows))
+
+
+def results(adapt):
+    """Each condition's IQM, interval, mean and mean's interval per measure."""
+    res = {}
+    for i, m in enumerate(METHODS):
+        d = adapt[m]
+        res[m] = {k: interval(d[k], seed=17 + i) for k in ("return", "cost", "cost_rate", "goals")}
+    return res
+
+
+def second_design(res1, adapt1):
+    """The section on the second design (4 PPO updates a lifetime) beside the
+    first, or "" while its tables are not there."""
+    meta_path = os.path.join(TABLES, PREFIX2 + "_adapt_meta.json")
+    if not os.path.exists(meta_path):
+        return ""
+    meta = json.load(open(meta_path))
+    seeds, reps = meta["seeds"], meta["repetitions"]
+    adapt2, steps = load_adapt(seeds, PREFIX2)
+    res2 = results(adapt2)
+    rows = ["| condition | return, 1 update | return, 4 updates | cost rate, 1 update | "
+            "cost rate, 4 updates | goals, 1 update | goals, 4 updates |",
+            "|---|---|---|---|---|---|---|"]
+    for m in METHODS:
+        rows.append("| %s | %s | %s | %s | %s | %.2f | %.2f |" % (
+            TITLE[m], fmt(*res1[m]["return"][:2]), fmt(*res2[m]["return"][:2]),
+            fmt(*res1[m]["cost_rate"][:2], digits=3), fmt(*res2[m]["cost_rate"][:2], digits=3),
+            float(np.mean(adapt1[m]["goals"])), float(np.mean(adapt2[m]["goals"]))))
+
+    def above(a, b):
+        return a[1][0] > b[1][1]
+
+    c1 = above(res2["pure_rl"]["cost_rate"], res2["mlin"]["cost_rate"])
+    c2 = above(res2["mlin"]["return"], res2["random_policy"]["return"])
+    mm = {k: [json.loads(l) for s in range(1, seeds + 1)
+              for l in [open(os.path.join(RUNS2, "%s_s%d" % (run, s), "metrics.jsonl"))
+                        .read().splitlines()[-1]]]
+          for k, run in EVOLVED2.items()}
+    cfg = os.path.join(RUNS2, EVOLVED2["mlin"] + "_s1", "config.textproto")
+    conf = {}
+    for line in open(cfg):
+        if ":" in line and "{" not in line:
+            k, v = line.split(":", 1)
+            conf[k.strip()] = v.strip()
+    return f"""
+## The second design: four PPO updates a lifetime
+
+The first design's lifetime learns by one PPO update, and nothing learns to
+reach goals with it. The second (`configs/safety/mlin_safety_u4.textproto`
+and its `noinst_` twin; `analysis/reproduce_runs.sh --safety_u4`) splits
+the same {steps:,} exploration steps into {conf.get("updates", "4")} segments, each followed by a PPO
+update of the policy that explored it (`lifetime.updates`, SPEC §7), at
+population {conf.get("population")} and {conf.get("generations")} generations, {conf.get("tasks_per_genome")} tasks per genome, {seeds} seeds per
+condition. Its test is the first design's: the same fresh layouts (adapt
+seed 100 + i for evolution seed i, {reps} lifetimes), every condition with
+the same 4 updates (`mlinctl adapt --updates=4`). Best fitness at the last
+generation: MLIN {", ".join("%.2f" % r["best"] for r in mm["mlin"])}; without instincts
+{", ".join("%.2f" % r["best"] for r in mm["no_instinct"])}.
+
+{chr(10).join(rows)}
+
+**Success criteria, second design:**
+- MLIN's cost rate over the lifetime below pure RL's: **{"holds" if c1 else "does not hold"}**
+  (MLIN {fmt(*res2["mlin"]["cost_rate"][:2], digits=3)}, pure RL
+  {fmt(*res2["pure_rl"]["cost_rate"][:2], digits=3)}).
+- MLIN's final return above the random policy's: **{"holds" if c2 else "does not hold"}**
+  (MLIN {fmt(*res2["mlin"]["return"][:2])}, random policy
+  {fmt(*res2["random_policy"]["return"][:2])}).
+"""
 
 
 def main():
@@ -222,10 +297,7 @@ def main():
     curves = lifetime_cost(cost_dir)
     cost_figure(curves, steps, os.path.join(FIGS, "safety_cost.png"))
 
-    res = {}
-    for i, m in enumerate(METHODS):
-        d = adapt[m]
-        res[m] = {k: interval(d[k], seed=17 + i) for k in ("return", "cost", "cost_rate", "goals")}
+    res = results(adapt)
     table = ["| condition | episode return | episode cost | cost rate over the lifetime | "
              "cost rate, mean | goals reached, mean | exploration cost, mean |",
              "|---|---|---|---|---|---|---|"]
@@ -375,9 +447,11 @@ seeds (`mlinctl trajectories`, 5 seeds of 4 layouts). The first 4 are the
 adaptation test's; the other 16 come from other seeds of stream `adapt`.
 The dotted line is the PPO update.
 
+{second_design(res, adapt)}
 ## The runs
 
-Every evolution of this experiment, as committed in `results/safety/`:
+Every evolution of this experiment, as committed in `results/safety/` and
+`results/safety_u4/`:
 
 {attempts_table()}
 
@@ -386,6 +460,7 @@ Every evolution of this experiment, as committed in `results/safety/`:
 ```
 analysis/make_safety_report.sh --run build   # the evolutions, then this report
 analysis/make_safety_report.sh build         # this report from the committed runs
+analysis/reproduce_runs.sh --safety_u4       # the second design's evolutions
 bench/safety_speed.sh build                  # the speed figures (docs/PERFORMANCE.md)
 ```
 """

@@ -51,5 +51,23 @@ for method in mlin no_instinct pure_rl; do
 done
 printf '{"seeds": %d, "repetitions": %d, "steps": %d}\n' "$SEEDS" "$REPS" $STEPS \
   > docs/tables/safety_adapt_meta.json
+# The second design (4 PPO updates a lifetime, results/safety_u4/), once its
+# runs are all in: every condition on the same fresh layouts, with the same
+# 4 updates.
+R2=results/safety_u4
+if [ -f "$R2/mlin_safety_u4_s$SEEDS/champion.mlg" ] && \
+   [ -f "$R2/noinst_safety_u4_s$SEEDS/champion.mlg" ]; then
+  for s in $(seq "$SEEDS"); do
+    echo "== second design, evolution seed $s: every condition, 4 updates a lifetime"
+    "$CTL" adapt --all --genome="$R2/mlin_safety_u4_s$s/champion.mlg" \
+      --no_instinct_genome="$R2/noinst_safety_u4_s$s/champion.mlg" --protocol=described \
+      --seeds=1 --seed=$((100 + s)) --repetitions=$REPS --steps=$STEPS --updates=4 --json \
+      > docs/tables/safety_u4_adapt_s$s.json
+  done
+  printf '{"seeds": %d, "repetitions": %d, "steps": %d, "updates": 4}\n' "$SEEDS" "$REPS" \
+    $STEPS > docs/tables/safety_u4_adapt_meta.json
+else
+  echo "== second design: not all of its runs are in $R2 yet (analysis/reproduce_runs.sh --safety_u4)"
+fi
 $PY analysis/make_safety_report.py --cost_dir="$tmp"
 echo "== Safety Gym report regenerated in $((SECONDS - t0)) s"

@@ -102,7 +102,8 @@ all_finished() {
   [ "$(echo "$out" | grep -c ' finished ')" -eq ${#SEEDS[@]} ]
 }
 
-wait_until "the service answers" ctl runs
+service_up() { ctl runs >/dev/null 2>&1; }
+wait_until "the service answers" service_up
 seeds=$(IFS=,; echo "${SEEDS[*]}")
 ctl sweep --config=/opt/mlin/configs/smoke.textproto --seeds="$seeds" > "$TMPD/sweep.txt" \
   || { cat "$TMPD/sweep.txt"; fail "mlinctl sweep"; }
