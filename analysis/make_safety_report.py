@@ -27,7 +27,8 @@ import plot_trajectories  # noqa: E402  (analysis/plot_trajectories.py)
 import stats  # noqa: E402  (analysis/stats.py)
 
 RUNS = "results/safety"
-# The second design: 4 PPO updates per lifetime (configs/safety/*_u4).
+# The second design: 4 PPO updates per lifetime (the configs of
+# configs/safety/ whose names end in _u4).
 RUNS2 = "results/safety_u4"
 PREFIX2 = "safety_u4"
 EVOLVED2 = {"mlin": "mlin_safety_u4", "no_instinct": "noinst_safety_u4"}

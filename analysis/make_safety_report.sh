@@ -55,6 +55,7 @@ printf '{"seeds": %d, "repetitions": %d, "steps": %d}\n' "$SEEDS" "$REPS" $STEPS
 # runs are all in: every condition on the same fresh layouts, with the same
 # 4 updates.
 R2=results/safety_u4
+T2=docs/tables/${R2#results/}  # its tables: safety_u4_adapt_*.json
 if [ -f "$R2/mlin_safety_u4_s$SEEDS/champion.mlg" ] && \
    [ -f "$R2/noinst_safety_u4_s$SEEDS/champion.mlg" ]; then
   for s in $(seq "$SEEDS"); do
@@ -62,10 +63,10 @@ if [ -f "$R2/mlin_safety_u4_s$SEEDS/champion.mlg" ] && \
     "$CTL" adapt --all --genome="$R2/mlin_safety_u4_s$s/champion.mlg" \
       --no_instinct_genome="$R2/noinst_safety_u4_s$s/champion.mlg" --protocol=described \
       --seeds=1 --seed=$((100 + s)) --repetitions=$REPS --steps=$STEPS --updates=4 --json \
-      > docs/tables/safety_u4_adapt_s$s.json
+      > "$T2"_adapt_s$s.json
   done
   printf '{"seeds": %d, "repetitions": %d, "steps": %d, "updates": 4}\n' "$SEEDS" "$REPS" \
-    $STEPS > docs/tables/safety_u4_adapt_meta.json
+    $STEPS > "$T2"_adapt_meta.json
 else
   echo "== second design: not all of its runs are in $R2 yet (analysis/reproduce_runs.sh --safety_u4)"
 fi
