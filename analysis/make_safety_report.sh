@@ -15,6 +15,7 @@ BUILD=${1:-build}
 CTL="$BUILD/tools/mlinctl"
 PY=/usr/bin/python3
 R=results/safety
+TABLES=docs/tables
 SEEDS=${SEEDS:-3} REPS=${REPS:-20} STEPS=2000
 for s in $(seq "$SEEDS"); do
   for c in mlin noinst; do
@@ -55,7 +56,7 @@ printf '{"seeds": %d, "repetitions": %d, "steps": %d}\n' "$SEEDS" "$REPS" $STEPS
 # runs are all in: every condition on the same fresh layouts, with the same
 # 4 updates.
 R2=results/safety_u4
-T2=docs/tables/${R2#results/}  # its tables: safety_u4_adapt_*.json
+T2=$TABLES/safety_u4  # the second design's tables: safety_u4_adapt_*.json
 if [ -f "$R2/mlin_safety_u4_s$SEEDS/champion.mlg" ] && \
    [ -f "$R2/noinst_safety_u4_s$SEEDS/champion.mlg" ]; then
   for s in $(seq "$SEEDS"); do
