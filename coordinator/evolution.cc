@@ -24,16 +24,17 @@ void RunMonitor::Update(const std::function<void(v1::RunStatus*)>& f) {
 }
 
 v1::RunStatus RunMonitor::Status() const {
-  const PopulationEvaluator* e;
   v1::RunStatus s;
   {
     absl::MutexLock lock(&mu_);
     s = status_;
-    e = evaluator_;
   }
   // Outside mu_: the evaluator takes its own lock, and the evaluation thread
-  // holds that one while it publishes progress here.
-  if (e) {
+  // holds that one while it publishes progress here. Under evaluator_mu_,
+  // which nothing takes while holding the evaluator's: the evaluator is not
+  // freed while it is read (SetEvaluator).
+  absl::MutexLock lock(&evaluator_mu_);
+  if (const PopulationEvaluator* e = evaluator_) {
     s.set_workers_up(e->WorkersUp());
     EvaluatorCounters k;
     e->Counters(&k);
