@@ -16,7 +16,7 @@
 # interleaved, ~25 min each on 2 cores; copied to results/safety/.
 # --safety_u4 runs the same experiment's second design, 4 PPO updates per
 # lifetime at population 48 x 50 generations
-# (configs/safety/mlin_safety_u4.textproto and its noinst_ twin, ~15 min
+# (configs/safety/mlin_safety_u4.textproto and its noinst_ twin, 16-31 min
 # each on 2 cores); copied to results/safety_u4/.
 # --paper runs five seeds of MLIN and of meta-learning without
 # instincts at the paper's budget (~72 min each on 2 cores), interleaved,
