@@ -258,11 +258,6 @@ namespace {
 
 // The run a request names (?run=NAME; empty: the only one), or the error
 // the response should carry.
-absl::StatusOr<const RunMonitor*> RunOf(const RunHost& host,
-                                        const HttpRequest& req) {
-  auto it = req.params.find("run");
-  return host.Find(it == req.params.end() ? std::string() : it->second);
-}
 
 HttpResponse Refused(const absl::Status& st) {
   HttpResponse r;
@@ -274,6 +269,11 @@ HttpResponse Refused(const absl::Status& st) {
 std::string RunParam(const HttpRequest& req) {
   auto it = req.params.find("run");
   return it == req.params.end() ? std::string() : it->second;
+}
+
+absl::StatusOr<const RunMonitor*> RunOf(const RunHost& host,
+                                        const HttpRequest& req) {
+  return host.Find(RunParam(req));
 }
 
 }  // namespace

@@ -441,8 +441,8 @@ v1::RunList RunManager::List() const {
   return list;
 }
 
-absl::Status RunManager::Cancel(const std::string& name) {
-  absl::MutexLock lock(&mu_);
+absl::StatusOr<RunManager::Run*> RunManager::ActiveRun(
+    const std::string& name) const {
   auto it = runs_.find(name);
   if (it == runs_.end()) {
     return absl::NotFoundError(absl::StrCat("name: no run named '", name,
@@ -454,8 +454,15 @@ absl::Status RunManager::Cancel(const std::string& name) {
         absl::StrCat("run '", name, "' has ended (",
                      RunStateName(r->monitor.Status().state()), ")"));
   }
-  r->cancelled_by_user = true;
-  r->cancel = true;
+  return r;
+}
+
+absl::Status RunManager::Cancel(const std::string& name) {
+  absl::MutexLock lock(&mu_);
+  auto r = ActiveRun(name);
+  if (!r.ok()) return r.status();
+  (*r)->cancelled_by_user = true;
+  (*r)->cancel = true;
   return absl::OkStatus();
 }
 
@@ -468,37 +475,14 @@ absl::Status RunManager::WriteSpec(const Run& r) const {
 
 absl::Status RunManager::Pause(const std::string& name, bool paused) {
   absl::MutexLock lock(&mu_);
-  auto it = runs_.find(name);
-  if (it == runs_.end()) {
-    return absl::NotFoundError(absl::StrCat("name: no run named '", name,
-                                            "' (mlinctl runs lists them)"));
-  }
-  Run* r = it->second.get();
-  if (!r->active) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("run '", name, "' has ended (",
-                     RunStateName(r->monitor.Status().state()), ")"));
-  }
+  auto r = ActiveRun(name);
+  if (!r.ok()) return r.status();
   // Kept for a restart first: a pause the service forgot would be worse
   // than one it could not make.
-  r->spec.set_paused(paused);
-  if (absl::Status st = WriteSpec(*r); !st.ok()) return st;
-  r->paused = paused;
+  (*r)->spec.set_paused(paused);
+  if (absl::Status st = WriteSpec(**r); !st.ok()) return st;
+  (*r)->paused = paused;
   return absl::OkStatus();
-}
-
-bool RunManager::WaitUntilIdle(double timeout_s) const {
-  const auto end =
-      std::chrono::steady_clock::now() +
-      std::chrono::milliseconds(static_cast<int64_t>(1000 * timeout_s));
-  for (;;) {
-    {
-      absl::MutexLock lock(&mu_);
-      if (ActiveRuns() == 0) return true;
-    }
-    if (std::chrono::steady_clock::now() >= end) return false;
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  }
 }
 
 }  // namespace mlin

@@ -93,10 +93,6 @@ class RunManager : public RunHost {
   std::vector<std::string> MetricsRuns(int max) const override
       ABSL_LOCKS_EXCLUDED(mu_);
 
-  // Blocks until no run has work left or `timeout_s` passes; whether none
-  // has (tests, and --serve_exit_when_done).
-  bool WaitUntilIdle(double timeout_s) const ABSL_LOCKS_EXCLUDED(mu_);
-
  private:
   struct Run {
     std::string name;
@@ -125,6 +121,9 @@ class RunManager : public RunHost {
   // An ended run's evaluator freed.
   void Release(Run* run) ABSL_LOCKS_EXCLUDED(mu_);
   int ActiveRuns() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // The run named `name` with work left; NOT_FOUND or FAILED_PRECONDITION.
+  absl::StatusOr<Run*> ActiveRun(const std::string& name) const
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   int64_t QueuedGenomes() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   const Options options_;
